@@ -1,0 +1,353 @@
+//! One control law for one axis: a plain state struct stepped once per sample.
+
+use crate::params::{
+    check_positive, LawParams, NominalModel, ParamError, PidParams, SmcParams, SwitchingGain,
+    UncertaintyBound,
+};
+use crate::reference::RefSample;
+
+/// What a law sees at sample k: the sensor outputs and the reference.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LawInput {
+    /// Measured angle theta, rad.
+    pub angle_rad: f64,
+    /// Measured rate theta', rad/s.
+    pub rate_rad_s: f64,
+    /// Reference theta_d, theta_d', theta_d'' at `t_k`.
+    pub reference: RefSample,
+}
+
+/// The internal terms of one step, for logs and plots. Terms a law does not have are 0.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LawTerms {
+    /// e1 = theta - theta_d, rad.
+    pub e1_rad: f64,
+    /// e2 = theta' - theta_d', rad/s.
+    pub e2_rad_s: f64,
+    /// Sliding variable s.
+    pub s: f64,
+    /// Switching gain kbar in force (k for a constant gain).
+    pub kbar: f64,
+    /// The bound D = d0 + d1 |e1| + d2 e2^2 used in u_k (with the estimates for the adaptive laws).
+    pub d_bound: f64,
+    /// The estimates d0h, d1h, d2h used in u_k (the fixed d's for Method 2, 0 for PID).
+    pub d_hat: [f64; 3],
+    /// Equivalent part of u: `(1/B0)[theta_d'' + A0 theta' - (k0 + k1 alpha |e1|^(alpha-1)) |e2|^(2-beta) sgn(e2)/(k2 beta)]`.
+    /// For PID: the proportional part `-Kp e1`.
+    pub u_eq: f64,
+    /// Switching part of u: `(1/B0)[-(D + eta) sgn(s) - kbar s]`. For PID: `-(Ki I + Kd e2)`.
+    pub u_sw: f64,
+    /// PID integral I, rad s (0 for the SMCs).
+    pub integral: f64,
+}
+
+/// The result of one step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LawOutput {
+    /// The command u_k, drive units (before the plant's saturation), `u_eq + u_sw`.
+    pub u: f64,
+    pub terms: LawTerms,
+}
+
+/// A control law with its state.
+#[derive(Debug, Clone)]
+pub struct Law {
+    params: LawParams,
+    nominal: NominalModel,
+    period_s: f64,
+    /// PID integral I, or the adaptive estimates [d0h, d1h, d2h].
+    state: LawState,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum LawState {
+    Pid { integral: f64 },
+    Smc { d_hat: [f64; 3] },
+}
+
+/// `sgn(x)` with `sgn(0) = 0` (and `sgn(NaN) = NaN`), unlike `f64::signum`.
+#[inline]
+pub fn sgn(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        x * 0.0
+    }
+}
+
+/// `|x|^p` for `p >= 0`, with `0^p = 0` for `p > 0`; `powf` only when `p` is not 1 or 2.
+#[inline]
+fn abs_pow(x: f64, p: f64) -> f64 {
+    let a = x.abs();
+    if p == 1.0 {
+        a
+    } else if p == 2.0 {
+        a * a
+    } else {
+        a.powf(p)
+    }
+}
+
+/// `sig(x, p) = |x|^p sgn(x)` (spec notation), with `sig(0, p) = 0`.
+#[inline]
+pub fn sig(x: f64, p: f64) -> f64 {
+    abs_pow(x, p) * sgn(x)
+}
+
+/// The switching gain kbar of the reaching law (spec section 5.4, Eq. 27):
+///
+/// ```text
+/// kbar = k                              (constant gain)
+/// kbar = lambda*ka                      if |e1| >= sigma1 or |e2| >= sigma2
+///      = ka*(1 - exp(-e1^2/sigma))      otherwise
+/// ```
+///
+/// `e1_rad` in rad, `e2_rad_s` in rad/s, sigma in rad^2. `1 - exp(-x)` is evaluated as
+/// `-expm1(-x)` (same value, no cancellation near e1 = 0).
+#[inline]
+pub fn switching_gain(gain: &SwitchingGain, e1_rad: f64, e2_rad_s: f64) -> f64 {
+    match *gain {
+        SwitchingGain::Constant { k } => k,
+        SwitchingGain::Variable {
+            ka,
+            lambda,
+            sigma,
+            sigma1,
+            sigma2,
+        } => {
+            if e1_rad.abs() >= sigma1 || e2_rad_s.abs() >= sigma2 {
+                lambda * ka
+            } else {
+                -ka * (-(e1_rad * e1_rad) / sigma).exp_m1()
+            }
+        }
+    }
+}
+
+/// The sliding variable (spec section 5.2): `s = k0 e1 + k1 sig(e1, alpha) + k2 sig(e2, beta)`.
+#[inline]
+///
+/// Evaluated as [`Law::step`] does: `sig(x, p) = |x| |x|^(p-1) sgn(x)`, so the value is the
+/// same bit for bit as `LawTerms::s`.
+pub fn sliding_variable(p: &SmcParams, e1_rad: f64, e2_rad_s: f64) -> f64 {
+    let abs_e1 = e1_rad.abs();
+    let abs_e2 = e2_rad_s.abs();
+    p.k0 * e1_rad
+        + p.k1 * (abs_e1 * abs_pow(e1_rad, p.alpha - 1.0) * sgn(e1_rad))
+        + p.k2 * (abs_e2 * abs_e2.powf(p.beta - 1.0) * sgn(e2_rad_s))
+}
+
+impl Law {
+    /// A law with the parameters `params`, the nominal model `nominal` (A0, B0) and the
+    /// sample period `period_s` (Ts, s; 1e-3 in the spec), in its initial state
+    /// (`I(0) = 0`, `d_ih(0) = 0`).
+    ///
+    /// The parameters are not checked here: call [`Law::try_new`] (or
+    /// [`LawParams::validate`] and [`NominalModel::validate`]) on untrusted input.
+    pub fn new(params: LawParams, nominal: NominalModel, period_s: f64) -> Law {
+        Law {
+            params,
+            nominal,
+            period_s,
+            state: LawState::initial(&params),
+        }
+    }
+
+    /// [`Law::new`] after validating `params`, `nominal` and `period_s > 0` (field
+    /// `"period_s"`).
+    pub fn try_new(
+        params: LawParams,
+        nominal: NominalModel,
+        period_s: f64,
+    ) -> Result<Law, ParamError> {
+        params.validate()?;
+        nominal.validate()?;
+        check_positive("period_s", period_s)?;
+        Ok(Law::new(params, nominal, period_s))
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &LawParams {
+        &self.params
+    }
+
+    /// The nominal model (A0, B0).
+    pub fn nominal(&self) -> &NominalModel {
+        &self.nominal
+    }
+
+    /// The sample period Ts, s.
+    pub fn period_s(&self) -> f64 {
+        self.period_s
+    }
+
+    /// Back to the initial state: `I = 0`, `d_ih = 0`.
+    pub fn reset(&mut self) {
+        self.state = LawState::initial(&self.params);
+    }
+
+    /// The PID integral I, rad s (0 for the SMCs).
+    pub fn integral(&self) -> f64 {
+        match self.state {
+            LawState::Pid { integral } => integral,
+            LawState::Smc { .. } => 0.0,
+        }
+    }
+
+    /// The adaptive estimates [d0h, d1h, d2h] that the next step will use (zeros for PID and
+    /// the fixed-bound SMC).
+    pub fn d_hat(&self) -> [f64; 3] {
+        match self.state {
+            LawState::Pid { .. } => [0.0; 3],
+            LawState::Smc { d_hat } => d_hat,
+        }
+    }
+
+    /// One sample k: computes `u_k` from the measurement and reference at `t_k` and the
+    /// current state, then advances the state by forward Euler, `x_{k+1} = x_k + Ts x'_k`
+    /// (spec section 4), with `x'_k` from the same sample. Allocation-free.
+    ///
+    /// With `e1 = theta - theta_d`, `e2 = theta' - theta_d'` (measured theta, theta'):
+    ///
+    /// * PID (section 5.1): `u = -(Kp e1 + Ki I + Kd e2)`, `I' = e1`.
+    /// * SMC (sections 5.2-5.5):
+    ///
+    /// ```text
+    /// s = k0 e1 + k1 sig(e1, alpha) + k2 sig(e2, beta)
+    /// u = (1/B0) [ theta_d'' + A0 theta'
+    ///              - (k0 + k1 alpha |e1|^(alpha-1)) |e2|^(2-beta) sgn(e2) / (k2 beta)
+    ///              - (D + eta) sgn(s) - kbar s ]
+    /// D = d0 + d1 |e1| + d2 e2^2        (fixed d's, or the estimates d_ih)
+    /// d0h' = mu0 |s| |e2|^(beta-1),  d1h' = mu1 |s| |e2|^(beta-1) |e1|,
+    /// d2h' = mu2 |s| |e2|^(beta-1) e2^2
+    /// ```
+    ///
+    /// The returned `u` is exactly `terms.u_eq + terms.u_sw`.
+    pub fn step(&mut self, input: &LawInput) -> LawOutput {
+        let e1_rad = input.angle_rad - input.reference.pos_rad;
+        let e2_rad_s = input.rate_rad_s - input.reference.vel_rad_s;
+        match (&self.params, &mut self.state) {
+            (LawParams::Pid(p), LawState::Pid { integral }) => {
+                pid_step(p, self.period_s, integral, e1_rad, e2_rad_s)
+            }
+            (LawParams::Smc(p), LawState::Smc { d_hat }) => smc_step(
+                p,
+                &self.nominal,
+                self.period_s,
+                d_hat,
+                input,
+                e1_rad,
+                e2_rad_s,
+            ),
+            // `state` is always built from `params` (`new`, `reset`): unreachable, but
+            // recover rather than panic in a real-time loop.
+            _ => {
+                self.state = LawState::initial(&self.params);
+                self.step(input)
+            }
+        }
+    }
+}
+
+impl LawState {
+    fn initial(params: &LawParams) -> LawState {
+        match params {
+            LawParams::Pid(_) => LawState::Pid { integral: 0.0 },
+            LawParams::Smc(_) => LawState::Smc { d_hat: [0.0; 3] },
+        }
+    }
+}
+
+/// PID step (section 5.1): `u_k = -(Kp e1_k + Ki I_k + Kd e2_k)`, then `I_{k+1} = I_k + Ts e1_k`.
+#[inline]
+fn pid_step(
+    p: &PidParams,
+    period_s: f64,
+    integral: &mut f64,
+    e1_rad: f64,
+    e2_rad_s: f64,
+) -> LawOutput {
+    let i_k = *integral;
+    let u_eq = -(p.kp * e1_rad);
+    let u_sw = -(p.ki * i_k + p.kd * e2_rad_s);
+    let u = u_eq + u_sw;
+    *integral = i_k + period_s * e1_rad;
+    LawOutput {
+        u,
+        terms: LawTerms {
+            e1_rad,
+            e2_rad_s,
+            u_eq,
+            u_sw,
+            integral: i_k,
+            ..LawTerms::default()
+        },
+    }
+}
+
+/// SMC step (sections 5.2-5.5, see [`Law::step`]); the adaptive estimates are advanced by
+/// forward Euler after `u_k` is computed from their current values.
+#[inline]
+fn smc_step(
+    p: &SmcParams,
+    nominal: &NominalModel,
+    period_s: f64,
+    d_hat: &mut [f64; 3],
+    input: &LawInput,
+    e1_rad: f64,
+    e2_rad_s: f64,
+) -> LawOutput {
+    let abs_e1 = e1_rad.abs();
+    let abs_e2 = e2_rad_s.abs();
+    let sgn_e1 = sgn(e1_rad);
+    let sgn_e2 = sgn(e2_rad_s);
+
+    // |e1|^(alpha-1) (alpha >= 1), so sig(e1, alpha) = |e1| |e1|^(alpha-1) sgn(e1).
+    let e1_pow_am1 = abs_pow(e1_rad, p.alpha - 1.0);
+    // |e2|^(beta-1) and |e2|^(2-beta), both with 0^p = 0 since 1 < beta < 2.
+    let e2_pow_bm1 = abs_e2.powf(p.beta - 1.0);
+    let e2_pow_2mb = abs_e2.powf(2.0 - p.beta);
+
+    let s = p.k0 * e1_rad
+        + p.k1 * (abs_e1 * e1_pow_am1 * sgn_e1)
+        + p.k2 * (abs_e2 * e2_pow_bm1 * sgn_e2);
+
+    let kbar = switching_gain(&p.gain, e1_rad, e2_rad_s);
+    let d = match p.bound {
+        UncertaintyBound::Fixed { d0, d1, d2 } => [d0, d1, d2],
+        UncertaintyBound::Adaptive { .. } => *d_hat,
+    };
+    let d_bound = d[0] + d[1] * abs_e1 + d[2] * (e2_rad_s * e2_rad_s);
+
+    let b0 = nominal.b0_rad_s2_per_u;
+    let theta_rate = input.rate_rad_s;
+    let r = &input.reference;
+    let surface_term = (p.k0 + p.k1 * p.alpha * e1_pow_am1) * e2_pow_2mb * sgn_e2 / (p.k2 * p.beta);
+    let u_eq = (r.acc_rad_s2 + nominal.a0_per_s * theta_rate - surface_term) / b0;
+    let u_sw = (-(d_bound + p.eta) * sgn(s) - kbar * s) / b0;
+    let u = u_eq + u_sw;
+
+    if let UncertaintyBound::Adaptive { mu0, mu1, mu2 } = p.bound {
+        let g = s.abs() * e2_pow_bm1 * period_s;
+        d_hat[0] += mu0 * g;
+        d_hat[1] += mu1 * g * abs_e1;
+        d_hat[2] += mu2 * g * (e2_rad_s * e2_rad_s);
+    }
+
+    LawOutput {
+        u,
+        terms: LawTerms {
+            e1_rad,
+            e2_rad_s,
+            s,
+            kbar,
+            d_bound,
+            d_hat: d,
+            u_eq,
+            u_sw,
+            integral: 0.0,
+        },
+    }
+}

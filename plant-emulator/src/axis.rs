@@ -1,0 +1,1129 @@
+//! Dynamics of one axis: the reference plant (spec section 2) and the physical plant
+//! (spec section 10), integrated by classic RK4 at the inner step `h` with the command held
+//! (ZOH) over the period (spec section 4).
+//!
+//! # Time grid
+//!
+//! Period k covers `[t_k, t_k + Ts)`, `t_k = k Ts`, with `N = Ts/h` sub-steps. Every
+//! exogenous input (delta, Td, base motion) is evaluated at the RK4 stage times `t`, `t + h/2`,
+//! `t + h` of each sub-step. These lie on the half-step grid `t_n = n h/2`,
+//! `n = 2 k N + m`, `m = 0..=2N`, and are computed from the integer `n` (no accumulated drift).
+//! The sinusoids on this grid are advanced by an exact rotation
+//! `(s, c)_{n+1} = (s cos(w h/2) + c sin(w h/2), c cos(w h/2) - s sin(w h/2))`, re-seeded with
+//! `sin_cos(w t_k + phi)` at the start of every period, so a step costs no trigonometric call
+//! per stage (the rotation error over one period is ~1e-14, far below the RK4 error).
+//! A time threshold `t >= t0` (onset, step start, pulse window) is tested with a tolerance of
+//! `1e-6 h/2`, so a threshold on the grid is met at its own grid point whatever the rounding.
+//!
+//! # Hard stops
+//!
+//! After each sub-step, if `|theta| > L` then `theta = sgn(theta) L` and the rate is zeroed
+//! if it points outward (`omega sgn(theta) > 0`): an inelastic stop. With base motion the stop
+//! is applied to the inertial angle, consistently with the encoder convention of
+//! [`crate::sensors`] (carrier attitude compensated).
+
+use crate::params::{
+    AxisPlantParams, BaseMotion, Drive, FrictionParams, Imbalance, MotorParams,
+    PhysicalPlantParams, PlantModel, ReferenceDisturbance, ReferencePlantParams, Saturation,
+    TorqueDisturbance,
+};
+use crate::rng::{Purpose, Stream};
+use crate::sensors::Sensors;
+use crate::{status, Axis, AxisSample, PlantError};
+use std::f64::consts::{FRAC_PI_2, PI};
+
+/// Standard gravity g, m/s^2.
+pub(crate) const STANDARD_GRAVITY_M_S2: f64 = 9.80665;
+
+/// `exp(-x^2)` is taken as 0 beyond `x^2 = 40` (the Stribeck term is then < 1e-17 (Ts - Tc)).
+const STRIBECK_CUTOFF_X2: f64 = 40.0;
+
+/// Relative tolerance of a time threshold, in units of the half step `h/2`.
+const TIME_TOLERANCE_HALF_STEPS: f64 = 1e-6;
+
+// ---------------------------------------------------------------------------------------------
+// Small building blocks
+// ---------------------------------------------------------------------------------------------
+
+/// The saturation `Phi(u)` of spec section 2 (Eq. 3).
+#[derive(Debug, Clone, Copy)]
+struct Sat {
+    phi_max: f64,
+    shape: Saturation,
+}
+
+impl Sat {
+    /// `Phi(u) = phi_max tanh(u / phi_max)` (tanh) or `clamp(u, -phi_max, phi_max)` (clip).
+    #[inline]
+    fn apply(&self, u: f64) -> f64 {
+        match self.shape {
+            Saturation::Tanh => self.phi_max * (u / self.phi_max).tanh(),
+            Saturation::Clip => u.clamp(-self.phi_max, self.phi_max),
+        }
+    }
+}
+
+/// A sinusoid `(sin, cos)(w t + phi)` sampled on the half-step grid by exact rotation.
+#[derive(Debug, Clone, Copy)]
+struct Oscillator {
+    /// w, rad/s.
+    omega_rad_s: f64,
+    /// phi, rad.
+    phase_rad: f64,
+    /// `cos(w h/2)`.
+    rot_cos: f64,
+    /// `sin(w h/2)`.
+    rot_sin: f64,
+    /// `sin(w t_n + phi)`.
+    sin: f64,
+    /// `cos(w t_n + phi)`.
+    cos: f64,
+}
+
+impl Oscillator {
+    fn new(omega_rad_s: f64, phase_rad: f64) -> Self {
+        Self {
+            omega_rad_s,
+            phase_rad,
+            rot_cos: 1.0,
+            rot_sin: 0.0,
+            sin: phase_rad.sin(),
+            cos: phase_rad.cos(),
+        }
+    }
+
+    /// Sets the rotation `(cos, sin)(w dt)` of one half step `dt = h/2`.
+    fn set_half_step(&mut self, half_h_s: f64) {
+        let (s, c) = (self.omega_rad_s * half_h_s).sin_cos();
+        self.rot_sin = s;
+        self.rot_cos = c;
+    }
+
+    /// `(sin, cos) = sin_cos(w t + phi)`, exactly.
+    #[inline]
+    fn seed(&mut self, t_s: f64) {
+        let (s, c) = (self.omega_rad_s * t_s + self.phase_rad).sin_cos();
+        self.sin = s;
+        self.cos = c;
+    }
+
+    /// `t -> t + h/2`: `sin(a + b) = sin a cos b + cos a sin b`,
+    /// `cos(a + b) = cos a cos b - sin a sin b`.
+    #[inline]
+    fn advance(&mut self) {
+        let s = self.sin * self.rot_cos + self.cos * self.rot_sin;
+        let c = self.cos * self.rot_cos - self.sin * self.rot_sin;
+        self.sin = s;
+        self.cos = c;
+    }
+}
+
+/// The integration grid of the current run.
+#[derive(Debug, Clone, Copy)]
+struct Grid {
+    /// N = Ts / h (0 until the first step).
+    substeps: u32,
+    /// h, s.
+    h_s: f64,
+    /// h/2, s.
+    half_h_s: f64,
+    /// Tolerance of a time threshold, s.
+    tol_s: f64,
+}
+
+impl Grid {
+    /// `t_n = n h/2`, computed from the integer index.
+    #[inline]
+    fn time_s(&self, n: u64) -> f64 {
+        n as f64 * self.half_h_s
+    }
+}
+
+/// The true state of one axis.
+#[derive(Debug, Clone, Copy, Default)]
+struct State {
+    /// theta, rad (inertial).
+    theta_rad: f64,
+    /// omega = theta', rad/s (inertial).
+    omega_rad_s: f64,
+    /// i, A (0 for the reference model).
+    current_a: f64,
+}
+
+/// Inelastic hard stop: if `|theta| > L` then `theta = sgn(theta) L` and `omega = 0` when
+/// `omega sgn(theta) > 0`. Returns `|theta| >= L` (the axis is at the stop).
+#[inline]
+fn hard_stop(st: &mut State, limit_rad: Option<f64>) -> bool {
+    let Some(l) = limit_rad else {
+        return false;
+    };
+    if st.theta_rad > l {
+        st.theta_rad = l;
+        if st.omega_rad_s > 0.0 {
+            st.omega_rad_s = 0.0;
+        }
+    } else if st.theta_rad < -l {
+        st.theta_rad = -l;
+        if st.omega_rad_s < 0.0 {
+            st.omega_rad_s = 0.0;
+        }
+    }
+    st.theta_rad.abs() >= l
+}
+
+/// `sin(x0 + d)` from `(s0, c0) = sin_cos(x0)`: `s0 cos d + c0 sin d`, with the Taylor series
+/// of `sin d`, `cos d` to 7th/6th order for `|d| < 1e-2` (truncation < 1e-23) and a direct
+/// `sin(x0 + d)` beyond.
+#[inline]
+fn sin_offset(x0: f64, s0: f64, c0: f64, d: f64) -> f64 {
+    if d.abs() < 1e-2 {
+        let d2 = d * d;
+        let sin_d = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
+        let cos_d = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0));
+        s0 * cos_d + c0 * sin_d
+    } else {
+        (x0 + d).sin()
+    }
+}
+
+fn param_err(axis: Axis, field: &'static str, expected: &'static str, value: f64) -> PlantError {
+    PlantError::Param {
+        axis: axis.name(),
+        field,
+        expected,
+        value,
+    }
+}
+
+/// Parameter checks, each naming the field as written in the scenario JSON.
+struct Check(Axis);
+
+impl Check {
+    fn positive(&self, field: &'static str, v: f64) -> Result<(), PlantError> {
+        if v > 0.0 && v.is_finite() {
+            Ok(())
+        } else {
+            Err(param_err(self.0, field, "> 0 and finite", v))
+        }
+    }
+    fn non_negative(&self, field: &'static str, v: f64) -> Result<(), PlantError> {
+        if v >= 0.0 && v.is_finite() {
+            Ok(())
+        } else {
+            Err(param_err(self.0, field, ">= 0 and finite", v))
+        }
+    }
+    fn finite(&self, field: &'static str, v: f64) -> Result<(), PlantError> {
+        if v.is_finite() {
+            Ok(())
+        } else {
+            Err(param_err(self.0, field, "finite", v))
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Reference plant (spec section 2)
+// ---------------------------------------------------------------------------------------------
+
+/// `delta(t) = scale (sin(0.01 pi t) + cos(2 t) + sin(50 pi t) + delta_add(t))`,
+/// `delta_add = 0` for `t < onset`, `1 + r_k` for `t >= onset`.
+#[derive(Debug, Clone)]
+struct PaperDisturbance {
+    onset_s: f64,
+    scale: f64,
+    /// `sin(0.01 pi t)`.
+    slow: Oscillator,
+    /// `cos(2 t)`.
+    mid: Oscillator,
+    /// `sin(50 pi t)`.
+    fast: Oscillator,
+}
+
+impl PaperDisturbance {
+    fn oscillators(&mut self) -> [&mut Oscillator; 3] {
+        [&mut self.slow, &mut self.mid, &mut self.fast]
+    }
+
+    /// `delta(t_n)` in rad/s^2, from the oscillators (which must be at `t_n`) and the draw `r_k`.
+    #[inline]
+    fn delta_rad_s2(&self, t_s: f64, r_k: f64, tol_s: f64) -> f64 {
+        let add = if t_s >= self.onset_s - tol_s {
+            1.0 + r_k
+        } else {
+            0.0
+        };
+        self.scale * (self.slow.sin + self.mid.cos + self.fast.sin + add)
+    }
+}
+
+/// `theta'' = -A theta' + B Phi(u) + delta(t)`, `A = A0 J0/J`, `B = B0 J0/J`.
+#[derive(Debug, Clone)]
+struct ReferenceModel {
+    /// A, 1/s.
+    a_per_s: f64,
+    /// B, rad/s^2 per unit u.
+    b_rad_s2_per_u: f64,
+    sat: Sat,
+    disturbance: Option<PaperDisturbance>,
+    /// The stream of the draws `r_k`.
+    rng: Stream,
+}
+
+impl ReferenceModel {
+    fn new(
+        axis: Axis,
+        p: &ReferencePlantParams,
+        dj: f64,
+        seed: u64,
+    ) -> Result<Self, PlantError> {
+        let c = Check(axis);
+        c.finite("dynamics.a0_per_s", p.a0_per_s)?;
+        c.finite("dynamics.b0_rad_s2_per_u", p.b0_rad_s2_per_u)?;
+        c.positive("dynamics.j0_kg_m2", p.j0_kg_m2)?;
+        c.positive("dynamics.phi_max", p.phi_max)?;
+        let j_kg_m2 = p.j0_kg_m2 * (1.0 + dj);
+        if !(j_kg_m2 > 0.0 && j_kg_m2.is_finite()) {
+            return Err(PlantError::InertiaDeviation(dj));
+        }
+        let disturbance = match p.disturbance {
+            ReferenceDisturbance::None => None,
+            ReferenceDisturbance::Paper { onset_s, scale } => {
+                c.finite("dynamics.disturbance.onset_s", onset_s)?;
+                c.finite("dynamics.disturbance.scale", scale)?;
+                Some(PaperDisturbance {
+                    onset_s,
+                    scale,
+                    slow: Oscillator::new(0.01 * PI, 0.0),
+                    mid: Oscillator::new(2.0, 0.0),
+                    fast: Oscillator::new(50.0 * PI, 0.0),
+                })
+            }
+        };
+        Ok(Self {
+            a_per_s: p.a0_per_s * p.j0_kg_m2 / j_kg_m2,
+            b_rad_s2_per_u: p.b0_rad_s2_per_u * p.j0_kg_m2 / j_kg_m2,
+            sat: Sat {
+                phi_max: p.phi_max,
+                shape: p.saturation,
+            },
+            disturbance,
+            rng: Stream::new(seed, axis, Purpose::ReferenceDisturbance),
+        })
+    }
+
+    fn set_half_step(&mut self, half_h_s: f64) {
+        if let Some(d) = &mut self.disturbance {
+            for o in d.oscillators() {
+                o.set_half_step(half_h_s);
+            }
+        }
+    }
+
+    /// One period: draws `r_k` (always, so the stream does not depend on the onset), then
+    /// N RK4 sub-steps of `theta' = omega`, `omega' = -A omega + B Phi(u_k) + delta(t)`,
+    /// each followed by the hard stop. Returns the status bits.
+    fn step(
+        &mut self,
+        st: &mut State,
+        n0: u64,
+        u: f64,
+        g: &Grid,
+        limit_rad: Option<f64>,
+    ) -> u32 {
+        let r_k = self.rng.uniform01();
+        let a = self.a_per_s;
+        let b_phi = self.b_rad_s2_per_u * self.sat.apply(u);
+        let (h, hh) = (g.h_s, g.half_h_s);
+        let h6 = h / 6.0;
+        let mut dist = self.disturbance.as_mut();
+        let mut at_stop = false;
+
+        // delta at the half-step n (the oscillators, if any, are at n).
+        if let Some(d) = dist.as_deref_mut() {
+            for o in d.oscillators() {
+                o.seed(g.time_s(n0));
+            }
+        }
+        let delta_at = |d: &Option<&mut PaperDisturbance>, n: u64| match d {
+            Some(d) => d.delta_rad_s2(g.time_s(n), r_k, g.tol_s),
+            None => 0.0,
+        };
+        let advance = |d: &mut Option<&mut PaperDisturbance>| {
+            if let Some(d) = d.as_deref_mut() {
+                for o in d.oscillators() {
+                    o.advance();
+                }
+            }
+        };
+
+        let mut d_start = delta_at(&dist, n0);
+        for j in 0..u64::from(g.substeps) {
+            let n = n0 + 2 * j;
+            advance(&mut dist);
+            let d_mid = delta_at(&dist, n + 1);
+            advance(&mut dist);
+            let d_end = delta_at(&dist, n + 2);
+
+            let (th, w) = (st.theta_rad, st.omega_rad_s);
+            let k1t = w;
+            let k1w = -a * w + b_phi + d_start;
+            let k2t = w + hh * k1w;
+            let k2w = -a * k2t + b_phi + d_mid;
+            let k3t = w + hh * k2w;
+            let k3w = -a * k3t + b_phi + d_mid;
+            let k4t = w + h * k3w;
+            let k4w = -a * k4t + b_phi + d_end;
+            st.theta_rad = th + h6 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t);
+            st.omega_rad_s = w + h6 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w);
+            at_stop = hard_stop(st, limit_rad);
+            d_start = d_end;
+        }
+
+        let mut bits = 0;
+        if at_stop {
+            bits |= status::AT_STOP;
+        }
+        if u.abs() >= self.sat.phi_max {
+            bits |= status::SATURATED;
+        }
+        bits
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Physical plant (spec section 10)
+// ---------------------------------------------------------------------------------------------
+
+/// How `Phi(u)` reaches the armature.
+#[derive(Debug, Clone, Copy)]
+enum DriveModel {
+    /// `L i' = V - R i - Ke w_rel`, `V = Phi(u)`; `inv_l_per_h = 1/L`.
+    VoltageInductive { inv_l_per_h: f64 },
+    /// `L = 0`: `i = (V - Ke w_rel) / R` (algebraic).
+    VoltageResistive,
+    /// `i' = 2 pi f_bw (i_ref - i)`, `i_ref = clamp(Gi Phi(u), +/-i_max)`.
+    Current {
+        gain_a_per_u: f64,
+        /// `2 pi f_bw`, 1/s.
+        pole_per_s: f64,
+    },
+}
+
+/// One component of Td, N m.
+#[derive(Debug, Clone, Copy)]
+enum TdComponent {
+    /// `torque` for `t >= start`.
+    Step { start_s: f64, torque_nm: f64 },
+    /// `amplitude sin(2 pi f t + phi)`.
+    Sine {
+        amplitude_nm: f64,
+        osc: Oscillator,
+    },
+    /// `torque` on `[start, end)`.
+    Pulse {
+        start_s: f64,
+        end_s: f64,
+        torque_nm: f64,
+    },
+}
+
+/// Carrier motion: `w_b = W sin(2 pi f t)`, `w_b' = W 2 pi f cos(2 pi f t)`,
+/// `a_b = a sin(2 pi f t)`.
+#[derive(Debug, Clone, Copy)]
+struct Base {
+    /// W, rad/s.
+    rate_amplitude_rad_s: f64,
+    /// a, m/s^2.
+    accel_amplitude_m_s2: f64,
+    osc: Oscillator,
+}
+
+/// The exogenous inputs at one stage time.
+#[derive(Debug, Clone, Copy, Default)]
+struct PhysExo {
+    /// Td, N m.
+    td_nm: f64,
+    /// w_b, rad/s.
+    w_base_rad_s: f64,
+    /// w_b', rad/s^2.
+    wdot_base_rad_s2: f64,
+    /// a_b, m/s^2.
+    a_base_m_s2: f64,
+}
+
+/// The physical axis of spec section 10:
+///
+/// ```text
+/// J omega' = Kt i - Tf - Tg - Td + m lc a_b
+/// L i'     = Phi(u) - R i - Ke (omega - w_b)          (voltage drive), or
+/// i'       = 2 pi f_bw (clamp(Gi Phi(u), +/-i_max) - i)   (current loop)
+/// ```
+///
+/// Sign convention of the base acceleration: `a_b` is the component of the carrier's
+/// linear acceleration reaction that produces a positive torque on the imbalance arm, so it
+/// enters the balance as `+ m lc a_b` (spec section 10.3: "base acceleration adds m lc a_base").
+#[derive(Debug, Clone)]
+struct PhysicalModel {
+    /// J, kg m^2.
+    j_kg_m2: f64,
+    inv_j: f64,
+    sat: Sat,
+    drive: DriveModel,
+    r_ohm: f64,
+    kt_nm_per_a: f64,
+    ke_v_s_per_rad: f64,
+    i_max_a: f64,
+    friction: FrictionParams,
+    /// `1 / ws`, s/rad.
+    inv_stribeck_s_per_rad: f64,
+    /// Tg = `tg_gain_nm sin(theta + tg_phase_rad)`.
+    tg_gain_nm: f64,
+    tg_phase_rad: f64,
+    /// m lc, kg m (for `m lc a_b`).
+    m_lc_kg_m: f64,
+    td: Vec<TdComponent>,
+    base: Option<Base>,
+    /// The friction is in its stick state.
+    stuck: bool,
+}
+
+impl PhysicalModel {
+    fn new(axis: Axis, p: &PhysicalPlantParams, dj: f64) -> Result<Self, PlantError> {
+        let c = Check(axis);
+        c.positive("dynamics.j0_kg_m2", p.j0_kg_m2)?;
+        let j_kg_m2 = p.j0_kg_m2 * (1.0 + dj);
+        if !(j_kg_m2 > 0.0 && j_kg_m2.is_finite()) {
+            return Err(PlantError::InertiaDeviation(dj));
+        }
+        let m: &MotorParams = &p.motor;
+        c.positive("dynamics.motor.resistance_ohm", m.resistance_ohm)?;
+        c.non_negative("dynamics.motor.inductance_h", m.inductance_h)?;
+        c.finite("dynamics.motor.kt_nm_per_a", m.kt_nm_per_a)?;
+        c.non_negative("dynamics.motor.ke_v_s_per_rad", m.ke_v_s_per_rad)?;
+        c.positive("dynamics.motor.current_limit_a", m.current_limit_a)?;
+        c.positive("dynamics.motor.phi_max", m.phi_max)?;
+        let drive = match m.drive {
+            Drive::Voltage if m.inductance_h > 0.0 => DriveModel::VoltageInductive {
+                inv_l_per_h: 1.0 / m.inductance_h,
+            },
+            Drive::Voltage => DriveModel::VoltageResistive,
+            Drive::Current {
+                gain_a_per_u,
+                bandwidth_hz,
+            } => {
+                c.finite("dynamics.motor.drive.gain_a_per_u", gain_a_per_u)?;
+                c.positive("dynamics.motor.drive.bandwidth_hz", bandwidth_hz)?;
+                DriveModel::Current {
+                    gain_a_per_u,
+                    pole_per_s: 2.0 * PI * bandwidth_hz,
+                }
+            }
+        };
+
+        let f = &p.friction;
+        c.non_negative("dynamics.friction.coulomb_nm", f.coulomb_nm)?;
+        if !(f.static_nm >= f.coulomb_nm && f.static_nm.is_finite()) {
+            return Err(param_err(
+                axis,
+                "dynamics.friction.static_nm",
+                ">= dynamics.friction.coulomb_nm and finite",
+                f.static_nm,
+            ));
+        }
+        c.positive("dynamics.friction.stribeck_rad_s", f.stribeck_rad_s)?;
+        c.non_negative(
+            "dynamics.friction.viscous_nm_s_per_rad",
+            f.viscous_nm_s_per_rad,
+        )?;
+        c.non_negative("dynamics.friction.stick_band_rad_s", f.stick_band_rad_s)?;
+
+        let (tg_gain_nm, tg_phase_rad, m_lc_kg_m) = match p.imbalance {
+            Imbalance::None => (0.0, 0.0, 0.0),
+            Imbalance::TiltedAzimuth {
+                m_lc_kg_m,
+                gamma_base_deg,
+                theta0_deg,
+            } => {
+                c.finite("dynamics.imbalance.m_lc_kg_m", m_lc_kg_m)?;
+                c.finite("dynamics.imbalance.gamma_base_deg", gamma_base_deg)?;
+                c.finite("dynamics.imbalance.theta0_deg", theta0_deg)?;
+                (
+                    m_lc_kg_m * STANDARD_GRAVITY_M_S2 * gamma_base_deg.to_radians().sin(),
+                    -theta0_deg.to_radians(),
+                    m_lc_kg_m,
+                )
+            }
+            Imbalance::Pitch { m_lc_kg_m } => {
+                c.finite("dynamics.imbalance.m_lc_kg_m", m_lc_kg_m)?;
+                // cos(theta) = sin(theta + pi/2).
+                (m_lc_kg_m * STANDARD_GRAVITY_M_S2, FRAC_PI_2, m_lc_kg_m)
+            }
+        };
+
+        let mut td = Vec::with_capacity(p.disturbances.len());
+        for d in &p.disturbances {
+            td.push(match *d {
+                TorqueDisturbance::Step { start_s, torque_nm } => {
+                    c.finite("dynamics.disturbances[].start_s", start_s)?;
+                    c.finite("dynamics.disturbances[].torque_nm", torque_nm)?;
+                    TdComponent::Step { start_s, torque_nm }
+                }
+                TorqueDisturbance::Sine {
+                    amplitude_nm,
+                    freq_hz,
+                    phase_rad,
+                } => {
+                    c.finite("dynamics.disturbances[].amplitude_nm", amplitude_nm)?;
+                    c.non_negative("dynamics.disturbances[].freq_hz", freq_hz)?;
+                    c.finite("dynamics.disturbances[].phase_rad", phase_rad)?;
+                    TdComponent::Sine {
+                        amplitude_nm,
+                        osc: Oscillator::new(2.0 * PI * freq_hz, phase_rad),
+                    }
+                }
+                TorqueDisturbance::Pulse {
+                    start_s,
+                    duration_s,
+                    torque_nm,
+                } => {
+                    c.finite("dynamics.disturbances[].start_s", start_s)?;
+                    c.non_negative("dynamics.disturbances[].duration_s", duration_s)?;
+                    c.finite("dynamics.disturbances[].torque_nm", torque_nm)?;
+                    TdComponent::Pulse {
+                        start_s,
+                        end_s: start_s + duration_s,
+                        torque_nm,
+                    }
+                }
+            });
+        }
+
+        let base = match p.base_motion {
+            None => None,
+            Some(BaseMotion {
+                rate_amplitude_dps,
+                freq_hz,
+                accel_amplitude_m_s2,
+            }) => {
+                c.finite("dynamics.base_motion.rate_amplitude_dps", rate_amplitude_dps)?;
+                c.non_negative("dynamics.base_motion.freq_hz", freq_hz)?;
+                c.finite(
+                    "dynamics.base_motion.accel_amplitude_m_s2",
+                    accel_amplitude_m_s2,
+                )?;
+                Some(Base {
+                    rate_amplitude_rad_s: rate_amplitude_dps.to_radians(),
+                    accel_amplitude_m_s2,
+                    osc: Oscillator::new(2.0 * PI * freq_hz, 0.0),
+                })
+            }
+        };
+
+        let mut model = Self {
+            j_kg_m2,
+            inv_j: 1.0 / j_kg_m2,
+            sat: Sat {
+                phi_max: m.phi_max,
+                shape: m.saturation,
+            },
+            drive,
+            r_ohm: m.resistance_ohm,
+            kt_nm_per_a: m.kt_nm_per_a,
+            ke_v_s_per_rad: m.ke_v_s_per_rad,
+            i_max_a: m.current_limit_a,
+            friction: *f,
+            inv_stribeck_s_per_rad: 1.0 / f.stribeck_rad_s,
+            tg_gain_nm,
+            tg_phase_rad,
+            m_lc_kg_m,
+            td,
+            base,
+            stuck: false,
+        };
+        model.seed(0.0);
+        Ok(model)
+    }
+
+    fn set_half_step(&mut self, half_h_s: f64) {
+        for d in &mut self.td {
+            if let TdComponent::Sine { osc, .. } = d {
+                osc.set_half_step(half_h_s);
+            }
+        }
+        if let Some(b) = &mut self.base {
+            b.osc.set_half_step(half_h_s);
+        }
+    }
+
+    /// Puts every oscillator at `t`.
+    fn seed(&mut self, t_s: f64) {
+        for d in &mut self.td {
+            if let TdComponent::Sine { osc, .. } = d {
+                osc.seed(t_s);
+            }
+        }
+        if let Some(b) = &mut self.base {
+            b.osc.seed(t_s);
+        }
+    }
+
+    /// Moves every oscillator by `h/2`.
+    #[inline]
+    fn advance(&mut self) {
+        for d in &mut self.td {
+            if let TdComponent::Sine { osc, .. } = d {
+                osc.advance();
+            }
+        }
+        if let Some(b) = &mut self.base {
+            b.osc.advance();
+        }
+    }
+
+    /// The inputs at `t` (the oscillators must be at `t`): `Td = sum of components`,
+    /// `w_b = W sin(2 pi f t)`, `w_b' = 2 pi f W cos(2 pi f t)`, `a_b = a sin(2 pi f t)`.
+    #[inline]
+    fn exo(&self, t_s: f64, tol_s: f64) -> PhysExo {
+        let mut td_nm = 0.0;
+        for d in &self.td {
+            td_nm += match *d {
+                TdComponent::Step { start_s, torque_nm } => {
+                    if t_s >= start_s - tol_s {
+                        torque_nm
+                    } else {
+                        0.0
+                    }
+                }
+                TdComponent::Sine { amplitude_nm, osc } => amplitude_nm * osc.sin,
+                TdComponent::Pulse {
+                    start_s,
+                    end_s,
+                    torque_nm,
+                } => {
+                    if t_s >= start_s - tol_s && t_s < end_s - tol_s {
+                        torque_nm
+                    } else {
+                        0.0
+                    }
+                }
+            };
+        }
+        let mut e = PhysExo {
+            td_nm,
+            ..PhysExo::default()
+        };
+        if let Some(b) = &self.base {
+            e.w_base_rad_s = b.rate_amplitude_rad_s * b.osc.sin;
+            e.wdot_base_rad_s2 = b.rate_amplitude_rad_s * b.osc.omega_rad_s * b.osc.cos;
+            e.a_base_m_s2 = b.accel_amplitude_m_s2 * b.osc.sin;
+        }
+        e
+    }
+
+    /// The armature current used by the torque and its derivative, for the drive input
+    /// `v` (`V = Phi(u)` for a voltage drive, `i_ref` for a current loop):
+    /// voltage, L > 0: `i = clamp(i_state)`, `i' = (V - R i - Ke w_rel) / L`;
+    /// voltage, L = 0: `i = clamp((V - Ke w_rel) / R)`, `i' = 0`;
+    /// current loop: `i = clamp(i_state)`, `i' = 2 pi f_bw (i_ref - i_state)`.
+    #[inline]
+    fn current(&self, i_state_a: f64, w_rel_rad_s: f64, v: f64) -> (f64, f64) {
+        let lim = self.i_max_a;
+        match self.drive {
+            DriveModel::VoltageInductive { inv_l_per_h } => {
+                let i = i_state_a.clamp(-lim, lim);
+                (
+                    i,
+                    (v - self.r_ohm * i - self.ke_v_s_per_rad * w_rel_rad_s) * inv_l_per_h,
+                )
+            }
+            DriveModel::VoltageResistive => (
+                ((v - self.ke_v_s_per_rad * w_rel_rad_s) / self.r_ohm).clamp(-lim, lim),
+                0.0,
+            ),
+            DriveModel::Current { pole_per_s, .. } => {
+                (i_state_a.clamp(-lim, lim), pole_per_s * (v - i_state_a))
+            }
+        }
+    }
+
+    /// The torque the friction must supply to hold the relative rate constant:
+    /// `net = Kt i - Tg - Td + m lc a_b - J w_b'` (with no base motion, `Kt i - Tg - Td`).
+    #[inline]
+    fn net_torque_nm(&self, i_a: f64, tg_nm: f64, e: &PhysExo) -> f64 {
+        self.kt_nm_per_a * i_a - tg_nm - e.td_nm + self.m_lc_kg_m * e.a_base_m_s2
+            - self.j_kg_m2 * e.wdot_base_rad_s2
+    }
+
+    /// Friction torque on the relative rate `w = omega - w_b` (spec section 10.2):
+    /// slip `|w| > w_z`: `Tf = [Tc + (Ts - Tc) exp(-(w/ws)^2)] sgn(w) + bv w`;
+    /// stick `|w| <= w_z` (Karnopp): `Tf = clip(net, -Ts, Ts)`, so the relative acceleration
+    /// is 0 while `|net| <= Ts`.
+    #[inline]
+    fn friction_nm(&self, w_rel_rad_s: f64, net_nm: f64) -> f64 {
+        let f = &self.friction;
+        if w_rel_rad_s.abs() <= f.stick_band_rad_s {
+            net_nm.clamp(-f.static_nm, f.static_nm)
+        } else {
+            let x = w_rel_rad_s * self.inv_stribeck_s_per_rad;
+            let x2 = x * x;
+            let stribeck = if x2 < STRIBECK_CUTOFF_X2 {
+                (f.static_nm - f.coulomb_nm) * (-x2).exp()
+            } else {
+                0.0
+            };
+            (f.coulomb_nm + stribeck).copysign(w_rel_rad_s)
+                + f.viscous_nm_s_per_rad * w_rel_rad_s
+        }
+    }
+
+    /// `x' = f(t, x)` for `x = (theta, omega, i)`:
+    /// `theta' = omega`, `omega' = (Kt i - Tg - Td + m lc a_b - Tf) / J`, `i'` per the drive.
+    /// `Tg = K sin(theta + phase)` is expanded around the sub-step start `theta0`, with
+    /// `(s0, c0) = sin_cos(theta0 + phase)`.
+    #[inline]
+    fn deriv(&self, x: [f64; 3], e: &PhysExo, v: f64, theta0: f64, s0: f64, c0: f64) -> [f64; 3] {
+        let w_rel = x[1] - e.w_base_rad_s;
+        let (i, di) = self.current(x[2], w_rel, v);
+        let tg = if self.tg_gain_nm != 0.0 {
+            self.tg_gain_nm * sin_offset(theta0 + self.tg_phase_rad, s0, c0, x[0] - theta0)
+        } else {
+            0.0
+        };
+        let t_drive = self.kt_nm_per_a * i - tg - e.td_nm + self.m_lc_kg_m * e.a_base_m_s2;
+        let tf = self.friction_nm(w_rel, t_drive - self.j_kg_m2 * e.wdot_base_rad_s2);
+        [x[1], (t_drive - tf) * self.inv_j, di]
+    }
+
+    /// One period of N RK4 sub-steps with `Phi(u_k)` held. After each sub-step:
+    /// clamp `|i| <= i_max`; hard stop; stick: if `|w_rel| <= w_z` (or `w_rel` changed sign
+    /// during the sub-step) and `|net| <= Ts`, snap `omega = w_b` (w_rel = 0 exactly) and mark
+    /// the axis stuck. Returns the status bits.
+    fn step(
+        &mut self,
+        st: &mut State,
+        n0: u64,
+        u: f64,
+        g: &Grid,
+        limit_rad: Option<f64>,
+    ) -> u32 {
+        let phi = self.sat.apply(u);
+        let mut ref_at_limit = false;
+        let v = match self.drive {
+            DriveModel::Current { gain_a_per_u, .. } => {
+                let i_ref = gain_a_per_u * phi;
+                ref_at_limit = i_ref.abs() >= self.i_max_a;
+                i_ref.clamp(-self.i_max_a, self.i_max_a)
+            }
+            _ => phi,
+        };
+        let (h, hh) = (g.h_s, g.half_h_s);
+        let h6 = h / 6.0;
+        let lim = self.i_max_a;
+        let band = self.friction.stick_band_rad_s;
+        let ts_nm = self.friction.static_nm;
+        let resistive = matches!(self.drive, DriveModel::VoltageResistive);
+
+        self.seed(g.time_s(n0));
+        let mut e_start = self.exo(g.time_s(n0), g.tol_s);
+        let mut at_stop = false;
+        let (mut s0, mut c0) = (st.theta_rad + self.tg_phase_rad).sin_cos();
+
+        for j in 0..u64::from(g.substeps) {
+            let n = n0 + 2 * j;
+            self.advance();
+            let e_mid = self.exo(g.time_s(n + 1), g.tol_s);
+            self.advance();
+            let e_end = self.exo(g.time_s(n + 2), g.tol_s);
+
+            let x0 = [st.theta_rad, st.omega_rad_s, st.current_a];
+            let th0 = x0[0];
+            let k1 = self.deriv(x0, &e_start, v, th0, s0, c0);
+            let x1 = [x0[0] + hh * k1[0], x0[1] + hh * k1[1], x0[2] + hh * k1[2]];
+            let k2 = self.deriv(x1, &e_mid, v, th0, s0, c0);
+            let x2 = [x0[0] + hh * k2[0], x0[1] + hh * k2[1], x0[2] + hh * k2[2]];
+            let k3 = self.deriv(x2, &e_mid, v, th0, s0, c0);
+            let x3 = [x0[0] + h * k3[0], x0[1] + h * k3[1], x0[2] + h * k3[2]];
+            let k4 = self.deriv(x3, &e_end, v, th0, s0, c0);
+            let w_rel_start = x0[1] - e_start.w_base_rad_s;
+
+            st.theta_rad = x0[0] + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]);
+            st.omega_rad_s = x0[1] + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]);
+            st.current_a = (x0[2] + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]))
+                .clamp(-lim, lim);
+            at_stop = hard_stop(st, limit_rad);
+
+            // Stick check at the end of the sub-step.
+            let sc = (st.theta_rad + self.tg_phase_rad).sin_cos();
+            s0 = sc.0;
+            c0 = sc.1;
+            let w_rel = st.omega_rad_s - e_end.w_base_rad_s;
+            if resistive {
+                st.current_a = self.current(0.0, w_rel, v).0;
+            }
+            let net = self.net_torque_nm(st.current_a, self.tg_gain_nm * s0, &e_end);
+            self.stuck = (w_rel.abs() <= band || w_rel * w_rel_start < 0.0) && net.abs() <= ts_nm;
+            if self.stuck {
+                st.omega_rad_s = e_end.w_base_rad_s;
+                if resistive {
+                    st.current_a = self.current(0.0, 0.0, v).0;
+                }
+            }
+            e_start = e_end;
+        }
+
+        let mut bits = 0;
+        if at_stop {
+            bits |= status::AT_STOP;
+        }
+        if self.stuck {
+            bits |= status::STUCK;
+        }
+        if u.abs() >= self.sat.phi_max || ref_at_limit || st.current_a.abs() >= lim {
+            bits |= status::SATURATED;
+        }
+        bits
+    }
+
+    /// The stick state at `t = 0` with the axis at rest relative to the base and `i = 0`.
+    fn initially_stuck(&self, st: &State) -> bool {
+        let e = self.exo(0.0, 0.0);
+        let w_rel = st.omega_rad_s - e.w_base_rad_s;
+        let tg = self.tg_gain_nm * (st.theta_rad + self.tg_phase_rad).sin();
+        w_rel.abs() <= self.friction.stick_band_rad_s
+            && self.net_torque_nm(st.current_a, tg, &e).abs() <= self.friction.static_nm
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The axis
+// ---------------------------------------------------------------------------------------------
+
+#[derive(Debug, Clone)]
+enum Model {
+    Reference(ReferenceModel),
+    Physical(PhysicalModel),
+}
+
+/// One simulated axis: dynamics, hard stops and sensors.
+#[derive(Debug, Clone)]
+pub(crate) struct AxisSim {
+    model: Model,
+    /// L, rad; `None` for a continuous axis.
+    travel_limit_rad: Option<f64>,
+    sensors: Sensors,
+    /// Ts, s.
+    period_s: f64,
+    grid: Grid,
+    state: State,
+    /// Status bits of the current state.
+    status: u32,
+}
+
+impl AxisSim {
+    /// Validates `params` and builds the axis at `t = 0`: `theta(0) = initial_angle_deg`
+    /// (in rad), `omega(0) = 0`, `i(0) = 0`, `J = J0 (1 + dj)`.
+    pub(crate) fn new(
+        axis: Axis,
+        params: &AxisPlantParams,
+        dj: f64,
+        period_s: f64,
+        seed: u64,
+    ) -> Result<Self, PlantError> {
+        let c = Check(axis);
+        c.positive("period_s", period_s)?;
+        let model = match &params.dynamics {
+            PlantModel::Reference(p) => Model::Reference(ReferenceModel::new(axis, p, dj, seed)?),
+            PlantModel::Physical(p) => Model::Physical(PhysicalModel::new(axis, p, dj)?),
+        };
+        let travel_limit_rad = match params.travel_limit_deg {
+            None => None,
+            Some(l) => {
+                c.positive("travel_limit_deg", l)?;
+                Some(l.to_radians())
+            }
+        };
+        c.finite("initial_angle_deg", params.initial_angle_deg)?;
+        let theta0 = params.initial_angle_deg.to_radians();
+        if let Some(l) = travel_limit_rad {
+            if theta0.abs() > l {
+                return Err(param_err(
+                    axis,
+                    "initial_angle_deg",
+                    "within +/- travel_limit_deg",
+                    params.initial_angle_deg,
+                ));
+            }
+        }
+        let sensors = Sensors::new(axis, &params.sensors, period_s, seed)?;
+        let state = State {
+            theta_rad: theta0,
+            ..State::default()
+        };
+        let mut status = 0;
+        if travel_limit_rad.is_some_and(|l| theta0.abs() >= l) {
+            status |= status::AT_STOP;
+        }
+        if let Model::Physical(m) = &model {
+            if m.initially_stuck(&state) {
+                status |= status::STUCK;
+            }
+        }
+        Ok(Self {
+            model,
+            travel_limit_rad,
+            sensors,
+            period_s,
+            grid: Grid {
+                substeps: 0,
+                h_s: 0.0,
+                half_h_s: 0.0,
+                tol_s: 0.0,
+            },
+            state,
+            status,
+        })
+    }
+
+    /// (Re)builds the grid `h = Ts / N` if N changed.
+    fn ensure_grid(&mut self, substeps: u32) {
+        if self.grid.substeps == substeps {
+            return;
+        }
+        let h_s = self.period_s / f64::from(substeps);
+        let half_h_s = 0.5 * h_s;
+        self.grid = Grid {
+            substeps,
+            h_s,
+            half_h_s,
+            tol_s: TIME_TOLERANCE_HALF_STEPS * half_h_s,
+        };
+        match &mut self.model {
+            Model::Reference(m) => m.set_half_step(half_h_s),
+            Model::Physical(m) => m.set_half_step(half_h_s),
+        }
+    }
+
+    /// The sample at `t_k`: the true state, the sensor readings (drawing the sensor noise of
+    /// period k) and the status bits. Call exactly once per period, before [`AxisSim::step`].
+    pub(crate) fn measure(&mut self) -> AxisSample {
+        let st = self.state;
+        let r = self.sensors.read(st.theta_rad, st.omega_rad_s);
+        AxisSample {
+            angle_rad: st.theta_rad,
+            rate_rad_s: st.omega_rad_s,
+            current_a: st.current_a,
+            measured_angle_rad: r.angle_rad,
+            measured_rate_rad_s: r.rate_rad_s,
+            encoder_counts: r.encoder_counts,
+            gyro_lsb: r.gyro_lsb,
+            status: self.status,
+        }
+    }
+
+    /// Period k: holds `u` over `[t_k, t_k + Ts)` and takes `substeps` RK4 steps of
+    /// `h = Ts / substeps`, the sub-step j starting at `t = (k N + j) h`.
+    pub(crate) fn step(&mut self, k: u64, u: f64, substeps: u32) {
+        let substeps = substeps.max(1);
+        self.ensure_grid(substeps);
+        let n0 = 2 * k * u64::from(substeps);
+        let g = self.grid;
+        self.status = match &mut self.model {
+            Model::Reference(m) => m.step(&mut self.state, n0, u, &g, self.travel_limit_rad),
+            Model::Physical(m) => m.step(&mut self.state, n0, u, &g, self.travel_limit_rad),
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reference(dj: f64) -> ReferenceModel {
+        let p = ReferencePlantParams {
+            a0_per_s: 0.5,
+            b0_rad_s2_per_u: 25.0,
+            j0_kg_m2: 0.255,
+            phi_max: 28.0,
+            saturation: Saturation::Tanh,
+            disturbance: ReferenceDisturbance::None,
+        };
+        ReferenceModel::new(Axis::A, &p, dj, 0).unwrap()
+    }
+
+    #[test]
+    fn inertia_deviation_scales_a_and_b_by_j0_over_j() {
+        for dj in [0.0, -0.15, 0.15] {
+            let m = reference(dj);
+            let j = 0.255 * (1.0 + dj);
+            let ratio = 0.255 / j;
+            assert!((m.a_per_s - 0.5 * ratio).abs() <= 1e-15);
+            assert!((m.b_rad_s2_per_u - 25.0 * ratio).abs() <= 1e-13);
+        }
+        let m = reference(0.15);
+        assert!((m.a_per_s - 0.5 / 1.15).abs() < 1e-15);
+        assert!((m.b_rad_s2_per_u - 25.0 / 1.15).abs() < 1e-13);
+    }
+
+    #[test]
+    fn oscillator_tracks_sin_over_a_period() {
+        let mut o = Oscillator::new(50.0 * PI, 0.3);
+        let hh = 5e-6;
+        o.set_half_step(hh);
+        let t0 = 1.234;
+        o.seed(t0);
+        for n in 1..=200u32 {
+            o.advance();
+            let t = t0 + f64::from(n) * hh;
+            let want = (50.0 * PI * t + 0.3).sin();
+            assert!((o.sin - want).abs() < 1e-12, "n {n}");
+        }
+    }
+
+    #[test]
+    fn sin_offset_matches_sin() {
+        for &x0 in &[0.0, 0.7, -2.0, 3.1] {
+            let (s0, c0) = f64::sin_cos(x0);
+            for &d in &[0.0, 1e-9, -3e-5, 9e-3, -0.2] {
+                let got = sin_offset(x0, s0, c0, d);
+                assert!((got - (x0 + d).sin()).abs() < 1e-15, "{x0} {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn friction_curve_is_continuous_at_the_static_level() {
+        let p = PhysicalPlantParams {
+            j0_kg_m2: 0.255,
+            motor: MotorParams {
+                resistance_ohm: 5.45,
+                inductance_h: 3.57e-3,
+                kt_nm_per_a: 1.7,
+                ke_v_s_per_rad: 1.7,
+                current_limit_a: 5.0,
+                phi_max: 28.0,
+                saturation: Saturation::Tanh,
+                drive: Drive::Voltage,
+            },
+            friction: FrictionParams {
+                coulomb_nm: 0.3,
+                static_nm: 0.45,
+                stribeck_rad_s: 0.005,
+                viscous_nm_s_per_rad: 0.05,
+                stick_band_rad_s: 1e-4,
+            },
+            imbalance: Imbalance::None,
+            disturbances: vec![],
+            base_motion: None,
+        };
+        let m = PhysicalModel::new(Axis::A, &p, 0.0).unwrap();
+        // Just outside the band the slip friction is ~Ts; far away it is Tc + bv w.
+        let near = m.friction_nm(1.0001e-4, 0.0);
+        assert!((near - 0.45).abs() < 1e-3, "{near}");
+        let far = m.friction_nm(-1.0, 0.0);
+        assert!((far - (-0.3 - 0.05)).abs() < 1e-12, "{far}");
+        // In the band it balances the net torque up to Ts.
+        assert_eq!(m.friction_nm(0.0, 0.2), 0.2);
+        assert_eq!(m.friction_nm(5e-5, -0.9), -0.45);
+    }
+}

@@ -1,0 +1,207 @@
+//! The three-axis gimbal plant emulator: pure physics, no I/O, no clock, no global RNG.
+//!
+//! One [`Plant`] holds up to three decoupled axes (A azimuth, R roll, P pitch). Each period
+//! of the controller (1 ms) the caller
+//! 1. reads the sensors at `t_k` with [`Plant::measure`] (the state before `u_k` is applied),
+//! 2. hands the command `u_k` to [`Plant::step`], which holds it (ZOH) over `[t_k, t_k + Ts)`
+//!    and integrates the dynamics with fixed-step RK4 at the inner step `h` (default 10 us).
+//!
+//! All randomness comes from ChaCha8 streams seeded by the run's seed, one stream per axis and
+//! purpose, so the same seed and binary give identical samples on every machine.
+
+pub mod params;
+
+mod axis;
+mod rng;
+mod sensors;
+
+pub use params::*;
+
+use thiserror::Error;
+
+/// Number of axes of the platform.
+pub const AXIS_COUNT: usize = 3;
+
+/// The three gimbal axes, in wire order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Axis {
+    /// Azimuth (outer, about OZ, continuous).
+    A = 0,
+    /// Roll (about OX, +/-80 deg).
+    R = 1,
+    /// Pitch (inner, about OY, +/-45 deg).
+    P = 2,
+}
+
+impl Axis {
+    /// All axes in wire order.
+    pub const ALL: [Axis; AXIS_COUNT] = [Axis::A, Axis::R, Axis::P];
+
+    /// Index in per-axis arrays.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The one-letter name used in scenarios and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Axis::A => "A",
+            Axis::R => "R",
+            Axis::P => "P",
+        }
+    }
+
+    /// Parses `"A"`, `"R"` or `"P"`.
+    pub fn from_name(name: &str) -> Option<Axis> {
+        match name {
+            "A" => Some(Axis::A),
+            "R" => Some(Axis::R),
+            "P" => Some(Axis::P),
+            _ => None,
+        }
+    }
+}
+
+/// Configuration of a whole plant for one run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantConfig {
+    /// Controller period Ts, ns (1_000_000).
+    pub period_ns: u64,
+    /// RK4 inner step h, ns (10_000); must divide `period_ns`.
+    pub rk4_step_ns: u64,
+    /// J deviation: `J = J0 (1 + dj)` on every axis (0, -0.15, +0.15 in the reference cases).
+    pub dj: f64,
+    /// The axes present; `None` is an axis that is not simulated.
+    pub axes: [Option<AxisPlantParams>; AXIS_COUNT],
+}
+
+/// A configuration the plant cannot run.
+#[derive(Debug, Error, PartialEq)]
+pub enum PlantError {
+    #[error("rk4_step_ns ({rk4_step_ns}) must be > 0 and divide period_ns ({period_ns})")]
+    Step { period_ns: u64, rk4_step_ns: u64 },
+    #[error("dj must be > -1 (J = J0 (1 + dj) > 0), got {0}")]
+    InertiaDeviation(f64),
+    #[error("axis {axis}: {field} must be {expected}, got {value}")]
+    Param {
+        axis: &'static str,
+        field: &'static str,
+        expected: &'static str,
+        value: f64,
+    },
+}
+
+/// Status bits of one axis sample (also carried on the wire).
+pub mod status {
+    /// The axis is at a hard stop.
+    pub const AT_STOP: u32 = 1 << 0;
+    /// Friction is in its stick state (physical model).
+    pub const STUCK: u32 = 1 << 1;
+    /// The drive saturates: `|u| >= phi_max` or the current limit is reached.
+    pub const SATURATED: u32 = 1 << 2;
+}
+
+/// What one axis looks like at a sample time `t_k`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AxisSample {
+    /// True (inertial) angle, rad.
+    pub angle_rad: f64,
+    /// True (inertial) rate, rad/s.
+    pub rate_rad_s: f64,
+    /// Armature current, A (0 for the reference model).
+    pub current_a: f64,
+    /// What the controller sees: the encoder angle, rad (exact when the encoder is off).
+    pub measured_angle_rad: f64,
+    /// What the controller sees: the gyro rate, rad/s (exact when the gyro is off).
+    pub measured_rate_rad_s: f64,
+    /// Encoder reading in counts: `round(theta / q)` (0 when the encoder is off).
+    pub encoder_counts: i64,
+    /// Gyro reading in LSB: `round(w_m / qw)` (0 when the gyro is off).
+    pub gyro_lsb: i64,
+    /// Bits of [`status`].
+    pub status: u32,
+}
+
+/// The sensors of all axes at one sample time.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlantSample {
+    /// Sample index k.
+    pub k: u64,
+    /// `t_k = k Ts`, ns.
+    pub t_ns: u64,
+    /// Per axis; `None` for an axis that is not simulated.
+    pub axes: [Option<AxisSample>; AXIS_COUNT],
+}
+
+/// The three-axis plant.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    period_ns: u64,
+    substeps: u32,
+    k: u64,
+    axes: [Option<axis::AxisSim>; AXIS_COUNT],
+}
+
+impl Plant {
+    /// Builds the plant at `t = 0` with the given seed.
+    pub fn new(config: &PlantConfig, seed: u64) -> Result<Self, PlantError> {
+        if config.rk4_step_ns == 0 || config.period_ns % config.rk4_step_ns != 0 {
+            return Err(PlantError::Step {
+                period_ns: config.period_ns,
+                rk4_step_ns: config.rk4_step_ns,
+            });
+        }
+        if !(config.dj > -1.0) || !config.dj.is_finite() {
+            return Err(PlantError::InertiaDeviation(config.dj));
+        }
+        let period_s = config.period_ns as f64 * 1e-9;
+        let mut axes: [Option<axis::AxisSim>; AXIS_COUNT] = [None, None, None];
+        for ax in Axis::ALL {
+            if let Some(p) = &config.axes[ax.index()] {
+                axes[ax.index()] = Some(axis::AxisSim::new(ax, p, config.dj, period_s, seed)?);
+            }
+        }
+        Ok(Self {
+            period_ns: config.period_ns,
+            substeps: (config.period_ns / config.rk4_step_ns) as u32,
+            k: 0,
+            axes,
+        })
+    }
+
+    /// Sample index k of the next [`Plant::measure`].
+    pub fn k(&self) -> u64 {
+        self.k
+    }
+
+    /// Controller period, ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Reads the sensors at `t_k` (the state before `u_k` is applied). Draws the sensor noise
+    /// of period k: call it exactly once per period, before [`Plant::step`].
+    pub fn measure(&mut self) -> PlantSample {
+        let mut out = PlantSample {
+            k: self.k,
+            t_ns: self.k * self.period_ns,
+            axes: [None; AXIS_COUNT],
+        };
+        for (slot, ax) in out.axes.iter_mut().zip(self.axes.iter_mut()) {
+            *slot = ax.as_mut().map(|a| a.measure());
+        }
+        out
+    }
+
+    /// Holds `u_k` (drive units per axis; ignored for absent axes) over `[t_k, t_k + Ts)`,
+    /// integrates with RK4 at the inner step and advances k.
+    pub fn step(&mut self, u: [f64; AXIS_COUNT]) {
+        let k = self.k;
+        for (ax, &ui) in self.axes.iter_mut().zip(u.iter()) {
+            if let Some(a) = ax.as_mut() {
+                a.step(k, ui, self.substeps);
+            }
+        }
+        self.k += 1;
+    }
+}

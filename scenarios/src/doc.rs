@@ -1,0 +1,202 @@
+//! The scenario document: what a `scenarios/*.json` file may say.
+//!
+//! Every struct denies unknown fields, so a misspelt key is an error, not a silent default.
+//! `hil schema` prints the JSON Schema of this document (shipped as `scenarios/schema.json`).
+
+use std::collections::BTreeMap;
+
+use controller::{LawKind, NominalModel, PidParams, Preset, Reference, SmcParams};
+use plant_emulator::AxisPlantParams;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// An axis name as written in scenarios and reports.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, JsonSchema,
+)]
+pub enum AxisName {
+    /// Azimuth.
+    A,
+    /// Roll.
+    R,
+    /// Pitch.
+    P,
+}
+
+impl AxisName {
+    /// The plant's axis.
+    pub fn axis(self) -> plant_emulator::Axis {
+        match self {
+            AxisName::A => plant_emulator::Axis::A,
+            AxisName::R => plant_emulator::Axis::R,
+            AxisName::P => plant_emulator::Axis::P,
+        }
+    }
+
+    /// `"A"`, `"R"` or `"P"`.
+    pub fn as_str(self) -> &'static str {
+        self.axis().name()
+    }
+
+    /// Wire index.
+    pub fn index(self) -> usize {
+        self.axis().index()
+    }
+}
+
+/// A scenario: the plant, the controllers' parameters, the references, and the runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Path of the JSON Schema, for editors (ignored by the harness).
+    #[serde(rename = "$schema", default, skip_serializing_if = "Option::is_none")]
+    pub schema: Option<String>,
+    /// Short name, used in reports and default output paths.
+    pub name: String,
+    /// What the scenario shows and where its numbers come from.
+    #[serde(default)]
+    pub description: String,
+    /// Horizon T of every run, s (2.0 for Case 1, 3.0 for Case 2).
+    pub duration_s: f64,
+    /// Controller period Ts, ns.
+    #[serde(default = "default_period_ns")]
+    pub period_ns: u64,
+    /// RK4 inner step h, ns; must divide `period_ns`.
+    #[serde(default = "default_rk4_step_ns")]
+    pub rk4_step_ns: u64,
+    /// Seeds; every run is repeated for each (`--seed` overrides).
+    #[serde(default = "default_seeds")]
+    pub seeds: Vec<u64>,
+    /// Metric windows (spec section 6 by default).
+    #[serde(default)]
+    pub metrics: MetricWindows,
+    /// The axes present, by name.
+    pub axes: BTreeMap<AxisName, AxisScenario>,
+    /// The runs: one law on every axis, a J deviation, optional reference overrides.
+    pub runs: Vec<RunSpec>,
+    /// Pass criteria; `hil sim` exits 1 when one fails.
+    #[serde(default)]
+    pub gates: Vec<Gate>,
+}
+
+fn default_period_ns() -> u64 {
+    1_000_000
+}
+fn default_rk4_step_ns() -> u64 {
+    10_000
+}
+fn default_seeds() -> Vec<u64> {
+    vec![0]
+}
+
+/// The windows of spec section 6.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MetricWindows {
+    /// Start of the window W = [window_start_s, duration_s] of the sine and hold metrics (0.2).
+    #[serde(default = "default_window_start_s")]
+    pub window_start_s: f64,
+    /// End of the `pre_disturbance` window [window_start_s, end) and of the convergence
+    /// search (0.6, the onset of delta_add).
+    #[serde(default = "default_pre_disturbance_end_s")]
+    pub pre_disturbance_end_s: f64,
+    /// Convergence band of `convergence_s`, deg (0.002).
+    #[serde(default = "default_convergence_band_deg")]
+    pub convergence_band_deg: f64,
+}
+
+fn default_window_start_s() -> f64 {
+    0.2
+}
+fn default_pre_disturbance_end_s() -> f64 {
+    0.6
+}
+fn default_convergence_band_deg() -> f64 {
+    0.002
+}
+
+impl Default for MetricWindows {
+    fn default() -> Self {
+        Self {
+            window_start_s: default_window_start_s(),
+            pre_disturbance_end_s: default_pre_disturbance_end_s(),
+            convergence_band_deg: default_convergence_band_deg(),
+        }
+    }
+}
+
+/// One axis: its plant, the nominal model its controller uses, its gains and its reference.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AxisScenario {
+    /// The plant of this axis.
+    pub plant: AxisPlantParams,
+    /// The nominal (A0, B0) of the laws (spec 10.5). Optional for a reference plant, whose
+    /// own A0, B0 are then used; required for a physical plant.
+    #[serde(default)]
+    pub nominal: Option<NominalModel>,
+    /// The parameter set of each law.
+    pub gains: Gains,
+    /// The reference trajectory (a run may override it).
+    pub reference: Reference,
+}
+
+/// The parameters of the four laws on one axis: a preset, with optional explicit sets.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    /// `paper` (spec 5.6) or `bench` (spec 11).
+    pub preset: Preset,
+    /// Replaces the preset's PID gains.
+    #[serde(default)]
+    pub pid: Option<PidParams>,
+    /// Replaces the preset's NFTSMC parameters.
+    #[serde(default)]
+    pub nftsmc: Option<SmcParams>,
+    /// Replaces the preset's ANFTSMC parameters.
+    #[serde(default)]
+    pub anftsmc: Option<SmcParams>,
+    /// Replaces the preset's proposed-method parameters.
+    #[serde(default)]
+    pub proposed: Option<SmcParams>,
+}
+
+/// One run of the scenario (repeated per seed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RunSpec {
+    /// The law on every axis: `pid`, `nftsmc`, `anftsmc` or `proposed`.
+    pub controller: LawKind,
+    /// J deviation, a fraction: `J = J0 (1 + dj)` on every axis.
+    #[serde(default)]
+    pub dj: f64,
+    /// A name for tables and traces; `controller` (and dj when non-zero) by default.
+    #[serde(default)]
+    pub label: Option<String>,
+    /// Per-axis reference overrides for this run.
+    #[serde(default)]
+    pub reference: BTreeMap<AxisName, Reference>,
+}
+
+/// A pass criterion on one metric of the report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Gate {
+    /// The axis whose metrics are checked.
+    pub axis: AxisName,
+    /// The metric, as a path into the axis's report entry: `pos_mae_deg`,
+    /// `pre_disturbance/pos_rms_deg`, `steps/2/overshoot_pct`, ...
+    pub metric: String,
+    /// Only the runs of this law (all runs when absent).
+    #[serde(default)]
+    pub controller: Option<LawKind>,
+    /// Only the runs with this label (all runs when absent).
+    #[serde(default)]
+    pub label: Option<String>,
+    /// Upper bound (inclusive).
+    #[serde(default)]
+    pub max: Option<f64>,
+    /// Lower bound (inclusive).
+    #[serde(default)]
+    pub min: Option<f64>,
+}

@@ -1,0 +1,23 @@
+//! Scenarios: the document, its loader and validator, the lockstep runner, the tracking
+//! metrics, the trace and the report. The `hil` binary is the command-line front end.
+
+pub mod doc;
+pub mod load;
+pub mod locate;
+pub mod metrics;
+pub mod node;
+pub mod report;
+pub mod runner;
+pub mod trace;
+pub mod validate;
+
+pub use doc::Scenario;
+pub use load::{load, parse_str, LoadedScenario, ScenarioError};
+
+/// The JSON Schema of the scenario document, pretty-printed.
+pub fn schema_json() -> String {
+    let schema = schemars::schema_for!(doc::Scenario);
+    let mut s = serde_json::to_string_pretty(&schema).unwrap_or_default();
+    s.push('\n');
+    s
+}

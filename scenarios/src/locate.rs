@@ -1,0 +1,247 @@
+//! Finds where a field path sits in a JSON text, so that every scenario error, from the
+//! parser or from validation, can name the line and column.
+//!
+//! A small scanner, not a parser: it assumes the text is JSON that serde_json accepted up to
+//! the point of interest and walks only the path asked for.
+
+/// One step of a path into a JSON document.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Segment {
+    /// An object member.
+    Key(String),
+    /// An array element.
+    Index(usize),
+}
+
+/// A path into a JSON document, displayed as `axes.A.plant.dynamics.j0_kg_m2` or `runs[2].dj`.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct FieldPath(pub Vec<Segment>);
+
+impl FieldPath {
+    /// The root.
+    pub fn root() -> Self {
+        Self(Vec::new())
+    }
+
+    /// This path extended by an object key.
+    pub fn key(&self, k: impl Into<String>) -> Self {
+        let mut v = self.0.clone();
+        v.push(Segment::Key(k.into()));
+        Self(v)
+    }
+
+    /// This path extended by an array index.
+    pub fn index(&self, i: usize) -> Self {
+        let mut v = self.0.clone();
+        v.push(Segment::Index(i));
+        Self(v)
+    }
+
+    /// This path extended by a relative path such as `dynamics.motor.resistance_ohm` or
+    /// `plateaus[1].start_s`.
+    pub fn dotted(&self, rel: &str) -> Self {
+        let mut p = self.clone();
+        for part in rel.split('.').filter(|s| !s.is_empty()) {
+            let mut pieces = part.split('[');
+            if let Some(key) = pieces.next().filter(|k| !k.is_empty()) {
+                p = p.key(key);
+            }
+            for idx in pieces {
+                match idx.trim_end_matches(']').parse() {
+                    Ok(n) => p = p.index(n),
+                    Err(_) => p = p.key(idx),
+                }
+            }
+        }
+        p
+    }
+}
+
+impl std::fmt::Display for FieldPath {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_empty() {
+            return f.write_str("(document root)");
+        }
+        for (i, seg) in self.0.iter().enumerate() {
+            match seg {
+                Segment::Key(k) if i == 0 => write!(f, "{k}")?,
+                Segment::Key(k) => write!(f, ".{k}")?,
+                Segment::Index(n) => write!(f, "[{n}]")?,
+            }
+        }
+        Ok(())
+    }
+}
+
+/// 1-based line and column of a byte offset.
+pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text.as_bytes()[..offset.min(text.len())];
+    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+    let col = before.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+    (line, col)
+}
+
+/// Byte offset of the deepest point of `path` found in `text`: the key of the last object
+/// member reached (so an error points at the field's name), or the element of the last array
+/// index reached. Returns the offset of the deepest prefix found when the full path is not
+/// there (for example a missing field: the object that lacks it).
+pub fn locate(text: &str, path: &FieldPath) -> usize {
+    let mut c = Cursor {
+        s: text.as_bytes(),
+        i: 0,
+    };
+    c.ws();
+    let mut found = c.i;
+    for seg in &path.0 {
+        match seg {
+            Segment::Key(k) => match c.member(k) {
+                Some(key_at) => found = key_at,
+                None => return found,
+            },
+            Segment::Index(n) => match c.element(*n) {
+                Some(at) => found = at,
+                None => return found,
+            },
+        }
+    }
+    found
+}
+
+struct Cursor<'a> {
+    s: &'a [u8],
+    i: usize,
+}
+
+impl Cursor<'_> {
+    fn peek(&self) -> Option<u8> {
+        self.s.get(self.i).copied()
+    }
+
+    fn ws(&mut self) {
+        while matches!(self.peek(), Some(b' ' | b'\n' | b'\r' | b'\t')) {
+            self.i += 1;
+        }
+    }
+
+    fn eat(&mut self, b: u8) -> Option<()> {
+        self.ws();
+        (self.peek() == Some(b)).then(|| self.i += 1)
+    }
+
+    /// Reads a string; returns its raw (undecoded) contents.
+    fn string(&mut self) -> Option<&[u8]> {
+        self.eat(b'"')?;
+        let start = self.i;
+        loop {
+            match self.peek()? {
+                b'\\' => self.i += 2,
+                b'"' => {
+                    let raw = &self.s[start..self.i];
+                    self.i += 1;
+                    return Some(raw);
+                }
+                _ => self.i += 1,
+            }
+        }
+    }
+
+    fn skip_value(&mut self) -> Option<()> {
+        self.ws();
+        match self.peek()? {
+            b'"' => self.string().map(|_| ()),
+            open @ (b'{' | b'[') => {
+                let close = if open == b'{' { b'}' } else { b']' };
+                self.i += 1;
+                loop {
+                    self.ws();
+                    match self.peek()? {
+                        c if c == close => {
+                            self.i += 1;
+                            return Some(());
+                        }
+                        b',' | b':' => self.i += 1,
+                        _ => self.skip_value()?,
+                    }
+                }
+            }
+            _ => {
+                while !matches!(
+                    self.peek(),
+                    None | Some(b',' | b'}' | b']' | b' ' | b'\n' | b'\r' | b'\t')
+                ) {
+                    self.i += 1;
+                }
+                Some(())
+            }
+        }
+    }
+
+    /// Moves to the value of member `key` of the object at the cursor; returns the key's offset.
+    fn member(&mut self, key: &str) -> Option<usize> {
+        self.eat(b'{')?;
+        loop {
+            self.ws();
+            if self.peek()? == b'}' {
+                return None;
+            }
+            let key_at = self.i;
+            let k = self.string()?;
+            let hit = k == key.as_bytes();
+            self.eat(b':')?;
+            self.ws();
+            if hit {
+                return Some(key_at);
+            }
+            self.skip_value()?;
+            self.ws();
+            if self.peek()? == b',' {
+                self.i += 1;
+            }
+        }
+    }
+
+    /// Moves to element `n` of the array at the cursor; returns its offset.
+    fn element(&mut self, n: usize) -> Option<usize> {
+        self.eat(b'[')?;
+        for _ in 0..n {
+            self.skip_value()?;
+            self.eat(b',')?;
+        }
+        self.ws();
+        (self.peek()? != b']').then_some(self.i)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DOC: &str = "{\n  \"a\": 1,\n  \"b\": {\"c\": [10, {\"d\": \"x\\\"y\"}, 30]},\n  \"e\": true\n}\n";
+
+    #[test]
+    fn finds_keys_and_elements() {
+        let p = FieldPath::root().key("b").key("c").index(1).key("d");
+        assert_eq!(p.to_string(), "b.c[1].d");
+        let at = locate(DOC, &p);
+        assert_eq!(&DOC[at..at + 3], "\"d\"");
+        assert_eq!(line_column(DOC, at), (3, 20));
+        let e = locate(DOC, &FieldPath::root().key("e"));
+        assert_eq!(line_column(DOC, e), (4, 3));
+    }
+
+    #[test]
+    fn missing_member_falls_back_to_deepest_prefix() {
+        let at = locate(DOC, &FieldPath::root().key("b").key("zzz"));
+        assert_eq!(line_column(DOC, at), (3, 3));
+        assert_eq!(locate(DOC, &FieldPath::root()), 0);
+    }
+
+    #[test]
+    fn dotted_paths_extend() {
+        let p = FieldPath::root().key("axes").key("A").dotted("plant.dynamics.j0_kg_m2");
+        assert_eq!(p.to_string(), "axes.A.plant.dynamics.j0_kg_m2");
+        let q = FieldPath::root().key("r").dotted("plateaus[1].start_s");
+        assert_eq!(q.0[2], Segment::Index(1));
+        assert_eq!(q.to_string(), "r.plateaus[1].start_s");
+    }
+}

@@ -1,0 +1,111 @@
+//! The two ends of the link around the pure cores: the plant node turns plant samples into
+//! wire samples and wire commands into plant inputs; the controller node turns wire samples
+//! into wire commands through the control laws. The lockstep runner connects them directly;
+//! the real-time processes connect them through a link. Both use exactly this code, so the
+//! wire format is exercised in every run.
+
+use bridge::{AxisFeedback, CommandMsg, SampleMsg, AXES};
+use controller::{Law, LawInput, LawOutput, LawParams, NominalModel, RefSample, Reference};
+use plant_emulator::{Plant, PlantSample};
+
+/// The plant side.
+#[derive(Debug, Clone)]
+pub struct PlantNode {
+    plant: Plant,
+}
+
+impl PlantNode {
+    pub fn new(plant: Plant) -> Self {
+        Self { plant }
+    }
+
+    /// Measures the plant at `t_k` and packs the wire sample.
+    pub fn sample(&mut self) -> (SampleMsg, PlantSample) {
+        let ps = self.plant.measure();
+        let mut msg = SampleMsg {
+            seq: ps.k,
+            plant_time_ns: ps.t_ns,
+            ..SampleMsg::default()
+        };
+        for (fb, ax) in msg.axes.iter_mut().zip(ps.axes.iter()) {
+            if let Some(a) = ax {
+                *fb = AxisFeedback {
+                    angle_rad: a.measured_angle_rad,
+                    rate_rad_s: a.measured_rate_rad_s,
+                    encoder_counts: a.encoder_counts,
+                    gyro_lsb: a.gyro_lsb,
+                    status: a.status,
+                    present: 1,
+                };
+            }
+        }
+        (msg, ps)
+    }
+
+    /// Holds the command's demands over the next period.
+    pub fn apply(&mut self, cmd: &CommandMsg) {
+        self.plant.step(cmd.u());
+    }
+}
+
+/// One axis of the controller: its law and its reference.
+#[derive(Debug, Clone)]
+pub struct AxisLoop {
+    pub law: Law,
+    pub reference: Reference,
+}
+
+/// What the controller computed for one axis at one sample, for logs.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AxisStep {
+    pub reference: RefSample,
+    pub output: LawOutput,
+}
+
+/// The controller side.
+#[derive(Debug, Clone)]
+pub struct ControllerNode {
+    axes: [Option<AxisLoop>; AXES],
+}
+
+impl ControllerNode {
+    /// `laws[i] = Some((params, nominal, reference))` for each controlled axis.
+    pub fn new(
+        laws: [Option<(LawParams, NominalModel, Reference)>; AXES],
+        period_s: f64,
+    ) -> Self {
+        Self {
+            axes: laws.map(|l| {
+                l.map(|(p, n, r)| AxisLoop {
+                    law: Law::new(p, n, period_s),
+                    reference: r,
+                })
+            }),
+        }
+    }
+
+    /// Runs every axis's law on the sample: `u_k = law(theta_m, theta'_m, theta_d(t_k))`.
+    /// Axes without a law, or absent from the sample, get `u = 0`.
+    pub fn step(&mut self, sample: &SampleMsg) -> (CommandMsg, [Option<AxisStep>; AXES]) {
+        let t_s = sample.plant_time_ns as f64 * 1e-9;
+        let mut cmd = CommandMsg {
+            seq: sample.seq,
+            ..CommandMsg::default()
+        };
+        let mut steps = [None; AXES];
+        for i in 0..AXES {
+            let fb = &sample.axes[i];
+            if let (Some(ax), 1) = (self.axes[i].as_mut(), fb.present) {
+                let reference = ax.reference.eval(t_s);
+                let output = ax.law.step(&LawInput {
+                    angle_rad: fb.angle_rad,
+                    rate_rad_s: fb.rate_rad_s,
+                    reference,
+                });
+                cmd.axes[i].u = output.u;
+                steps[i] = Some(AxisStep { reference, output });
+            }
+        }
+        (cmd, steps)
+    }
+}

@@ -1,0 +1,238 @@
+//! The lockstep runner: plant and controller in one thread, one period after the other, as
+//! fast as the CPU allows. Bit-for-bit reproducible for a given scenario, seed and binary.
+
+use std::collections::BTreeMap;
+
+use bridge::AXES;
+use controller::{LawKind, LawParams, NominalModel, Reference};
+use plant_emulator::{AxisPlantParams, AxisSample, Plant, PlantConfig, PlantError, PlantModel};
+
+use crate::doc::{AxisName, AxisScenario, Scenario};
+use crate::metrics::{axis_metrics, AxisMetrics, MetricSample};
+use crate::node::{AxisStep, ControllerNode, PlantNode};
+
+/// Which runs of a scenario to execute.
+#[derive(Debug, Clone, Default)]
+pub struct RunFilter {
+    /// Only these laws (all when empty).
+    pub controllers: Vec<LawKind>,
+    /// These seeds instead of the scenario's.
+    pub seeds: Option<Vec<u64>>,
+}
+
+/// One run, fully resolved: everything needed to execute it.
+#[derive(Debug, Clone)]
+pub struct RunPlan {
+    /// Index in the scenario's `runs`.
+    pub run_index: usize,
+    pub label: String,
+    pub controller: LawKind,
+    pub dj: f64,
+    pub seed: u64,
+    pub duration_s: f64,
+    pub plant: PlantConfig,
+    /// Per axis: the law's parameters, its nominal model and the reference.
+    pub laws: [Option<(LawParams, NominalModel, Reference)>; AXES],
+}
+
+impl RunPlan {
+    /// Number of samples recorded: k = 0 ..= N with `N = round(T / Ts)`.
+    pub fn sample_count(&self) -> u64 {
+        (self.duration_s * 1e9 / self.plant.period_ns as f64).round() as u64 + 1
+    }
+}
+
+/// A plan that cannot be made.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("no run of the scenario matches --controller {wanted}; it has: {available}")]
+    NoRun { wanted: String, available: String },
+}
+
+/// The nominal model of an axis: the scenario's, or the reference plant's own (A0, B0).
+pub fn nominal_of(axis: &AxisScenario) -> Option<NominalModel> {
+    axis.nominal.or(match &axis.plant.dynamics {
+        PlantModel::Reference(r) => Some(NominalModel {
+            a0_per_s: r.a0_per_s,
+            b0_rad_s2_per_u: r.b0_rad_s2_per_u,
+        }),
+        PlantModel::Physical(_) => None,
+    })
+}
+
+/// The parameters of `kind` on an axis: the explicit set if given, else the preset's.
+pub fn law_params_of(axis: &AxisScenario, kind: LawKind) -> LawParams {
+    let g = &axis.gains;
+    let explicit = match kind {
+        LawKind::Pid => g.pid.map(LawParams::Pid),
+        LawKind::Nftsmc => g.nftsmc.map(LawParams::Smc),
+        LawKind::Anftsmc => g.anftsmc.map(LawParams::Smc),
+        LawKind::Proposed => g.proposed.map(LawParams::Smc),
+    };
+    explicit.unwrap_or_else(|| LawParams::preset(kind, g.preset))
+}
+
+/// The default label of a run: the law, and the J deviation when there is one.
+pub fn default_label(kind: LawKind, dj: f64) -> String {
+    if dj == 0.0 {
+        kind.name().to_string()
+    } else {
+        format!("{} dJ={:+.0}%", kind.name(), dj * 100.0)
+    }
+}
+
+/// Resolves the scenario's runs x seeds, in file order, seed-major within a run.
+/// The scenario must have been validated (`load`).
+pub fn plan(s: &Scenario, filter: &RunFilter) -> Result<Vec<RunPlan>, PlanError> {
+    let seeds = filter.seeds.clone().unwrap_or_else(|| s.seeds.clone());
+    let mut plans = Vec::new();
+    for (run_index, run) in s.runs.iter().enumerate() {
+        if !filter.controllers.is_empty() && !filter.controllers.contains(&run.controller) {
+            continue;
+        }
+        let mut axes: [Option<AxisPlantParams>; AXES] = [None, None, None];
+        let mut laws: [Option<(LawParams, NominalModel, Reference)>; AXES] = [None, None, None];
+        for (name, ax) in &s.axes {
+            let i = name.index();
+            axes[i] = Some(ax.plant.clone());
+            let reference = run.reference.get(name).unwrap_or(&ax.reference).clone();
+            if let Some(nominal) = nominal_of(ax) {
+                laws[i] = Some((law_params_of(ax, run.controller), nominal, reference));
+            }
+        }
+        for &seed in &seeds {
+            plans.push(RunPlan {
+                run_index,
+                label: run
+                    .label
+                    .clone()
+                    .unwrap_or_else(|| default_label(run.controller, run.dj)),
+                controller: run.controller,
+                dj: run.dj,
+                seed,
+                duration_s: s.duration_s,
+                plant: PlantConfig {
+                    period_ns: s.period_ns,
+                    rk4_step_ns: s.rk4_step_ns,
+                    dj: run.dj,
+                    axes: axes.clone(),
+                },
+                laws: laws.clone(),
+            });
+        }
+    }
+    if plans.is_empty() {
+        let mut available: Vec<&str> = s.runs.iter().map(|r| r.controller.name()).collect();
+        available.dedup();
+        return Err(PlanError::NoRun {
+            wanted: filter
+                .controllers
+                .iter()
+                .map(|k| k.name())
+                .collect::<Vec<_>>()
+                .join(", "),
+            available: available.join(", "),
+        });
+    }
+    Ok(plans)
+}
+
+/// One axis at one sample: the plant's truth and sensors, and what the controller did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AxisRow {
+    pub plant: AxisSample,
+    pub step: AxisStep,
+}
+
+/// One period of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TraceRow {
+    pub k: u64,
+    pub t_ns: u64,
+    pub axes: [Option<AxisRow>; AXES],
+}
+
+/// Everything a run produced.
+#[derive(Debug, Clone)]
+pub struct RunRecord {
+    pub rows: Vec<TraceRow>,
+}
+
+impl RunRecord {
+    /// The metrics of every axis that has a reference in the plan.
+    pub fn metrics(
+        &self,
+        plan: &RunPlan,
+        windows: &crate::doc::MetricWindows,
+    ) -> BTreeMap<AxisName, AxisMetrics> {
+        let mut out = BTreeMap::new();
+        for name in [AxisName::A, AxisName::R, AxisName::P] {
+            let Some((_, _, reference)) = &plan.laws[name.index()] else {
+                continue;
+            };
+            let samples: Vec<MetricSample> = self
+                .rows
+                .iter()
+                .filter_map(|r| {
+                    r.axes[name.index()].map(|a| MetricSample {
+                        t_ns: r.t_ns,
+                        ref_rad: a.step.reference.pos_rad,
+                        ref_rad_s: a.step.reference.vel_rad_s,
+                        angle_rad: a.plant.angle_rad,
+                        rate_rad_s: a.plant.rate_rad_s,
+                    })
+                })
+                .collect();
+            out.insert(
+                name,
+                axis_metrics(&samples, reference, plan.duration_s, windows),
+            );
+        }
+        out
+    }
+
+    /// Time of the first sample whose state or command is not finite, if any.
+    pub fn diverged_at_s(&self) -> Option<f64> {
+        self.rows
+            .iter()
+            .find(|r| {
+                r.axes.iter().flatten().any(|a| {
+                    !(a.plant.angle_rad.is_finite()
+                        && a.plant.rate_rad_s.is_finite()
+                        && a.step.output.u.is_finite())
+                })
+            })
+            .map(|r| r.t_ns as f64 * 1e-9)
+    }
+}
+
+/// Runs one plan in lockstep: per period, sample at `t_k`, control, record, hold `u_k`
+/// over `[t_k, t_k + Ts)`. The last sample (k = N) is recorded but not stepped past.
+///
+/// Allocation-free per period: the rows are reserved up front.
+pub fn run_lockstep(plan: &RunPlan) -> Result<RunRecord, PlantError> {
+    let mut plant = PlantNode::new(Plant::new(&plan.plant, plan.seed)?);
+    let mut ctrl = ControllerNode::new(plan.laws.clone(), plan.plant.period_ns as f64 * 1e-9);
+    let n = plan.sample_count();
+    let mut rows = Vec::with_capacity(n as usize);
+    for k in 0..n {
+        let (sample, truth) = plant.sample();
+        let (cmd, steps) = ctrl.step(&sample);
+        let mut row = TraceRow {
+            k: truth.k,
+            t_ns: truth.t_ns,
+            axes: [None; AXES],
+        };
+        for i in 0..AXES {
+            row.axes[i] = truth.axes[i].map(|p| AxisRow {
+                plant: p,
+                step: steps[i].unwrap_or_default(),
+            });
+        }
+        rows.push(row);
+        if k + 1 < n {
+            plant.apply(&cmd);
+        }
+    }
+    Ok(RunRecord { rows })
+}

@@ -1,0 +1,163 @@
+//! Range and consistency checks of a parsed scenario. Each check names the field path of
+//! the offending value; `load` turns the path into a line and column.
+
+use controller::{LawKind, ParamError};
+use plant_emulator::{Plant, PlantConfig, PlantError, PlantModel};
+
+use crate::doc::{AxisName, Scenario};
+use crate::load::Invalid;
+use crate::locate::FieldPath;
+use crate::metrics::metric_names;
+use crate::runner::{law_params_of, nominal_of};
+
+fn param(base: &FieldPath, e: ParamError) -> Invalid {
+    Invalid::new(base.dotted(&e.field), e.expected, e.value)
+}
+
+fn finite_positive(path: FieldPath, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Invalid::new(path, "a finite number > 0", v))
+    }
+}
+
+/// Checks every range the types cannot express.
+pub fn validate(s: &Scenario) -> Result<(), Invalid> {
+    let root = FieldPath::root();
+    if s.name.trim().is_empty() {
+        return Err(Invalid::new(root.key("name"), "a non-empty name", "\"\""));
+    }
+    finite_positive(root.key("duration_s"), s.duration_s)?;
+    if s.period_ns == 0 {
+        return Err(Invalid::new(root.key("period_ns"), "an integer > 0", 0));
+    }
+    if s.rk4_step_ns == 0 || s.period_ns % s.rk4_step_ns != 0 {
+        return Err(Invalid::new(
+            root.key("rk4_step_ns"),
+            format!("an integer > 0 that divides period_ns ({})", s.period_ns),
+            s.rk4_step_ns,
+        ));
+    }
+    if s.seeds.is_empty() {
+        return Err(Invalid::new(root.key("seeds"), "at least one seed", "[]"));
+    }
+    let m = &s.metrics;
+    let mp = root.key("metrics");
+    if !(m.window_start_s.is_finite() && m.window_start_s >= 0.0 && m.window_start_s < s.duration_s)
+    {
+        return Err(Invalid::new(
+            mp.key("window_start_s"),
+            format!("a number in [0, duration_s = {})", s.duration_s),
+            m.window_start_s,
+        ));
+    }
+    if !(m.pre_disturbance_end_s.is_finite() && m.pre_disturbance_end_s > m.window_start_s) {
+        return Err(Invalid::new(
+            mp.key("pre_disturbance_end_s"),
+            format!("a number > window_start_s = {}", m.window_start_s),
+            m.pre_disturbance_end_s,
+        ));
+    }
+    finite_positive(mp.key("convergence_band_deg"), m.convergence_band_deg)?;
+    if s.axes.is_empty() {
+        return Err(Invalid::new(root.key("axes"), "at least one of A, R, P", "{}"));
+    }
+    for (name, ax) in &s.axes {
+        let ap = root.key("axes").key(name.as_str());
+        // The plant checks its own parameters: build a one-axis plant.
+        let mut axes = [None, None, None];
+        axes[name.index()] = Some(ax.plant.clone());
+        let cfg = PlantConfig {
+            period_ns: s.period_ns,
+            rk4_step_ns: s.rk4_step_ns,
+            dj: 0.0,
+            axes,
+        };
+        if let Err(e) = Plant::new(&cfg, 0) {
+            return Err(match e {
+                PlantError::Param {
+                    field,
+                    expected,
+                    value,
+                    ..
+                } => Invalid::new(ap.key("plant").dotted(field), expected, value),
+                other => Invalid::new(ap.key("plant"), "a valid plant", other),
+            });
+        }
+        match (&ax.nominal, &ax.plant.dynamics) {
+            (Some(n), _) => n.validate().map_err(|e| param(&ap.key("nominal"), e))?,
+            (None, PlantModel::Physical(_)) => {
+                return Err(Invalid::new(
+                    ap.key("nominal"),
+                    "a nominal model {a0_per_s, b0_rad_s2_per_u} for a physical plant (spec 10.5)",
+                    "nothing",
+                ))
+            }
+            (None, PlantModel::Reference(_)) => {}
+        }
+        for kind in LawKind::ALL {
+            law_params_of(ax, kind)
+                .validate()
+                .map_err(|e| param(&ap.key("gains").key(kind.name()), e))?;
+        }
+        ax.reference
+            .validate()
+            .map_err(|e| param(&ap.key("reference"), e))?;
+        debug_assert!(nominal_of(ax).is_some());
+    }
+    if s.runs.is_empty() {
+        return Err(Invalid::new(root.key("runs"), "at least one run", "[]"));
+    }
+    for (i, run) in s.runs.iter().enumerate() {
+        let rp = root.key("runs").index(i);
+        if !(run.dj.is_finite() && run.dj > -1.0 && run.dj < 1.0) {
+            return Err(Invalid::new(rp.key("dj"), "a fraction in (-1, 1)", run.dj));
+        }
+        for (name, r) in &run.reference {
+            let p = rp.key("reference").key(name.as_str());
+            if !s.axes.contains_key(name) {
+                return Err(Invalid::new(p, axes_list(s), name.as_str()));
+            }
+            r.validate().map_err(|e| param(&p, e))?;
+        }
+    }
+    for (i, g) in s.gates.iter().enumerate() {
+        let gp = root.key("gates").index(i);
+        let Some(ax) = s.axes.get(&g.axis) else {
+            return Err(Invalid::new(gp.key("axis"), axes_list(s), g.axis.as_str()));
+        };
+        let first = g.metric.trim_start_matches('/').split('/').next().unwrap_or("");
+        // Every run's reference for this axis must offer the metric.
+        let refs = std::iter::once(&ax.reference)
+            .chain(s.runs.iter().filter_map(|r| r.reference.get(&g.axis)));
+        for r in refs {
+            let names = metric_names(r);
+            if !names.contains(&first) {
+                return Err(Invalid::new(
+                    gp.key("metric"),
+                    format!("one of {}", names.join(", ")),
+                    format!("\"{}\"", g.metric),
+                ));
+            }
+        }
+        if g.max.is_none() && g.min.is_none() {
+            return Err(Invalid::new(gp, "a gate with `max` or `min`", "neither"));
+        }
+        if let Some(c) = g.controller {
+            if !s.runs.iter().any(|r| r.controller == c) {
+                return Err(Invalid::new(
+                    gp.key("controller"),
+                    "a law that one of the runs uses",
+                    c.name(),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn axes_list(s: &Scenario) -> String {
+    let names: Vec<&str> = s.axes.keys().map(|a: &AxisName| a.as_str()).collect();
+    format!("an axis of the scenario ({})", names.join(", "))
+}
