@@ -351,3 +351,42 @@ fn smc_step(
         },
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sgn_and_sig_at_zero() {
+        assert_eq!(sgn(0.0), 0.0);
+        assert_eq!(sgn(-0.0), 0.0);
+        assert_eq!(sgn(1e-300), 1.0);
+        assert_eq!(sgn(-3.0), -1.0);
+        assert!(sgn(f64::NAN).is_nan());
+        assert_eq!(sig(0.0, 1.99), 0.0);
+        assert_eq!(sig(-2.0, 2.0), -4.0);
+        assert_eq!(sig(3.0, 1.0), 3.0);
+        assert!((sig(-0.5, 1.5) + 0.5_f64.powf(1.5)).abs() < 1e-16);
+    }
+
+    #[test]
+    fn switching_gain_eq27() {
+        let g = SwitchingGain::Variable {
+            ka: 20.0,
+            lambda: 100.0,
+            sigma: 0.1,
+            sigma1: 0.01,
+            sigma2: 0.01,
+        };
+        assert_eq!(switching_gain(&g, 0.01, 0.0), 2000.0);
+        assert_eq!(switching_gain(&g, 0.0, -0.01), 2000.0);
+        assert_eq!(switching_gain(&g, 0.0, 0.0), 0.0);
+        // Spec 5.4: e1 = 1e-4 rad gives kbar = 2e-6.
+        let k = switching_gain(&g, 1e-4, 0.0);
+        assert!((k - 2e-6).abs() < 1e-12, "{k}");
+        assert_eq!(
+            switching_gain(&SwitchingGain::Constant { k: 200.0 }, 1.0, 1.0),
+            200.0
+        );
+    }
+}

@@ -4,7 +4,9 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The four methods of the spec, by their report names.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum LawKind {
     /// Method 1: PID.
@@ -19,7 +21,12 @@ pub enum LawKind {
 
 impl LawKind {
     /// All four, in the spec's order.
-    pub const ALL: [LawKind; 4] = [LawKind::Pid, LawKind::Nftsmc, LawKind::Anftsmc, LawKind::Proposed];
+    pub const ALL: [LawKind; 4] = [
+        LawKind::Pid,
+        LawKind::Nftsmc,
+        LawKind::Anftsmc,
+        LawKind::Proposed,
+    ];
 
     /// The report name: `pid`, `nftsmc`, `anftsmc` or `proposed`.
     pub fn name(self) -> &'static str {
@@ -178,7 +185,9 @@ impl LawParams {
             (LawKind::Nftsmc, Preset::Bench) => {
                 LawParams::Smc(surface(SwitchingGain::Constant { k }, fixed))
             }
-            (LawKind::Anftsmc, _) => LawParams::Smc(surface(SwitchingGain::Constant { k }, adaptive)),
+            (LawKind::Anftsmc, _) => {
+                LawParams::Smc(surface(SwitchingGain::Constant { k }, adaptive))
+            }
             (LawKind::Proposed, _) => LawParams::Smc(surface(variable, adaptive)),
         }
     }

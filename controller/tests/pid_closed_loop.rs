@@ -40,16 +40,21 @@ fn closed_loop_matrix() -> Matrix3<f64> {
         b0_rad_s2_per_u: b0,
     } = NominalModel::PAPER;
     Matrix3::new(
-        0.0, 1.0, 0.0, //
-        0.0, 0.0, 1.0, //
-        -b0 * ki, -b0 * kp, -a0 - b0 * kd,
+        0.0,
+        1.0,
+        0.0, //
+        0.0,
+        0.0,
+        1.0, //
+        -b0 * ki,
+        -b0 * kp,
+        -a0 - b0 * kd,
     )
 }
 
 /// Coefficients `[c2, c1, c0]` of `det(sI - M) = s^3 + c2 s^2 + c1 s + c0`.
 fn char_poly(m: &Matrix3<f64>) -> [f64; 3] {
-    let minors = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)]
-        + m[(0, 0)] * m[(2, 2)]
+    let minors = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)] + m[(0, 0)] * m[(2, 2)]
         - m[(0, 2)] * m[(2, 0)]
         + m[(1, 1)] * m[(2, 2)]
         - m[(1, 2)] * m[(2, 1)];
@@ -90,9 +95,18 @@ fn poles() {
     let roots = sorted_roots(char_poly(&m));
     assert_eq!(roots.len(), 3);
     let (lo, hi, slow) = (roots[0], roots[1], roots[2]);
-    assert!((lo.re + 62.75).abs() < 5e-3 && (lo.im + 145.13).abs() < 5e-3, "{lo}");
-    assert!((hi.re + 62.75).abs() < 5e-3 && (hi.im - 145.13).abs() < 5e-3, "{hi}");
-    assert!((slow.re + 0.005).abs() < 1e-5 && slow.im.abs() < 1e-9, "{slow}");
+    assert!(
+        (lo.re + 62.75).abs() < 5e-3 && (lo.im + 145.13).abs() < 5e-3,
+        "{lo}"
+    );
+    assert!(
+        (hi.re + 62.75).abs() < 5e-3 && (hi.im - 145.13).abs() < 5e-3,
+        "{hi}"
+    );
+    assert!(
+        (slow.re + 0.005).abs() < 1e-5 && slow.im.abs() < 1e-9,
+        "{slow}"
+    );
     // wn = 158.1 rad/s, zeta = 0.397.
     let wn = hi.norm();
     assert!((wn - 158.1).abs() < 0.05, "wn = {wn}");
@@ -121,7 +135,8 @@ fn linear_step_overshoot() {
         let u = -(kp * e1 + ki * x[0] + kd * x[2]);
         [e1, x[2], -a0 * x[2] + b0 * u]
     };
-    let axpy = |x: [f64; 3], a: f64, k: [f64; 3]| [x[0] + a * k[0], x[1] + a * k[1], x[2] + a * k[2]];
+    let axpy =
+        |x: [f64; 3], a: f64, k: [f64; 3]| [x[0] + a * k[0], x[1] + a * k[1], x[2] + a * k[2]];
     let h = 1e-6;
     let mut x = [0.0; 3];
     let mut peak = 0.0_f64;
@@ -136,7 +151,10 @@ fn linear_step_overshoot() {
         peak = peak.max(x[1]);
     }
     let overshoot_pct = (peak - theta_d) / theta_d * 100.0;
-    assert!((overshoot_pct - 25.7).abs() < 0.05, "overshoot {overshoot_pct} %");
+    assert!(
+        (overshoot_pct - 25.7).abs() < 0.05,
+        "overshoot {overshoot_pct} %"
+    );
 }
 
 /// Phase of theta/theta_d at 4 pi rad/s. From `theta'' + A0 theta' = -B0 (Kp e1 + Ki I + Kd e2)`
@@ -154,5 +172,8 @@ fn phase_at_4pi() {
     let num = (s * s * kd + s * kp + ki) * b0;
     let den = s * s * s + s * s * c2 + s * c1 + c0;
     let phase_rad = (num / den).arg();
-    assert!((phase_rad + 6.5e-4).abs() < 0.05e-4, "phase {phase_rad} rad");
+    assert!(
+        (phase_rad + 6.5e-4).abs() < 0.05e-4,
+        "phase {phase_rad} rad"
+    );
 }

@@ -245,8 +245,14 @@ fn sgn_zero_at_the_origin() {
             assert_eq!(out.terms.e2_rad_s, 0.0);
             assert_eq!(out.terms.s, 0.0);
             assert_eq!(out.terms.u_sw, 0.0);
-            assert_eq!(out.u, (reference.acc_rad_s2 + a0 * reference.vel_rad_s) / b0);
-            assert_eq!(out.u, reference.acc_rad_s2 / b0 + a0 * reference.vel_rad_s / b0);
+            assert_eq!(
+                out.u,
+                (reference.acc_rad_s2 + a0 * reference.vel_rad_s) / b0
+            );
+            assert_eq!(
+                out.u,
+                reference.acc_rad_s2 / b0 + a0 * reference.vel_rad_s / b0
+            );
         }
     }
 }
@@ -268,7 +274,11 @@ fn states_advance_after_u() {
     let (e1, e2) = (0.02 - 0.005, -0.3 - 0.1);
 
     // PID.
-    let mut law = Law::new(LawParams::preset(LawKind::Pid, Preset::Paper), nominal, TS_S);
+    let mut law = Law::new(
+        LawParams::preset(LawKind::Pid, Preset::Paper),
+        nominal,
+        TS_S,
+    );
     let out0 = law.step(&input);
     assert_eq!(out0.terms.integral, 0.0);
     assert_eq!(out0.u, -(1000.0 * e1) + -(5.0 * 0.0 + 5.0 * e2));
@@ -314,7 +324,11 @@ fn states_advance_after_u() {
     }
 
     // Fixed bound: no state, the d's are reported as d_hat.
-    let mut law = Law::new(LawParams::preset(LawKind::Nftsmc, Preset::Paper), nominal, TS_S);
+    let mut law = Law::new(
+        LawParams::preset(LawKind::Nftsmc, Preset::Paper),
+        nominal,
+        TS_S,
+    );
     let a = law.step(&input);
     let b = law.step(&input);
     assert_eq!(a, b);

@@ -1,0 +1,607 @@
+//! Behavioural tests of the plant through its public API (spec sections 2, 4, 9, 10).
+
+use plant_emulator::*;
+use std::f64::consts::PI;
+
+const PERIOD_NS: u64 = 1_000_000;
+
+fn reference_params(disturbance: ReferenceDisturbance) -> ReferencePlantParams {
+    ReferencePlantParams {
+        a0_per_s: 0.5,
+        b0_rad_s2_per_u: 25.0,
+        j0_kg_m2: 0.255,
+        phi_max: 28.0,
+        saturation: Saturation::Tanh,
+        disturbance,
+    }
+}
+
+fn paper() -> ReferenceDisturbance {
+    ReferenceDisturbance::Paper {
+        onset_s: 0.6,
+        scale: 1.0,
+    }
+}
+
+fn reference_axis(disturbance: ReferenceDisturbance) -> AxisPlantParams {
+    AxisPlantParams {
+        dynamics: PlantModel::Reference(reference_params(disturbance)),
+        travel_limit_deg: None,
+        initial_angle_deg: 0.0,
+        sensors: SensorParams::default(),
+    }
+}
+
+/// The A-gimbal of spec section 10 with the illustrative friction of section 10.2.
+fn physical_params(drive: Drive) -> PhysicalPlantParams {
+    PhysicalPlantParams {
+        j0_kg_m2: 0.255,
+        motor: MotorParams {
+            resistance_ohm: 5.45,
+            inductance_h: 3.57e-3,
+            kt_nm_per_a: 1.7,
+            ke_v_s_per_rad: 1.7,
+            current_limit_a: 5.0,
+            phi_max: 28.0,
+            saturation: Saturation::Tanh,
+            drive,
+        },
+        friction: FrictionParams {
+            coulomb_nm: 0.3,
+            static_nm: 0.45,
+            stribeck_rad_s: 0.005,
+            viscous_nm_s_per_rad: 0.05,
+            stick_band_rad_s: 1e-4,
+        },
+        imbalance: Imbalance::None,
+        disturbances: vec![],
+        base_motion: None,
+    }
+}
+
+fn physical_axis(p: PhysicalPlantParams) -> AxisPlantParams {
+    AxisPlantParams {
+        dynamics: PlantModel::Physical(p),
+        travel_limit_deg: None,
+        initial_angle_deg: 0.0,
+        sensors: SensorParams::default(),
+    }
+}
+
+fn config(rk4_step_ns: u64, dj: f64, axes: [Option<AxisPlantParams>; 3]) -> PlantConfig {
+    PlantConfig {
+        period_ns: PERIOD_NS,
+        rk4_step_ns,
+        dj,
+        axes,
+    }
+}
+
+/// Runs `n` periods with `u(k)` on every axis; returns the samples at t_0 .. t_n.
+fn run(
+    cfg: &PlantConfig,
+    seed: u64,
+    n: u64,
+    mut u: impl FnMut(u64) -> [f64; 3],
+) -> Vec<PlantSample> {
+    let mut plant = Plant::new(cfg, seed).expect("valid config");
+    let mut out = Vec::with_capacity(n as usize + 1);
+    for k in 0..n {
+        out.push(plant.measure());
+        plant.step(u(k));
+    }
+    out.push(plant.measure());
+    out
+}
+
+fn axis(s: &PlantSample, a: Axis) -> AxisSample {
+    s.axes[a.index()].expect("axis present")
+}
+
+/// A fixed command sequence that crosses into the tanh region.
+fn test_command(k: u64) -> [f64; 3] {
+    let t = k as f64 * 1e-3;
+    let u = 30.0 * (2.0 * PI * 5.0 * t).sin() + 3.0 * (2.0 * PI * 37.0 * t).cos();
+    [u, -0.5 * u, 0.2 * u + 1.0]
+}
+
+// (a) RK4 convergence (spec sections 4 and 9).
+#[test]
+fn rk4_inner_step_is_converged_to_six_digits() {
+    let axes = [
+        Some(reference_axis(paper())),
+        Some(reference_axis(paper())),
+        Some(reference_axis(ReferenceDisturbance::None)),
+    ];
+    let fine = run(&config(2_500, 0.0, axes.clone()), 5, 1000, test_command);
+    for step_ns in [10_000, 100_000] {
+        let coarse = run(&config(step_ns, 0.0, axes.clone()), 5, 1000, test_command);
+        for a in Axis::ALL {
+            let scale_theta = fine.iter().map(|s| axis(s, a).angle_rad.abs()).fold(0.0, f64::max);
+            let scale_rate = fine.iter().map(|s| axis(s, a).rate_rad_s.abs()).fold(0.0, f64::max);
+            let mut worst_theta: f64 = 0.0;
+            let mut worst_rate: f64 = 0.0;
+            for (f, c) in fine.iter().zip(&coarse) {
+                let (f, c) = (axis(f, a), axis(c, a));
+                worst_theta = worst_theta.max((f.angle_rad - c.angle_rad).abs() / scale_theta);
+                worst_rate = worst_rate.max((f.rate_rad_s - c.rate_rad_s).abs() / scale_rate);
+                // 6 significant digits sample by sample (relative, with a floor at 1e-6 of the
+                // run's scale for the zero crossings).
+                assert!(
+                    (f.angle_rad - c.angle_rad).abs()
+                        <= 5e-7 * f.angle_rad.abs().max(1e-6 * scale_theta),
+                    "h = {step_ns} ns, axis {a:?}: theta {} vs {}",
+                    f.angle_rad,
+                    c.angle_rad
+                );
+            }
+            assert!(worst_theta < 5e-7, "h = {step_ns}: theta {worst_theta:e}");
+            assert!(worst_rate < 5e-7, "h = {step_ns}: rate {worst_rate:e}");
+        }
+    }
+}
+
+/// `theta(t)` of `theta'' = -A theta' + B c` from rest:
+/// `theta = (B c / A) (t + expm1(-A t) / A)`.
+fn closed_form(a: f64, bc: f64, t: f64) -> (f64, f64) {
+    let x = a * t;
+    let theta = bc / (a * a) * (x + (-x).exp_m1());
+    let omega = -bc / a * (-x).exp_m1();
+    (theta, omega)
+}
+
+// (b) and (g): analytic solution, with the J deviation scaling A and B by J0/J.
+#[test]
+fn reference_plant_matches_the_closed_form() {
+    for dj in [0.0, -0.15, 0.15] {
+        let u = 0.5;
+        let cfg = config(10_000, dj, [Some(reference_axis(ReferenceDisturbance::None)), None, None]);
+        let samples = run(&cfg, 1, 1000, |_| [u, 0.0, 0.0]);
+        let ratio = 0.255 / (0.255 * (1.0 + dj));
+        let (a, b) = (0.5 * ratio, 25.0 * ratio);
+        let bc = b * 28.0 * (u / 28.0_f64).tanh();
+        for s in &samples[10..] {
+            let t = s.t_ns as f64 * 1e-9;
+            let (theta, omega) = closed_form(a, bc, t);
+            let x = axis(s, Axis::A);
+            assert!(
+                ((x.angle_rad - theta) / theta).abs() < 1e-9,
+                "dj {dj} t {t}: {} vs {theta}",
+                x.angle_rad
+            );
+            assert!(((x.rate_rad_s - omega) / omega).abs() < 1e-9);
+            assert_eq!(x.status, 0);
+        }
+    }
+}
+
+// (c) determinism.
+#[test]
+fn same_seed_gives_identical_samples_and_seeds_differ() {
+    let mut sensors = SensorParams::default();
+    sensors.encoder.enabled = true;
+    sensors.gyro.enabled = true;
+    sensors.gyro.noise_dps = 0.01;
+    sensors.gyro.bias_walk_dps_per_sqrt_s = 0.001;
+    let mut ref_axis = reference_axis(paper());
+    ref_axis.sensors = sensors;
+    let mut phys = physical_params(Drive::Voltage);
+    phys.base_motion = Some(BaseMotion {
+        rate_amplitude_dps: 2.0,
+        freq_hz: 1.5,
+        accel_amplitude_m_s2: 0.5,
+    });
+    phys.imbalance = Imbalance::Pitch { m_lc_kg_m: 0.02 };
+    let mut phys_axis = physical_axis(phys);
+    phys_axis.sensors = sensors;
+    let cfg = config(10_000, 0.0, [Some(ref_axis.clone()), Some(phys_axis), Some(ref_axis)]);
+    let cmd = |k: u64| {
+        let t = k as f64 * 1e-3;
+        [2.0 * (3.0 * t).sin(), 3.0 * (5.0 * t).sin(), 0.1]
+    };
+    let a = run(&cfg, 1234, 1000, cmd);
+    let b = run(&cfg, 1234, 1000, cmd);
+    assert_eq!(a, b);
+    let c = run(&cfg, 1235, 1000, cmd);
+    assert_ne!(a, c);
+    // The gyro readings differ from the first sample on; the disturbance draws only act after
+    // the 0.6 s onset, so the true angles agree before it and differ after it.
+    assert_ne!(axis(&a[1], Axis::A).gyro_lsb, axis(&c[1], Axis::A).gyro_lsb);
+    assert_eq!(axis(&a[600], Axis::A).angle_rad, axis(&c[600], Axis::A).angle_rad);
+    assert_ne!(axis(&a[1000], Axis::A).angle_rad, axis(&c[1000], Axis::A).angle_rad);
+    // Axes A and P have the same parameters but their own streams.
+    assert_ne!(axis(&a[1000], Axis::A).angle_rad, axis(&a[1000], Axis::P).angle_rad);
+}
+
+// (d) hard stop.
+#[test]
+fn pitch_axis_ends_exactly_at_the_stop() {
+    let limit = 45.0_f64.to_radians();
+    let mut reference = reference_axis(ReferenceDisturbance::None);
+    reference.travel_limit_deg = Some(45.0);
+    let mut phys = physical_params(Drive::Voltage);
+    phys.j0_kg_m2 = 0.05;
+    phys.imbalance = Imbalance::Pitch { m_lc_kg_m: 0.02 };
+    let mut physical = physical_axis(phys);
+    physical.travel_limit_deg = Some(45.0);
+    for (params, u) in [(reference, 100.0), (physical, 28.0)] {
+        for sign in [1.0, -1.0] {
+            let cfg = config(10_000, 0.0, [None, None, Some(params.clone())]);
+            let samples = run(&cfg, 3, 1000, |_| [0.0, 0.0, sign * u]);
+            for s in &samples {
+                assert!(axis(s, Axis::P).angle_rad.abs() <= limit);
+            }
+            let last = axis(samples.last().unwrap(), Axis::P);
+            assert_eq!(last.angle_rad, sign * limit);
+            assert_eq!(last.rate_rad_s, 0.0);
+            assert_ne!(last.status & status::AT_STOP, 0);
+            assert_ne!(last.status & status::SATURATED, 0);
+            // It leaves the stop when the command reverses.
+            let mut plant = Plant::new(&cfg, 3).unwrap();
+            for _ in 0..1000 {
+                plant.measure();
+                plant.step([0.0, 0.0, sign * u]);
+            }
+            for _ in 0..50 {
+                plant.measure();
+                plant.step([0.0, 0.0, -sign * u]);
+            }
+            let back = plant.measure().axes[Axis::P.index()].unwrap();
+            assert!(back.angle_rad.abs() < limit);
+            assert_eq!(back.status & status::AT_STOP, 0);
+        }
+    }
+}
+
+#[test]
+fn continuous_axis_never_wraps() {
+    let cfg = config(10_000, 0.0, [Some(reference_axis(ReferenceDisturbance::None)), None, None]);
+    let samples = run(&cfg, 0, 2000, |_| [5.0, 0.0, 0.0]);
+    let last = axis(samples.last().unwrap(), Axis::A);
+    assert!(last.angle_rad > 4.0 * PI, "{}", last.angle_rad);
+    assert_eq!(last.status & status::AT_STOP, 0);
+}
+
+// (e) stick-slip under a slow voltage ramp.
+#[test]
+fn slow_voltage_ramp_sticks_then_breaks_away() {
+    let cfg = config(10_000, 0.0, [Some(physical_axis(physical_params(Drive::Voltage))), None, None]);
+    // 1 V/s: Kt i reaches Ts = 0.45 N m at V = 0.45 * 5.45 / 1.7 = 1.44 V.
+    let samples = run(&cfg, 0, 2000, |k| [k as f64 * 1e-3, 0.0, 0.0]);
+    let ts_nm = 0.45;
+    let torque = |x: &AxisSample| 1.7 * x.current_a;
+    let first_move = samples
+        .iter()
+        .position(|s| axis(s, Axis::A).rate_rad_s != 0.0)
+        .expect("breaks away");
+    for s in &samples[..first_move] {
+        let x = axis(s, Axis::A);
+        assert_eq!(x.rate_rad_s, 0.0);
+        assert_ne!(x.status & status::STUCK, 0, "t = {} ns", s.t_ns);
+    }
+    for s in &samples {
+        let x = axis(s, Axis::A);
+        if torque(&x) < ts_nm && s.t_ns < samples[first_move].t_ns {
+            assert_eq!(x.rate_rad_s, 0.0);
+        }
+    }
+    // The break happens within one period of Kt i crossing Ts, and not before.
+    let before = axis(&samples[first_move - 1], Axis::A);
+    let at = axis(&samples[first_move], Axis::A);
+    assert!(torque(&before) <= ts_nm + 1e-12, "{}", torque(&before));
+    assert!(torque(&at) > ts_nm - 1e-3, "{}", torque(&at));
+    let t_break = samples[first_move].t_ns as f64 * 1e-9;
+    assert!((1.43..1.46).contains(&t_break), "t_break {t_break}");
+    assert_eq!(at.status & status::STUCK, 0);
+    // And then it slides, faster and faster.
+    let later = axis(&samples[first_move + 200], Axis::A);
+    assert!(later.rate_rad_s > 0.01, "{}", later.rate_rad_s);
+    assert_eq!(later.status & status::STUCK, 0);
+}
+
+#[test]
+fn low_speed_sine_shows_repeated_stick_slip() {
+    let cfg = config(10_000, 0.0, [Some(physical_axis(physical_params(Drive::Voltage))), None, None]);
+    let samples = run(&cfg, 0, 4000, |k| [2.0 * (PI * k as f64 * 1e-3).sin(), 0.0, 0.0]);
+    let stuck: Vec<bool> =
+        samples.iter().map(|s| axis(s, Axis::A).status & status::STUCK != 0).collect();
+    let breakaways = stuck.windows(2).filter(|w| w[0] && !w[1]).count();
+    let sticks = stuck.windows(2).filter(|w| !w[0] && w[1]).count();
+    assert!(breakaways >= 3, "{breakaways}");
+    assert!(sticks >= 3, "{sticks}");
+    for (s, &st) in samples.iter().zip(&stuck) {
+        if st {
+            assert_eq!(axis(s, Axis::A).rate_rad_s, 0.0);
+        }
+    }
+}
+
+#[test]
+fn resistive_armature_matches_the_inductive_one() {
+    let mut r = physical_params(Drive::Voltage);
+    r.motor.inductance_h = 0.0;
+    let cfg_l = config(10_000, 0.0, [Some(physical_axis(physical_params(Drive::Voltage))), None, None]);
+    let cfg_r = config(10_000, 0.0, [Some(physical_axis(r)), None, None]);
+    let cmd = |_| [6.0, 0.0, 0.0];
+    let a = run(&cfg_l, 0, 1000, cmd);
+    let b = run(&cfg_r, 0, 1000, cmd);
+    let (a, b) = (axis(a.last().unwrap(), Axis::A), axis(b.last().unwrap(), Axis::A));
+    // tau_e = 0.655 ms against tau_m = 0.475 s.
+    assert!((a.rate_rad_s / b.rate_rad_s - 1.0).abs() < 5e-3, "{a:?} {b:?}");
+    assert!((a.current_a / b.current_a - 1.0).abs() < 5e-3, "{a:?} {b:?}");
+}
+
+#[test]
+fn current_loop_reaches_its_reference_and_limit() {
+    let drive = Drive::Current {
+        gain_a_per_u: 0.1,
+        bandwidth_hz: 1500.0,
+    };
+    let mut p = physical_params(drive);
+    p.friction.static_nm = 0.0;
+    p.friction.coulomb_nm = 0.0;
+    p.friction.viscous_nm_s_per_rad = 0.0;
+    let cfg = config(10_000, 0.0, [Some(physical_axis(p)), None, None]);
+    let u = 10.0;
+    let samples = run(&cfg, 0, 100, |_| [u, 0.0, 0.0]);
+    let i_ref = 0.1 * 28.0 * (u / 28.0_f64).tanh();
+    let last = axis(samples.last().unwrap(), Axis::A);
+    assert!((last.current_a - i_ref).abs() < 1e-9, "{}", last.current_a);
+    // Free inertia: omega(t) ~ Kt i_ref t / J (minus the loop lag 1/(2 pi 1500)).
+    let t = 0.1;
+    let want = 1.7 * i_ref / 0.255 * (t - 1.0 / (2.0 * PI * 1500.0));
+    assert!((last.rate_rad_s / want - 1.0).abs() < 1e-6, "{} vs {want}", last.rate_rad_s);
+    assert_eq!(last.status & status::SATURATED, 0);
+    // Gi Phi(u) beyond 5 A: the reference is clamped, SATURATED.
+    let mut p = physical_params(Drive::Current {
+        gain_a_per_u: 1.0,
+        bandwidth_hz: 1500.0,
+    });
+    p.friction.static_nm = 0.3;
+    let cfg = config(10_000, 0.0, [Some(physical_axis(p)), None, None]);
+    let samples = run(&cfg, 0, 50, |_| [20.0, 0.0, 0.0]);
+    let last = axis(samples.last().unwrap(), Axis::A);
+    assert!((last.current_a - 5.0).abs() < 1e-9);
+    assert_ne!(last.status & status::SATURATED, 0);
+}
+
+#[test]
+fn base_motion_is_isolated_without_friction_and_followed_when_stuck() {
+    let base = BaseMotion {
+        rate_amplitude_dps: 10.0,
+        freq_hz: 2.0,
+        accel_amplitude_m_s2: 0.0,
+    };
+    // Frictionless, no back-EMF: the gimbal stays inertially still.
+    let mut free = physical_params(Drive::Voltage);
+    free.motor.ke_v_s_per_rad = 0.0;
+    free.friction = FrictionParams {
+        coulomb_nm: 0.0,
+        static_nm: 0.0,
+        stribeck_rad_s: 0.005,
+        viscous_nm_s_per_rad: 0.0,
+        stick_band_rad_s: 0.0,
+    };
+    free.base_motion = Some(base);
+    let samples = run(&config(10_000, 0.0, [Some(physical_axis(free)), None, None]), 0, 1000, |_| {
+        [0.0; 3]
+    });
+    for s in &samples {
+        assert!(axis(s, Axis::A).rate_rad_s.abs() < 1e-12);
+    }
+    // A static friction far above the inertial torque J w_b': the gimbal is dragged along.
+    let mut held = physical_params(Drive::Voltage);
+    held.friction.static_nm = 10.0;
+    held.base_motion = Some(base);
+    let samples = run(&config(10_000, 0.0, [Some(physical_axis(held)), None, None]), 0, 1000, |_| {
+        [0.0; 3]
+    });
+    for s in &samples[1..] {
+        let t = s.t_ns as f64 * 1e-9;
+        let w_b = 10.0_f64.to_radians() * (2.0 * PI * 2.0 * t).sin();
+        let x = axis(s, Axis::A);
+        assert!((x.rate_rad_s - w_b).abs() < 1e-12, "t {t}");
+        assert_ne!(x.status & status::STUCK, 0);
+    }
+}
+
+#[test]
+fn torque_disturbances_act_on_the_axis() {
+    let mut p = physical_params(Drive::Voltage);
+    p.friction.static_nm = 0.0;
+    p.friction.coulomb_nm = 0.0;
+    p.friction.viscous_nm_s_per_rad = 0.0;
+    p.motor.ke_v_s_per_rad = 0.0;
+    p.disturbances = vec![
+        TorqueDisturbance::Step {
+            start_s: 0.1,
+            torque_nm: 0.5,
+        },
+        TorqueDisturbance::Pulse {
+            start_s: 0.2,
+            duration_s: 0.1,
+            torque_nm: -1.0,
+        },
+        TorqueDisturbance::Sine {
+            amplitude_nm: 0.2,
+            freq_hz: 5.0,
+            phase_rad: 0.0,
+        },
+    ];
+    let samples = run(&config(10_000, 0.0, [Some(physical_axis(p)), None, None]), 0, 400, |_| {
+        [0.0; 3]
+    });
+    // omega(t) = -(1/J) int Td: exact for the piecewise-constant parts (RK4 is exact for
+    // polynomials), to 1e-9 for the sine.
+    let j = 0.255;
+    for s in &samples {
+        let t = s.t_ns as f64 * 1e-9;
+        let step = 0.5 * (t - 0.1).max(0.0);
+        let pulse = -1.0 * ((t.min(0.3) - 0.2).max(0.0));
+        let sine = 0.2 * (1.0 - (2.0 * PI * 5.0 * t).cos()) / (2.0 * PI * 5.0);
+        let want = -(step + pulse + sine) / j;
+        let x = axis(s, Axis::A);
+        assert!((x.rate_rad_s - want).abs() < 1e-9, "t {t}: {} vs {want}", x.rate_rad_s);
+    }
+}
+
+#[test]
+fn tilted_azimuth_imbalance_settles_at_the_heavy_side() {
+    // Tg = m g lc sin(gamma) sin(theta - theta0): theta0 is a stable equilibrium.
+    let mut p = physical_params(Drive::Voltage);
+    p.friction.static_nm = 0.0;
+    p.friction.coulomb_nm = 0.0;
+    p.imbalance = Imbalance::TiltedAzimuth {
+        m_lc_kg_m: 0.05,
+        gamma_base_deg: 30.0,
+        theta0_deg: 20.0,
+    };
+    let samples = run(&config(10_000, 0.0, [Some(physical_axis(p)), None, None]), 0, 10_000, |_| {
+        [0.0; 3]
+    });
+    let last = axis(samples.last().unwrap(), Axis::A);
+    assert!((last.angle_rad - 20.0_f64.to_radians()).abs() < 1e-6, "{}", last.angle_rad);
+}
+
+// (f) sensor quantisation.
+#[test]
+fn encoder_and_gyro_readings_are_quantised() {
+    let mut params = reference_axis(paper());
+    params.sensors.encoder.enabled = true;
+    params.sensors.gyro.enabled = true;
+    params.sensors.gyro.noise_dps = 0.002;
+    params.initial_angle_deg = 1.234_567;
+    let q = (360.0 / f64::from(1u32 << 19)).to_radians();
+    let qw = (100.0 / f64::from(1u32 << 22)).to_radians();
+    let samples = run(&config(10_000, 0.0, [Some(params), None, None]), 9, 1000, test_command);
+    for s in &samples {
+        let x = axis(s, Axis::A);
+        assert_eq!(x.measured_angle_rad, x.encoder_counts as f64 * q);
+        assert_eq!((x.measured_angle_rad / q).round() * q, x.measured_angle_rad);
+        assert!((x.measured_angle_rad - x.angle_rad).abs() <= 0.5 * q * (1.0 + 1e-12));
+        assert_eq!(x.measured_rate_rad_s, x.gyro_lsb as f64 * qw);
+        // 0.002 deg/s noise: 10 sigma plus one LSB.
+        assert!(
+            (x.measured_rate_rad_s - x.rate_rad_s).abs() <= 0.02_f64.to_radians() + qw,
+            "{x:?}"
+        );
+    }
+}
+
+// (h) parameter validation.
+#[test]
+fn invalid_parameters_name_the_field() {
+    fn field_of(p: AxisPlantParams) -> &'static str {
+        match Plant::new(&config(10_000, 0.0, [None, Some(p), None]), 0) {
+            Err(PlantError::Param { axis, field, .. }) => {
+                assert_eq!(axis, "R");
+                field
+            }
+            other => panic!("expected a Param error, got {other:?}"),
+        }
+    }
+    let mut r = reference_params(paper());
+    r.j0_kg_m2 = 0.0;
+    assert_eq!(field_of(reference_axis_with(r)), "dynamics.j0_kg_m2");
+    let mut r = reference_params(paper());
+    r.phi_max = -1.0;
+    assert_eq!(field_of(reference_axis_with(r)), "dynamics.phi_max");
+
+    let mut p = physical_params(Drive::Voltage);
+    p.motor.resistance_ohm = 0.0;
+    assert_eq!(field_of(physical_axis(p)), "dynamics.motor.resistance_ohm");
+    let mut p = physical_params(Drive::Voltage);
+    p.motor.inductance_h = -1e-3;
+    assert_eq!(field_of(physical_axis(p)), "dynamics.motor.inductance_h");
+    let mut p = physical_params(Drive::Voltage);
+    p.friction.static_nm = 0.2;
+    assert_eq!(field_of(physical_axis(p)), "dynamics.friction.static_nm");
+    let mut p = physical_params(Drive::Voltage);
+    p.friction.coulomb_nm = f64::NAN;
+    assert_eq!(field_of(physical_axis(p)), "dynamics.friction.coulomb_nm");
+    let p = physical_params(Drive::Current {
+        gain_a_per_u: 0.1,
+        bandwidth_hz: 0.0,
+    });
+    assert_eq!(field_of(physical_axis(p)), "dynamics.motor.drive.bandwidth_hz");
+
+    let mut a = reference_axis(paper());
+    a.travel_limit_deg = Some(0.0);
+    assert_eq!(field_of(a), "travel_limit_deg");
+    let mut a = reference_axis(paper());
+    a.travel_limit_deg = Some(80.0);
+    a.initial_angle_deg = 81.0;
+    assert_eq!(field_of(a), "initial_angle_deg");
+    let mut a = reference_axis(paper());
+    a.sensors.gyro.enabled = true;
+    a.sensors.gyro.noise_dps = -1.0;
+    assert_eq!(field_of(a), "sensors.gyro.noise_dps");
+
+    // The message carries the field too.
+    let mut p = physical_params(Drive::Voltage);
+    p.motor.resistance_ohm = -2.0;
+    let err = Plant::new(&config(10_000, 0.0, [Some(physical_axis(p)), None, None]), 0)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("axis A") && err.contains("dynamics.motor.resistance_ohm"), "{err}");
+}
+
+fn reference_axis_with(p: ReferencePlantParams) -> AxisPlantParams {
+    AxisPlantParams {
+        dynamics: PlantModel::Reference(p),
+        ..reference_axis(ReferenceDisturbance::None)
+    }
+}
+
+#[test]
+fn initial_angle_sets_theta0() {
+    let mut a = reference_axis(ReferenceDisturbance::None);
+    a.initial_angle_deg = -12.5;
+    let mut plant = Plant::new(&config(10_000, 0.0, [Some(a), None, None]), 0).unwrap();
+    let s = plant.measure();
+    assert_eq!(s.axes[0].unwrap().angle_rad, (-12.5_f64).to_radians());
+    assert_eq!(s.k, 0);
+    plant.step([0.0; 3]);
+    assert_eq!(plant.measure().t_ns, PERIOD_NS);
+}
+
+/// Timing of one period of three axes at h = 10 us. Run with
+/// `cargo test -p plant-emulator --release --test plant -- --ignored --nocapture`.
+#[test]
+#[ignore = "timing; run in release"]
+fn step_timing() {
+    let mut phys = physical_params(Drive::Voltage);
+    phys.imbalance = Imbalance::Pitch { m_lc_kg_m: 0.02 };
+    phys.disturbances = vec![TorqueDisturbance::Sine {
+        amplitude_nm: 0.1,
+        freq_hz: 3.0,
+        phase_rad: 0.0,
+    }];
+    phys.base_motion = Some(BaseMotion {
+        rate_amplitude_dps: 1.0,
+        freq_hz: 1.0,
+        accel_amplitude_m_s2: 0.1,
+    });
+    let mut sensors = SensorParams::default();
+    sensors.encoder.enabled = true;
+    sensors.gyro.enabled = true;
+    sensors.gyro.noise_dps = 0.01;
+    let mut r = reference_axis(paper());
+    r.sensors = sensors;
+    let mut p = physical_axis(phys);
+    p.sensors = sensors;
+    for (name, axes) in [
+        ("reference x3", [Some(r.clone()), Some(r.clone()), Some(r)]),
+        ("physical x3", [Some(p.clone()), Some(p.clone()), Some(p)]),
+    ] {
+        let mut plant = Plant::new(&config(10_000, 0.0, axes), 0).unwrap();
+        let n = 20_000;
+        let start = std::time::Instant::now();
+        for k in 0..n {
+            std::hint::black_box(plant.measure());
+            plant.step(test_command(k));
+        }
+        let per = start.elapsed().as_secs_f64() / n as f64;
+        println!("{name}: {:.2} us per period", per * 1e6);
+    }
+}

@@ -1,0 +1,138 @@
+#!/usr/bin/env python3
+"""Writes the shipped scenario files (scenarios/*.json) from one place, so the shared plant
+and sensor blocks stay identical across files. Run it after editing; the files are committed."""
+import json, os
+
+HERE = os.path.join(os.path.dirname(__file__), "..", "scenarios")
+
+def reference_plant(j0=0.255):
+    return {"dynamics": {"model": "reference", "a0_per_s": 0.5, "b0_rad_s2_per_u": 25.0,
+                         "j0_kg_m2": j0, "phi_max": 28.0, "saturation": "tanh",
+                         "disturbance": {"kind": "paper", "onset_s": 0.6}}}
+
+def physical_plant(j0, bv, gi, imbalance, disturbances=(), travel=None, base=None):
+    p = {"dynamics": {
+        "model": "physical", "j0_kg_m2": j0,
+        "motor": {"resistance_ohm": 5.45, "inductance_h": 3.57e-3, "kt_nm_per_a": 1.7,
+                  "ke_v_s_per_rad": 1.7, "current_limit_a": 5.0, "phi_max": 28.0,
+                  "saturation": "tanh",
+                  "drive": {"kind": "current", "gain_a_per_u": gi, "bandwidth_hz": 1500.0}},
+        "friction": {"coulomb_nm": 0.3, "static_nm": 0.45, "stribeck_rad_s": 0.005,
+                     "viscous_nm_s_per_rad": bv, "stick_band_rad_s": 1e-4},
+        "imbalance": imbalance,
+        "disturbances": list(disturbances)},
+        "sensors": {"encoder": {"enabled": True, "resolution_deg": 360 / 2**19},
+                    "gyro": {"enabled": True, "resolution_dps": 100 / 2**22,
+                             "noise_dps": 0.002, "bias_walk_dps_per_sqrt_s": 1e-4,
+                             "initial_bias_dps": 0.0}}}
+    if base:
+        p["dynamics"]["base_motion"] = base
+    if travel is not None:
+        p["travel_limit_deg"] = travel
+    return p
+
+NOMINAL = {"a0_per_s": 0.5, "b0_rad_s2_per_u": 25.0}
+SINE = {"kind": "sine", "amplitude_deg": 1.0, "freq_hz": 2.0}
+PAPER_STEPS = {"kind": "steps", "plateaus": [
+    {"start_s": 0.0, "end_s": 0.5, "amplitude_deg": 2.0},
+    {"start_s": 1.0, "end_s": 1.5, "amplitude_deg": 5.0},
+    {"start_s": 2.0, "end_s": 2.5, "amplitude_deg": 10.0}]}
+LAWS = ["pid", "nftsmc", "anftsmc", "proposed"]
+
+def gi_for(j0):
+    """Current-loop gain that makes B0i = Kt Gi / J0 = 25 rad/s^2 per unit u (spec 10.1/10.5)."""
+    return round(25.0 * j0 / 1.7, 6)
+
+def write(name, doc):
+    doc = {"$schema": "./schema.json", **doc}
+    with open(os.path.join(HERE, name), "w") as f:
+        json.dump(doc, f, indent=2)
+        f.write("\n")
+
+write("paper-sine.json", {
+    "name": "paper-sine",
+    "description": "Reference Case 1 (spec sections 2-6): the A-gimbal on the reference plant tracks "
+                   "1 deg sin(4 pi t) for 2 s under the paper disturbance (delta_add from 0.6 s); "
+                   "the four methods with the paper parameter sets, and the proposed method with "
+                   "J -15 % and +15 %. Sensors off: the laws see the exact state.",
+    "duration_s": 2.0, "seeds": [0],
+    "axes": {"A": {**{"plant": reference_plant()}, "gains": {"preset": "paper"}, "reference": SINE}},
+    "runs": [{"controller": c} for c in LAWS] +
+            [{"controller": "proposed", "dj": -0.15}, {"controller": "proposed", "dj": 0.15}],
+    "gates": [],
+})
+
+write("paper-steps.json", {
+    "name": "paper-steps",
+    "description": "Reference Case 2 (spec Eq. 43): steps of 2, 5 and 10 deg on [0, 0.5], [1, 1.5], "
+                   "[2, 2.5] s on the reference plant, the four methods with the paper parameter sets.",
+    "duration_s": 3.0, "seeds": [0],
+    "axes": {"A": {"plant": reference_plant(), "gains": {"preset": "paper"}, "reference": PAPER_STEPS}},
+    "runs": [{"controller": c} for c in LAWS],
+    "gates": [],
+})
+
+A_IMB = {"kind": "tilted_azimuth", "m_lc_kg_m": 0.03, "gamma_base_deg": 5.0, "theta0_deg": 30.0}
+BENCH_A = physical_plant(0.255, 0.1275, gi_for(0.255), A_IMB)
+BENCH_DESC = ("The A-gimbal on the physical plant of spec section 10 with the bench parameter sets of "
+              "section 11: DC torque motor behind a 1.5 kHz current loop (Gi chosen so that "
+              "B0i = Kt Gi / J0 = 25 rad/s^2 per u and bv = A0 J0 = 0.1275 N m s/rad, so the nominal "
+              "(A0, B0) = (0.5, 25) of section 11 describes the plant, section 10.5), a 5 A current "
+              "limit, Stribeck + Coulomb friction with stick (section 10.2 values), a tilted-base "
+              "imbalance (m lc = 0.03 kg m, 5 deg tilt; illustrative), encoder and gyro quantisation, "
+              "gyro white noise 0.002 deg/s and bias walk 1e-4 deg/s/sqrt(s) (illustrative). ")
+
+write("bench-sine.json", {
+    "name": "bench-sine",
+    "description": BENCH_DESC + "Case 1 bench: 1 deg sin(4 pi t).",
+    "duration_s": 2.0, "seeds": [0],
+    "axes": {"A": {"plant": BENCH_A, "nominal": NOMINAL, "gains": {"preset": "bench"}, "reference": SINE}},
+    "runs": [{"controller": c} for c in LAWS],
+    "gates": [],
+})
+
+def single_step(a):
+    return {"kind": "steps", "plateaus": [{"start_s": 0.0, "end_s": 1.0, "amplitude_deg": a}]}
+
+write("bench-steps.json", {
+    "name": "bench-steps",
+    "description": BENCH_DESC + "Case 2 bench: single steps of 2, 5 and 10 deg from rest, each its own run.",
+    "duration_s": 1.0, "seeds": [0],
+    "axes": {"A": {"plant": BENCH_A, "nominal": NOMINAL, "gains": {"preset": "bench"},
+                   "reference": single_step(2.0)}},
+    "runs": [{"controller": c, "label": f"{c} {a:g}deg", "reference": {"A": single_step(a)}}
+             for c in LAWS for a in (2.0, 5.0, 10.0)],
+    "gates": [],
+})
+
+write("three-axis-scan.json", {
+    "name": "three-axis-scan",
+    "description": "All three axes at once on the physical plant, bench gains: the azimuth scans "
+                   "20 deg sin(2 pi 0.25 t) on a carrier rolling 2 deg/s at 0.5 Hz; the roll axis "
+                   "(J = 0.12 kg m^2, illustrative) holds 0 deg against a 0.3 N m, 1 Hz disturbance "
+                   "torque and a 0.2 N m step at 1.5 s; the pitch axis (J = 0.05 kg m^2, pitch-type "
+                   "imbalance m lc = 0.02 kg m, +/-45 deg stops; illustrative) steps to +10 deg and "
+                   "to -10 deg. R and P use the A motor family behind current loops scaled to the "
+                   "same nominal B0 = 25 (spec section 0: values illustrative, kept here, not in code).",
+    "duration_s": 4.0, "seeds": [0],
+    "axes": {
+        "A": {"plant": physical_plant(0.255, 0.1275, gi_for(0.255), A_IMB,
+                                      base={"rate_amplitude_dps": 2.0, "freq_hz": 0.5}),
+              "nominal": NOMINAL, "gains": {"preset": "bench"},
+              "reference": {"kind": "sine", "amplitude_deg": 20.0, "freq_hz": 0.25}},
+        "R": {"plant": physical_plant(0.12, 0.06, gi_for(0.12), {"kind": "none"},
+                                      disturbances=[{"kind": "sine", "amplitude_nm": 0.3, "freq_hz": 1.0},
+                                                    {"kind": "step", "start_s": 1.5, "torque_nm": 0.2}],
+                                      travel=80.0),
+              "nominal": NOMINAL, "gains": {"preset": "bench"},
+              "reference": {"kind": "hold", "angle_deg": 0.0}},
+        "P": {"plant": physical_plant(0.05, 0.025, gi_for(0.05), {"kind": "pitch", "m_lc_kg_m": 0.02},
+                                      travel=45.0),
+              "nominal": NOMINAL, "gains": {"preset": "bench"},
+              "reference": {"kind": "steps", "plateaus": [
+                  {"start_s": 0.5, "end_s": 1.5, "amplitude_deg": 10.0},
+                  {"start_s": 2.5, "end_s": 3.5, "amplitude_deg": -10.0}]}},
+    },
+    "runs": [{"controller": c} for c in LAWS],
+    "gates": [],
+})
