@@ -6,37 +6,38 @@ import json, os
 HERE = os.path.join(os.path.dirname(__file__), "..", "scenarios")
 
 def reference_plant(j0=0.255):
-    return {"dynamics": {"model": "reference", "a0_per_s": 0.5, "b0_rad_s2_per_u": 25.0,
+    return {"dynamics": {"reference": {"a0_per_s": 0.5, "b0_rad_s2_per_u": 25.0,
                          "j0_kg_m2": j0, "phi_max": 28.0, "saturation": "tanh",
-                         "disturbance": {"kind": "paper", "onset_s": 0.6}}}
+                         "disturbance": {"paper": {"onset_s": 0.6}}}}}
 
 def physical_plant(j0, bv, gi, imbalance, disturbances=(), travel=None, base=None):
-    p = {"dynamics": {
-        "model": "physical", "j0_kg_m2": j0,
+    phys = {
+        "j0_kg_m2": j0,
         "motor": {"resistance_ohm": 5.45, "inductance_h": 3.57e-3, "kt_nm_per_a": 1.7,
                   "ke_v_s_per_rad": 1.7, "current_limit_a": 5.0, "phi_max": 28.0,
                   "saturation": "tanh",
-                  "drive": {"kind": "current", "gain_a_per_u": gi, "bandwidth_hz": 1500.0}},
+                  "drive": {"current": {"gain_a_per_u": gi, "bandwidth_hz": 1500.0}}},
         "friction": {"coulomb_nm": 0.3, "static_nm": 0.45, "stribeck_rad_s": 0.005,
                      "viscous_nm_s_per_rad": bv, "stick_band_rad_s": 1e-4},
         "imbalance": imbalance,
-        "disturbances": list(disturbances)},
+        "disturbances": list(disturbances)}
+    if base:
+        phys["base_motion"] = base
+    p = {"dynamics": {"physical": phys},
         "sensors": {"encoder": {"enabled": True, "resolution_deg": 360 / 2**19},
                     "gyro": {"enabled": True, "resolution_dps": 100 / 2**22,
                              "noise_dps": 0.002, "bias_walk_dps_per_sqrt_s": 1e-4,
                              "initial_bias_dps": 0.0}}}
-    if base:
-        p["dynamics"]["base_motion"] = base
     if travel is not None:
         p["travel_limit_deg"] = travel
     return p
 
 NOMINAL = {"a0_per_s": 0.5, "b0_rad_s2_per_u": 25.0}
-SINE = {"kind": "sine", "amplitude_deg": 1.0, "freq_hz": 2.0}
-PAPER_STEPS = {"kind": "steps", "plateaus": [
+SINE = {"sine": {"amplitude_deg": 1.0, "freq_hz": 2.0}}
+PAPER_STEPS = {"steps": {"plateaus": [
     {"start_s": 0.0, "end_s": 0.5, "amplitude_deg": 2.0},
     {"start_s": 1.0, "end_s": 1.5, "amplitude_deg": 5.0},
-    {"start_s": 2.0, "end_s": 2.5, "amplitude_deg": 10.0}]}
+    {"start_s": 2.0, "end_s": 2.5, "amplitude_deg": 10.0}]}}
 LAWS = ["pid", "nftsmc", "anftsmc", "proposed"]
 
 def gi_for(j0):
@@ -72,7 +73,7 @@ write("paper-steps.json", {
     "gates": [],
 })
 
-A_IMB = {"kind": "tilted_azimuth", "m_lc_kg_m": 0.03, "gamma_base_deg": 5.0, "theta0_deg": 30.0}
+A_IMB = {"tilted_azimuth": {"m_lc_kg_m": 0.03, "gamma_base_deg": 5.0, "theta0_deg": 30.0}}
 BENCH_A = physical_plant(0.255, 0.1275, gi_for(0.255), A_IMB)
 BENCH_DESC = ("The A-gimbal on the physical plant of spec section 10 with the bench parameter sets of "
               "section 11: DC torque motor behind a 1.5 kHz current loop (Gi chosen so that "
@@ -92,7 +93,7 @@ write("bench-sine.json", {
 })
 
 def single_step(a):
-    return {"kind": "steps", "plateaus": [{"start_s": 0.0, "end_s": 1.0, "amplitude_deg": a}]}
+    return {"steps": {"plateaus": [{"start_s": 0.0, "end_s": 1.0, "amplitude_deg": a}]}}
 
 write("bench-steps.json", {
     "name": "bench-steps",
@@ -119,19 +120,19 @@ write("three-axis-scan.json", {
         "A": {"plant": physical_plant(0.255, 0.1275, gi_for(0.255), A_IMB,
                                       base={"rate_amplitude_dps": 2.0, "freq_hz": 0.5}),
               "nominal": NOMINAL, "gains": {"preset": "bench"},
-              "reference": {"kind": "sine", "amplitude_deg": 20.0, "freq_hz": 0.25}},
-        "R": {"plant": physical_plant(0.12, 0.06, gi_for(0.12), {"kind": "none"},
-                                      disturbances=[{"kind": "sine", "amplitude_nm": 0.3, "freq_hz": 1.0},
-                                                    {"kind": "step", "start_s": 1.5, "torque_nm": 0.2}],
+              "reference": {"sine": {"amplitude_deg": 20.0, "freq_hz": 0.25}}},
+        "R": {"plant": physical_plant(0.12, 0.06, gi_for(0.12), "none",
+                                      disturbances=[{"sine": {"amplitude_nm": 0.3, "freq_hz": 1.0}},
+                                                    {"step": {"start_s": 1.5, "torque_nm": 0.2}}],
                                       travel=80.0),
               "nominal": NOMINAL, "gains": {"preset": "bench"},
-              "reference": {"kind": "hold", "angle_deg": 0.0}},
-        "P": {"plant": physical_plant(0.05, 0.025, gi_for(0.05), {"kind": "pitch", "m_lc_kg_m": 0.02},
+              "reference": {"hold": {"angle_deg": 0.0}}},
+        "P": {"plant": physical_plant(0.05, 0.025, gi_for(0.05), {"pitch": {"m_lc_kg_m": 0.02}},
                                       travel=45.0),
               "nominal": NOMINAL, "gains": {"preset": "bench"},
-              "reference": {"kind": "steps", "plateaus": [
+              "reference": {"steps": {"plateaus": [
                   {"start_s": 0.5, "end_s": 1.5, "amplitude_deg": 10.0},
-                  {"start_s": 2.5, "end_s": 3.5, "amplitude_deg": -10.0}]}},
+                  {"start_s": 2.5, "end_s": 3.5, "amplitude_deg": -10.0}]}}},
     },
     "runs": [{"controller": c} for c in LAWS],
     "gates": [],

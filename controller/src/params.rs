@@ -68,7 +68,7 @@ pub struct PidParams {
 
 /// The switching gain of the reaching law.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum SwitchingGain {
     /// `kbar = k`.
     Constant { k: f64 },
@@ -88,7 +88,7 @@ pub enum SwitchingGain {
 
 /// The lumped-uncertainty bound `D = d0 + d1 |e1| + d2 e2^2`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum UncertaintyBound {
     /// Fixed d0, d1, d2 (Method 2).
     Fixed { d0: f64, d1: f64, d2: f64 },
@@ -197,7 +197,7 @@ impl LawParams {
 ///
 /// `field` is the path of the offending value as it is spelled in the JSON form of the
 /// parameters (serde names, nested objects joined by `.`, list items as `[i]`), for example
-/// `"beta"`, `"gain.sigma1"`, `"bound.mu0"`, `"b0_rad_s2_per_u"` or `"plateaus[1].start_s"`.
+/// `"beta"`, `"gain.variable.sigma1"`, `"bound.adaptive.mu0"`, `"b0_rad_s2_per_u"` or `"plateaus[1].start_s"`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("invalid parameter `{field}` = {value}: expected {expected}")]
 pub struct ParamError {
@@ -290,10 +290,10 @@ impl PidParams {
 
 impl SwitchingGain {
     /// Checks `k >= 0`, or `ka >= 0`, `lambda >= 0`, `sigma > 0`, `sigma1 >= 0`,
-    /// `sigma2 >= 0` (all finite). Field paths are prefixed with `gain.`.
+    /// `sigma2 >= 0` (all finite). Field paths are prefixed with `gain.<variant>.`.
     pub fn validate(&self) -> Result<(), ParamError> {
         match *self {
-            SwitchingGain::Constant { k } => check_non_negative("gain.k", k),
+            SwitchingGain::Constant { k } => check_non_negative("gain.constant.k", k),
             SwitchingGain::Variable {
                 ka,
                 lambda,
@@ -301,11 +301,11 @@ impl SwitchingGain {
                 sigma1,
                 sigma2,
             } => {
-                check_non_negative("gain.ka", ka)?;
-                check_non_negative("gain.lambda", lambda)?;
-                check_positive("gain.sigma", sigma)?;
-                check_non_negative("gain.sigma1", sigma1)?;
-                check_non_negative("gain.sigma2", sigma2)
+                check_non_negative("gain.variable.ka", ka)?;
+                check_non_negative("gain.variable.lambda", lambda)?;
+                check_positive("gain.variable.sigma", sigma)?;
+                check_non_negative("gain.variable.sigma1", sigma1)?;
+                check_non_negative("gain.variable.sigma2", sigma2)
             }
         }
     }
@@ -313,18 +313,18 @@ impl SwitchingGain {
 
 impl UncertaintyBound {
     /// Checks `d0, d1, d2 >= 0` or `mu0, mu1, mu2 >= 0` (all finite). Field paths are
-    /// prefixed with `bound.`.
+    /// prefixed with `bound.<variant>.`.
     pub fn validate(&self) -> Result<(), ParamError> {
         match *self {
             UncertaintyBound::Fixed { d0, d1, d2 } => {
-                check_non_negative("bound.d0", d0)?;
-                check_non_negative("bound.d1", d1)?;
-                check_non_negative("bound.d2", d2)
+                check_non_negative("bound.fixed.d0", d0)?;
+                check_non_negative("bound.fixed.d1", d1)?;
+                check_non_negative("bound.fixed.d2", d2)
             }
             UncertaintyBound::Adaptive { mu0, mu1, mu2 } => {
-                check_non_negative("bound.mu0", mu0)?;
-                check_non_negative("bound.mu1", mu1)?;
-                check_non_negative("bound.mu2", mu2)
+                check_non_negative("bound.adaptive.mu0", mu0)?;
+                check_non_negative("bound.adaptive.mu1", mu1)?;
+                check_non_negative("bound.adaptive.mu2", mu2)
             }
         }
     }
@@ -373,7 +373,7 @@ impl LawParams {
     }
 
     /// Checks every field (see [`PidParams::validate`] and [`SmcParams::validate`]). The error
-    /// names the field by its JSON path, e.g. `"beta"` or `"gain.sigma1"`.
+    /// names the field by its JSON path, e.g. `"beta"` or `"gain.variable.sigma1"`.
     pub fn validate(&self) -> Result<(), ParamError> {
         match self {
             LawParams::Pid(p) => p.validate(),

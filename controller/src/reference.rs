@@ -22,7 +22,7 @@ pub struct StepPlateau {
 
 /// A reference trajectory.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum Reference {
     /// `theta_d = offset + a sin(2 pi f t + phase)` (Case 1: a = 1 deg, f = 2 Hz).
     Sine {
@@ -128,7 +128,7 @@ impl Reference {
     /// Checks every number finite, `freq_hz > 0`, and for steps `end_s > start_s` with the
     /// plateaus in increasing time order and disjoint (`start_s` of each after the previous
     /// `end_s`, the intervals being closed). Fields are named by their JSON path, e.g.
-    /// `"freq_hz"` or `"plateaus[1].start_s"`.
+    /// `"sine.freq_hz"` or `"steps.plateaus[1].start_s"`.
     pub fn validate(&self) -> Result<(), ParamError> {
         match self {
             Reference::Sine {
@@ -137,28 +137,31 @@ impl Reference {
                 phase_rad,
                 offset_deg,
             } => {
-                check_finite("amplitude_deg", *amplitude_deg)?;
-                check_positive("freq_hz", *freq_hz)?;
-                check_finite("phase_rad", *phase_rad)?;
-                check_finite("offset_deg", *offset_deg)
+                check_finite("sine.amplitude_deg", *amplitude_deg)?;
+                check_positive("sine.freq_hz", *freq_hz)?;
+                check_finite("sine.phase_rad", *phase_rad)?;
+                check_finite("sine.offset_deg", *offset_deg)
             }
             Reference::Steps { plateaus, base_deg } => {
-                check_finite("base_deg", *base_deg)?;
+                check_finite("steps.base_deg", *base_deg)?;
                 let mut previous_end_s = f64::NEG_INFINITY;
                 for (i, p) in plateaus.iter().enumerate() {
-                    check_finite(&format!("plateaus[{i}].start_s"), p.start_s)?;
-                    check_finite(&format!("plateaus[{i}].end_s"), p.end_s)?;
-                    check_finite(&format!("plateaus[{i}].amplitude_deg"), p.amplitude_deg)?;
+                    check_finite(&format!("steps.plateaus[{i}].start_s"), p.start_s)?;
+                    check_finite(&format!("steps.plateaus[{i}].end_s"), p.end_s)?;
+                    check_finite(
+                        &format!("steps.plateaus[{i}].amplitude_deg"),
+                        p.amplitude_deg,
+                    )?;
                     if p.end_s <= p.start_s {
                         return Err(ParamError::new(
-                            format!("plateaus[{i}].end_s"),
+                            format!("steps.plateaus[{i}].end_s"),
                             "end_s > start_s",
                             p.end_s,
                         ));
                     }
                     if p.start_s <= previous_end_s {
                         return Err(ParamError::new(
-                            format!("plateaus[{i}].start_s"),
+                            format!("steps.plateaus[{i}].start_s"),
                             "start_s > the previous plateau's end_s (ordered, non-overlapping)",
                             p.start_s,
                         ));
@@ -167,7 +170,7 @@ impl Reference {
                 }
                 Ok(())
             }
-            Reference::Hold { angle_deg } => check_finite("angle_deg", *angle_deg),
+            Reference::Hold { angle_deg } => check_finite("hold.angle_deg", *angle_deg),
         }
     }
 }

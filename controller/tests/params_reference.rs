@@ -137,8 +137,14 @@ fn validation_names_json_fields() {
     expect_error(with(&|p| p.k0 = -1.0), "k0");
     expect_error(with(&|p| p.k1 = f64::INFINITY), "k1");
     expect_error(with(&|p| p.eta = -0.1), "eta");
-    expect_error(with(&|p| p.gain = variable(-0.01, 0.01)), "gain.sigma1");
-    expect_error(with(&|p| p.gain = variable(0.01, f64::NAN)), "gain.sigma2");
+    expect_error(
+        with(&|p| p.gain = variable(-0.01, 0.01)),
+        "gain.variable.sigma1",
+    );
+    expect_error(
+        with(&|p| p.gain = variable(0.01, f64::NAN)),
+        "gain.variable.sigma2",
+    );
     expect_error(
         with(&|p| {
             p.gain = SwitchingGain::Variable {
@@ -149,11 +155,11 @@ fn validation_names_json_fields() {
                 sigma2: 0.01,
             }
         }),
-        "gain.sigma",
+        "gain.variable.sigma",
     );
     expect_error(
         with(&|p| p.gain = SwitchingGain::Constant { k: -1.0 }),
-        "gain.k",
+        "gain.constant.k",
     );
     let err = expect_error(
         with(&|p| {
@@ -163,7 +169,7 @@ fn validation_names_json_fields() {
                 mu2: 0.1,
             }
         }),
-        "bound.mu1",
+        "bound.adaptive.mu1",
     );
     assert!(err.expected.contains(">= 0"));
     expect_error(
@@ -174,7 +180,7 @@ fn validation_names_json_fields() {
                 d2: -2.0,
             }
         }),
-        "bound.d2",
+        "bound.fixed.d2",
     );
     expect_error(
         LawParams::Pid(PidParams {
@@ -312,19 +318,22 @@ fn reference_validation() {
         base_deg: 0.0,
     };
     let field = |r: Reference| r.validate().unwrap_err().field;
-    assert_eq!(field(steps(vec![plateau(0.0, 0.0)])), "plateaus[0].end_s");
+    assert_eq!(
+        field(steps(vec![plateau(0.0, 0.0)])),
+        "steps.plateaus[0].end_s"
+    );
     // Closed intervals: touching plateaus overlap.
     assert_eq!(
         field(steps(vec![plateau(0.0, 0.5), plateau(0.5, 1.0)])),
-        "plateaus[1].start_s"
+        "steps.plateaus[1].start_s"
     );
     assert_eq!(
         field(steps(vec![plateau(1.0, 1.5), plateau(0.0, 0.5)])),
-        "plateaus[1].start_s"
+        "steps.plateaus[1].start_s"
     );
     assert_eq!(
         field(steps(vec![plateau(f64::NAN, 0.5)])),
-        "plateaus[0].start_s"
+        "steps.plateaus[0].start_s"
     );
     steps(vec![]).validate().unwrap();
     let sine = |freq_hz, amplitude_deg| Reference::Sine {
@@ -333,21 +342,20 @@ fn reference_validation() {
         phase_rad: 0.0,
         offset_deg: 0.0,
     };
-    assert_eq!(field(sine(0.0, 1.0)), "freq_hz");
-    assert_eq!(field(sine(-2.0, 1.0)), "freq_hz");
-    assert_eq!(field(sine(2.0, f64::INFINITY)), "amplitude_deg");
+    assert_eq!(field(sine(0.0, 1.0)), "sine.freq_hz");
+    assert_eq!(field(sine(-2.0, 1.0)), "sine.freq_hz");
+    assert_eq!(field(sine(2.0, f64::INFINITY)), "sine.amplitude_deg");
     assert_eq!(
         field(Reference::Hold {
             angle_deg: f64::NAN
         }),
-        "angle_deg"
+        "hold.angle_deg"
     );
 
     // The field names are the JSON ones.
     let json = serde_json::to_value(steps(vec![plateau(0.0, 0.5)])).unwrap();
-    assert!(json["plateaus"][0].get("start_s").is_some());
-    assert!(serde_json::to_value(sine(2.0, 1.0))
-        .unwrap()
+    assert!(json["steps"]["plateaus"][0].get("start_s").is_some());
+    assert!(serde_json::to_value(sine(2.0, 1.0)).unwrap()["sine"]
         .get("freq_hz")
         .is_some());
 }

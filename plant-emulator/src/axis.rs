@@ -14,6 +14,11 @@
 //! per stage (the rotation error over one period is ~1e-14, far below the RK4 error).
 //! A time threshold `t >= t0` (onset, step start, pulse window) is tested with a tolerance of
 //! `1e-6 h/2`, so a threshold on the grid is met at its own grid point whatever the rounding.
+//! The piecewise-constant inputs (delta_add with its per-period draw r_k, Td steps and pulses)
+//! are evaluated at the last stage `t + h` of a sub-step as their left limit (their value on
+//! the sub-step's own interval), and at `t` and `t + h/2` as their right limit. A jump on a
+//! sub-step boundary is then integrated exactly instead of leaking `h/6` of it into the
+//! preceding sub-step; in particular the last stage of period k uses `r_k`, not `r_{k+1}`.
 //!
 //! # Hard stops
 //!
@@ -40,6 +45,25 @@ const STRIBECK_CUTOFF_X2: f64 = 40.0;
 
 /// Relative tolerance of a time threshold, in units of the half step `h/2`.
 const TIME_TOLERANCE_HALF_STEPS: f64 = 1e-6;
+
+/// Which one-sided value a piecewise-constant input takes at a stage time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    /// The value on `[t, t + eps)`: stages `t` and `t + h/2`.
+    Right,
+    /// The value on `(t - eps, t]`: stage `t + h` (the end of the sub-step's interval).
+    Left,
+}
+
+/// Whether the window `[t0, t1)` covers `t` from the given side (with the tolerance `tol`):
+/// right: `t0 <= t < t1`; left: `t0 < t <= t1`. `t1 = inf` is an open-ended window.
+#[inline]
+fn in_window(t_s: f64, t0_s: f64, t1_s: f64, side: Side, tol_s: f64) -> bool {
+    match side {
+        Side::Right => t_s >= t0_s - tol_s && t_s < t1_s - tol_s,
+        Side::Left => t_s > t0_s + tol_s && t_s <= t1_s + tol_s,
+    }
+}
 
 // ---------------------------------------------------------------------------------------------
 // Small building blocks
@@ -174,22 +198,40 @@ fn hard_stop(st: &mut State, limit_rad: Option<f64>) -> bool {
 /// `sin(x0 + d)` from `(s0, c0) = sin_cos(x0)`: `s0 cos d + c0 sin d`, with the Taylor series
 /// of `sin d`, `cos d` to 7th/6th order for `|d| < 1e-2` (truncation < 1e-23) and a direct
 /// `sin(x0 + d)` beyond.
-#[inline]
+#[inline(always)]
 fn sin_offset(x0: f64, s0: f64, c0: f64, d: f64) -> f64 {
+    sin_cos_offset(x0, s0, c0, d).0
+}
+
+/// `sin_cos(x0 + d)` from `(s0, c0) = sin_cos(x0)`:
+/// `(s0 cos d + c0 sin d, c0 cos d - s0 sin d)`, with the series of [`sin_offset`].
+#[inline(always)]
+fn sin_cos_offset(x0: f64, s0: f64, c0: f64, d: f64) -> (f64, f64) {
     if d.abs() < 1e-2 {
+        const S3: f64 = -1.0 / 6.0;
+        const S5: f64 = 1.0 / 120.0;
+        const S7: f64 = -1.0 / 5040.0;
+        const C2: f64 = -0.5;
+        const C4: f64 = 1.0 / 24.0;
+        const C6: f64 = -1.0 / 720.0;
         let d2 = d * d;
-        let sin_d = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
-        let cos_d = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0));
-        s0 * cos_d + c0 * sin_d
+        let sin_d = d + d * d2 * (S3 + d2 * (S5 + d2 * S7));
+        let cos_d = 1.0 + d2 * (C2 + d2 * (C4 + d2 * C6));
+        (s0 * cos_d + c0 * sin_d, c0 * cos_d - s0 * sin_d)
     } else {
-        (x0 + d).sin()
+        (x0 + d).sin_cos()
     }
 }
 
-fn param_err(axis: Axis, field: &'static str, expected: &'static str, value: f64) -> PlantError {
+fn param_err(
+    axis: Axis,
+    field: impl Into<String>,
+    expected: &'static str,
+    value: f64,
+) -> PlantError {
     PlantError::Param {
         axis: axis.name(),
-        field,
+        field: field.into(),
         expected,
         value,
     }
@@ -199,21 +241,21 @@ fn param_err(axis: Axis, field: &'static str, expected: &'static str, value: f64
 struct Check(Axis);
 
 impl Check {
-    fn positive(&self, field: &'static str, v: f64) -> Result<(), PlantError> {
+    fn positive(&self, field: impl Into<String>, v: f64) -> Result<(), PlantError> {
         if v > 0.0 && v.is_finite() {
             Ok(())
         } else {
             Err(param_err(self.0, field, "> 0 and finite", v))
         }
     }
-    fn non_negative(&self, field: &'static str, v: f64) -> Result<(), PlantError> {
+    fn non_negative(&self, field: impl Into<String>, v: f64) -> Result<(), PlantError> {
         if v >= 0.0 && v.is_finite() {
             Ok(())
         } else {
             Err(param_err(self.0, field, ">= 0 and finite", v))
         }
     }
-    fn finite(&self, field: &'static str, v: f64) -> Result<(), PlantError> {
+    fn finite(&self, field: impl Into<String>, v: f64) -> Result<(), PlantError> {
         if v.is_finite() {
             Ok(())
         } else {
@@ -245,10 +287,11 @@ impl PaperDisturbance {
         [&mut self.slow, &mut self.mid, &mut self.fast]
     }
 
-    /// `delta(t_n)` in rad/s^2, from the oscillators (which must be at `t_n`) and the draw `r_k`.
+    /// `delta(t_n)` in rad/s^2, from the oscillators (which must be at `t_n`) and the draw `r_k`,
+    /// `delta_add` taken from `side`.
     #[inline]
-    fn delta_rad_s2(&self, t_s: f64, r_k: f64, tol_s: f64) -> f64 {
-        let add = if t_s >= self.onset_s - tol_s {
+    fn delta_rad_s2(&self, t_s: f64, r_k: f64, side: Side, tol_s: f64) -> f64 {
+        let add = if in_window(t_s, self.onset_s, f64::INFINITY, side, tol_s) {
             1.0 + r_k
         } else {
             0.0
@@ -271,17 +314,12 @@ struct ReferenceModel {
 }
 
 impl ReferenceModel {
-    fn new(
-        axis: Axis,
-        p: &ReferencePlantParams,
-        dj: f64,
-        seed: u64,
-    ) -> Result<Self, PlantError> {
+    fn new(axis: Axis, p: &ReferencePlantParams, dj: f64, seed: u64) -> Result<Self, PlantError> {
         let c = Check(axis);
-        c.finite("dynamics.a0_per_s", p.a0_per_s)?;
-        c.finite("dynamics.b0_rad_s2_per_u", p.b0_rad_s2_per_u)?;
-        c.positive("dynamics.j0_kg_m2", p.j0_kg_m2)?;
-        c.positive("dynamics.phi_max", p.phi_max)?;
+        c.finite("dynamics.reference.a0_per_s", p.a0_per_s)?;
+        c.finite("dynamics.reference.b0_rad_s2_per_u", p.b0_rad_s2_per_u)?;
+        c.positive("dynamics.reference.j0_kg_m2", p.j0_kg_m2)?;
+        c.positive("dynamics.reference.phi_max", p.phi_max)?;
         let j_kg_m2 = p.j0_kg_m2 * (1.0 + dj);
         if !(j_kg_m2 > 0.0 && j_kg_m2.is_finite()) {
             return Err(PlantError::InertiaDeviation(dj));
@@ -289,8 +327,8 @@ impl ReferenceModel {
         let disturbance = match p.disturbance {
             ReferenceDisturbance::None => None,
             ReferenceDisturbance::Paper { onset_s, scale } => {
-                c.finite("dynamics.disturbance.onset_s", onset_s)?;
-                c.finite("dynamics.disturbance.scale", scale)?;
+                c.finite("dynamics.reference.disturbance.paper.onset_s", onset_s)?;
+                c.finite("dynamics.reference.disturbance.paper.scale", scale)?;
                 Some(PaperDisturbance {
                     onset_s,
                     scale,
@@ -323,14 +361,7 @@ impl ReferenceModel {
     /// One period: draws `r_k` (always, so the stream does not depend on the onset), then
     /// N RK4 sub-steps of `theta' = omega`, `omega' = -A omega + B Phi(u_k) + delta(t)`,
     /// each followed by the hard stop. Returns the status bits.
-    fn step(
-        &mut self,
-        st: &mut State,
-        n0: u64,
-        u: f64,
-        g: &Grid,
-        limit_rad: Option<f64>,
-    ) -> u32 {
+    fn step(&mut self, st: &mut State, n0: u64, u: f64, g: &Grid, limit_rad: Option<f64>) -> u32 {
         let r_k = self.rng.uniform01();
         let a = self.a_per_s;
         let b_phi = self.b_rad_s2_per_u * self.sat.apply(u);
@@ -345,8 +376,8 @@ impl ReferenceModel {
                 o.seed(g.time_s(n0));
             }
         }
-        let delta_at = |d: &Option<&mut PaperDisturbance>, n: u64| match d {
-            Some(d) => d.delta_rad_s2(g.time_s(n), r_k, g.tol_s),
+        let delta_at = |d: &Option<&mut PaperDisturbance>, n: u64, side: Side| match d {
+            Some(d) => d.delta_rad_s2(g.time_s(n), r_k, side, g.tol_s),
             None => 0.0,
         };
         let advance = |d: &mut Option<&mut PaperDisturbance>| {
@@ -357,13 +388,13 @@ impl ReferenceModel {
             }
         };
 
-        let mut d_start = delta_at(&dist, n0);
         for j in 0..u64::from(g.substeps) {
             let n = n0 + 2 * j;
+            let d_start = delta_at(&dist, n, Side::Right);
             advance(&mut dist);
-            let d_mid = delta_at(&dist, n + 1);
+            let d_mid = delta_at(&dist, n + 1, Side::Right);
             advance(&mut dist);
-            let d_end = delta_at(&dist, n + 2);
+            let d_end = delta_at(&dist, n + 2, Side::Left);
 
             let (th, w) = (st.theta_rad, st.omega_rad_s);
             let k1t = w;
@@ -377,7 +408,6 @@ impl ReferenceModel {
             st.theta_rad = th + h6 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t);
             st.omega_rad_s = w + h6 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w);
             at_stop = hard_stop(st, limit_rad);
-            d_start = d_end;
         }
 
         let mut bits = 0;
@@ -416,10 +446,7 @@ enum TdComponent {
     /// `torque` for `t >= start`.
     Step { start_s: f64, torque_nm: f64 },
     /// `amplitude sin(2 pi f t + phi)`.
-    Sine {
-        amplitude_nm: f64,
-        osc: Oscillator,
-    },
+    Sine { amplitude_nm: f64, osc: Oscillator },
     /// `torque` on `[start, end)`.
     Pulse {
         start_s: f64,
@@ -491,18 +518,18 @@ struct PhysicalModel {
 impl PhysicalModel {
     fn new(axis: Axis, p: &PhysicalPlantParams, dj: f64) -> Result<Self, PlantError> {
         let c = Check(axis);
-        c.positive("dynamics.j0_kg_m2", p.j0_kg_m2)?;
+        c.positive("dynamics.physical.j0_kg_m2", p.j0_kg_m2)?;
         let j_kg_m2 = p.j0_kg_m2 * (1.0 + dj);
         if !(j_kg_m2 > 0.0 && j_kg_m2.is_finite()) {
             return Err(PlantError::InertiaDeviation(dj));
         }
         let m: &MotorParams = &p.motor;
-        c.positive("dynamics.motor.resistance_ohm", m.resistance_ohm)?;
-        c.non_negative("dynamics.motor.inductance_h", m.inductance_h)?;
-        c.finite("dynamics.motor.kt_nm_per_a", m.kt_nm_per_a)?;
-        c.non_negative("dynamics.motor.ke_v_s_per_rad", m.ke_v_s_per_rad)?;
-        c.positive("dynamics.motor.current_limit_a", m.current_limit_a)?;
-        c.positive("dynamics.motor.phi_max", m.phi_max)?;
+        c.positive("dynamics.physical.motor.resistance_ohm", m.resistance_ohm)?;
+        c.non_negative("dynamics.physical.motor.inductance_h", m.inductance_h)?;
+        c.finite("dynamics.physical.motor.kt_nm_per_a", m.kt_nm_per_a)?;
+        c.non_negative("dynamics.physical.motor.ke_v_s_per_rad", m.ke_v_s_per_rad)?;
+        c.positive("dynamics.physical.motor.current_limit_a", m.current_limit_a)?;
+        c.positive("dynamics.physical.motor.phi_max", m.phi_max)?;
         let drive = match m.drive {
             Drive::Voltage if m.inductance_h > 0.0 => DriveModel::VoltageInductive {
                 inv_l_per_h: 1.0 / m.inductance_h,
@@ -512,8 +539,14 @@ impl PhysicalModel {
                 gain_a_per_u,
                 bandwidth_hz,
             } => {
-                c.finite("dynamics.motor.drive.gain_a_per_u", gain_a_per_u)?;
-                c.positive("dynamics.motor.drive.bandwidth_hz", bandwidth_hz)?;
+                c.finite(
+                    "dynamics.physical.motor.drive.current.gain_a_per_u",
+                    gain_a_per_u,
+                )?;
+                c.positive(
+                    "dynamics.physical.motor.drive.current.bandwidth_hz",
+                    bandwidth_hz,
+                )?;
                 DriveModel::Current {
                     gain_a_per_u,
                     pole_per_s: 2.0 * PI * bandwidth_hz,
@@ -522,21 +555,27 @@ impl PhysicalModel {
         };
 
         let f = &p.friction;
-        c.non_negative("dynamics.friction.coulomb_nm", f.coulomb_nm)?;
+        c.non_negative("dynamics.physical.friction.coulomb_nm", f.coulomb_nm)?;
         if !(f.static_nm >= f.coulomb_nm && f.static_nm.is_finite()) {
             return Err(param_err(
                 axis,
-                "dynamics.friction.static_nm",
+                "dynamics.physical.friction.static_nm",
                 ">= dynamics.friction.coulomb_nm and finite",
                 f.static_nm,
             ));
         }
-        c.positive("dynamics.friction.stribeck_rad_s", f.stribeck_rad_s)?;
+        c.positive(
+            "dynamics.physical.friction.stribeck_rad_s",
+            f.stribeck_rad_s,
+        )?;
         c.non_negative(
-            "dynamics.friction.viscous_nm_s_per_rad",
+            "dynamics.physical.friction.viscous_nm_s_per_rad",
             f.viscous_nm_s_per_rad,
         )?;
-        c.non_negative("dynamics.friction.stick_band_rad_s", f.stick_band_rad_s)?;
+        c.non_negative(
+            "dynamics.physical.friction.stick_band_rad_s",
+            f.stick_band_rad_s,
+        )?;
 
         let (tg_gain_nm, tg_phase_rad, m_lc_kg_m) = match p.imbalance {
             Imbalance::None => (0.0, 0.0, 0.0),
@@ -545,9 +584,18 @@ impl PhysicalModel {
                 gamma_base_deg,
                 theta0_deg,
             } => {
-                c.finite("dynamics.imbalance.m_lc_kg_m", m_lc_kg_m)?;
-                c.finite("dynamics.imbalance.gamma_base_deg", gamma_base_deg)?;
-                c.finite("dynamics.imbalance.theta0_deg", theta0_deg)?;
+                c.finite(
+                    "dynamics.physical.imbalance.tilted_azimuth.m_lc_kg_m",
+                    m_lc_kg_m,
+                )?;
+                c.finite(
+                    "dynamics.physical.imbalance.tilted_azimuth.gamma_base_deg",
+                    gamma_base_deg,
+                )?;
+                c.finite(
+                    "dynamics.physical.imbalance.tilted_azimuth.theta0_deg",
+                    theta0_deg,
+                )?;
                 (
                     m_lc_kg_m * STANDARD_GRAVITY_M_S2 * gamma_base_deg.to_radians().sin(),
                     -theta0_deg.to_radians(),
@@ -555,18 +603,21 @@ impl PhysicalModel {
                 )
             }
             Imbalance::Pitch { m_lc_kg_m } => {
-                c.finite("dynamics.imbalance.m_lc_kg_m", m_lc_kg_m)?;
+                c.finite("dynamics.physical.imbalance.pitch.m_lc_kg_m", m_lc_kg_m)?;
                 // cos(theta) = sin(theta + pi/2).
                 (m_lc_kg_m * STANDARD_GRAVITY_M_S2, FRAC_PI_2, m_lc_kg_m)
             }
         };
 
         let mut td = Vec::with_capacity(p.disturbances.len());
-        for d in &p.disturbances {
+        for (i, d) in p.disturbances.iter().enumerate() {
+            let f = |kind: &str, name: &str| {
+                format!("dynamics.physical.disturbances[{i}].{kind}.{name}")
+            };
             td.push(match *d {
                 TorqueDisturbance::Step { start_s, torque_nm } => {
-                    c.finite("dynamics.disturbances[].start_s", start_s)?;
-                    c.finite("dynamics.disturbances[].torque_nm", torque_nm)?;
+                    c.finite(f("step", "start_s"), start_s)?;
+                    c.finite(f("step", "torque_nm"), torque_nm)?;
                     TdComponent::Step { start_s, torque_nm }
                 }
                 TorqueDisturbance::Sine {
@@ -574,9 +625,9 @@ impl PhysicalModel {
                     freq_hz,
                     phase_rad,
                 } => {
-                    c.finite("dynamics.disturbances[].amplitude_nm", amplitude_nm)?;
-                    c.non_negative("dynamics.disturbances[].freq_hz", freq_hz)?;
-                    c.finite("dynamics.disturbances[].phase_rad", phase_rad)?;
+                    c.finite(f("sine", "amplitude_nm"), amplitude_nm)?;
+                    c.non_negative(f("sine", "freq_hz"), freq_hz)?;
+                    c.finite(f("sine", "phase_rad"), phase_rad)?;
                     TdComponent::Sine {
                         amplitude_nm,
                         osc: Oscillator::new(2.0 * PI * freq_hz, phase_rad),
@@ -587,9 +638,9 @@ impl PhysicalModel {
                     duration_s,
                     torque_nm,
                 } => {
-                    c.finite("dynamics.disturbances[].start_s", start_s)?;
-                    c.non_negative("dynamics.disturbances[].duration_s", duration_s)?;
-                    c.finite("dynamics.disturbances[].torque_nm", torque_nm)?;
+                    c.finite(f("pulse", "start_s"), start_s)?;
+                    c.non_negative(f("pulse", "duration_s"), duration_s)?;
+                    c.finite(f("pulse", "torque_nm"), torque_nm)?;
                     TdComponent::Pulse {
                         start_s,
                         end_s: start_s + duration_s,
@@ -606,10 +657,13 @@ impl PhysicalModel {
                 freq_hz,
                 accel_amplitude_m_s2,
             }) => {
-                c.finite("dynamics.base_motion.rate_amplitude_dps", rate_amplitude_dps)?;
-                c.non_negative("dynamics.base_motion.freq_hz", freq_hz)?;
                 c.finite(
-                    "dynamics.base_motion.accel_amplitude_m_s2",
+                    "dynamics.physical.base_motion.rate_amplitude_dps",
+                    rate_amplitude_dps,
+                )?;
+                c.non_negative("dynamics.physical.base_motion.freq_hz", freq_hz)?;
+                c.finite(
+                    "dynamics.physical.base_motion.accel_amplitude_m_s2",
                     accel_amplitude_m_s2,
                 )?;
                 Some(Base {
@@ -669,7 +723,7 @@ impl PhysicalModel {
     }
 
     /// Moves every oscillator by `h/2`.
-    #[inline]
+    #[inline(always)]
     fn advance(&mut self) {
         for d in &mut self.td {
             if let TdComponent::Sine { osc, .. } = d {
@@ -681,15 +735,16 @@ impl PhysicalModel {
         }
     }
 
-    /// The inputs at `t` (the oscillators must be at `t`): `Td = sum of components`,
-    /// `w_b = W sin(2 pi f t)`, `w_b' = 2 pi f W cos(2 pi f t)`, `a_b = a sin(2 pi f t)`.
-    #[inline]
-    fn exo(&self, t_s: f64, tol_s: f64) -> PhysExo {
+    /// The inputs at `t` (the oscillators must be at `t`; steps and pulses from `side`):
+    /// `Td = sum of components`, `w_b = W sin(2 pi f t)`, `w_b' = 2 pi f W cos(2 pi f t)`,
+    /// `a_b = a sin(2 pi f t)`.
+    #[inline(always)]
+    fn exo(&self, t_s: f64, side: Side, tol_s: f64) -> PhysExo {
         let mut td_nm = 0.0;
         for d in &self.td {
             td_nm += match *d {
                 TdComponent::Step { start_s, torque_nm } => {
-                    if t_s >= start_s - tol_s {
+                    if in_window(t_s, start_s, f64::INFINITY, side, tol_s) {
                         torque_nm
                     } else {
                         0.0
@@ -701,7 +756,7 @@ impl PhysicalModel {
                     end_s,
                     torque_nm,
                 } => {
-                    if t_s >= start_s - tol_s && t_s < end_s - tol_s {
+                    if in_window(t_s, start_s, end_s, side, tol_s) {
                         torque_nm
                     } else {
                         0.0
@@ -726,7 +781,7 @@ impl PhysicalModel {
     /// voltage, L > 0: `i = clamp(i_state)`, `i' = (V - R i - Ke w_rel) / L`;
     /// voltage, L = 0: `i = clamp((V - Ke w_rel) / R)`, `i' = 0`;
     /// current loop: `i = clamp(i_state)`, `i' = 2 pi f_bw (i_ref - i_state)`.
-    #[inline]
+    #[inline(always)]
     fn current(&self, i_state_a: f64, w_rel_rad_s: f64, v: f64) -> (f64, f64) {
         let lim = self.i_max_a;
         match self.drive {
@@ -749,7 +804,7 @@ impl PhysicalModel {
 
     /// The torque the friction must supply to hold the relative rate constant:
     /// `net = Kt i - Tg - Td + m lc a_b - J w_b'` (with no base motion, `Kt i - Tg - Td`).
-    #[inline]
+    #[inline(always)]
     fn net_torque_nm(&self, i_a: f64, tg_nm: f64, e: &PhysExo) -> f64 {
         self.kt_nm_per_a * i_a - tg_nm - e.td_nm + self.m_lc_kg_m * e.a_base_m_s2
             - self.j_kg_m2 * e.wdot_base_rad_s2
@@ -759,7 +814,7 @@ impl PhysicalModel {
     /// slip `|w| > w_z`: `Tf = [Tc + (Ts - Tc) exp(-(w/ws)^2)] sgn(w) + bv w`;
     /// stick `|w| <= w_z` (Karnopp): `Tf = clip(net, -Ts, Ts)`, so the relative acceleration
     /// is 0 while `|net| <= Ts`.
-    #[inline]
+    #[inline(always)]
     fn friction_nm(&self, w_rel_rad_s: f64, net_nm: f64) -> f64 {
         let f = &self.friction;
         if w_rel_rad_s.abs() <= f.stick_band_rad_s {
@@ -772,8 +827,7 @@ impl PhysicalModel {
             } else {
                 0.0
             };
-            (f.coulomb_nm + stribeck).copysign(w_rel_rad_s)
-                + f.viscous_nm_s_per_rad * w_rel_rad_s
+            (f.coulomb_nm + stribeck).copysign(w_rel_rad_s) + f.viscous_nm_s_per_rad * w_rel_rad_s
         }
     }
 
@@ -781,7 +835,7 @@ impl PhysicalModel {
     /// `theta' = omega`, `omega' = (Kt i - Tg - Td + m lc a_b - Tf) / J`, `i'` per the drive.
     /// `Tg = K sin(theta + phase)` is expanded around the sub-step start `theta0`, with
     /// `(s0, c0) = sin_cos(theta0 + phase)`.
-    #[inline]
+    #[inline(always)]
     fn deriv(&self, x: [f64; 3], e: &PhysExo, v: f64, theta0: f64, s0: f64, c0: f64) -> [f64; 3] {
         let w_rel = x[1] - e.w_base_rad_s;
         let (i, di) = self.current(x[2], w_rel, v);
@@ -799,14 +853,7 @@ impl PhysicalModel {
     /// clamp `|i| <= i_max`; hard stop; stick: if `|w_rel| <= w_z` (or `w_rel` changed sign
     /// during the sub-step) and `|net| <= Ts`, snap `omega = w_b` (w_rel = 0 exactly) and mark
     /// the axis stuck. Returns the status bits.
-    fn step(
-        &mut self,
-        st: &mut State,
-        n0: u64,
-        u: f64,
-        g: &Grid,
-        limit_rad: Option<f64>,
-    ) -> u32 {
+    fn step(&mut self, st: &mut State, n0: u64, u: f64, g: &Grid, limit_rad: Option<f64>) -> u32 {
         let phi = self.sat.apply(u);
         let mut ref_at_limit = false;
         let v = match self.drive {
@@ -825,16 +872,16 @@ impl PhysicalModel {
         let resistive = matches!(self.drive, DriveModel::VoltageResistive);
 
         self.seed(g.time_s(n0));
-        let mut e_start = self.exo(g.time_s(n0), g.tol_s);
         let mut at_stop = false;
         let (mut s0, mut c0) = (st.theta_rad + self.tg_phase_rad).sin_cos();
 
         for j in 0..u64::from(g.substeps) {
             let n = n0 + 2 * j;
+            let e_start = self.exo(g.time_s(n), Side::Right, g.tol_s);
             self.advance();
-            let e_mid = self.exo(g.time_s(n + 1), g.tol_s);
+            let e_mid = self.exo(g.time_s(n + 1), Side::Right, g.tol_s);
             self.advance();
-            let e_end = self.exo(g.time_s(n + 2), g.tol_s);
+            let e_end = self.exo(g.time_s(n + 2), Side::Left, g.tol_s);
 
             let x0 = [st.theta_rad, st.omega_rad_s, st.current_a];
             let th0 = x0[0];
@@ -849,14 +896,13 @@ impl PhysicalModel {
 
             st.theta_rad = x0[0] + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]);
             st.omega_rad_s = x0[1] + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]);
-            st.current_a = (x0[2] + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]))
-                .clamp(-lim, lim);
+            st.current_a =
+                (x0[2] + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])).clamp(-lim, lim);
             at_stop = hard_stop(st, limit_rad);
 
-            // Stick check at the end of the sub-step.
-            let sc = (st.theta_rad + self.tg_phase_rad).sin_cos();
-            s0 = sc.0;
-            c0 = sc.1;
+            // Stick check at the end of the sub-step. sin_cos(theta + phase) is carried from the
+            // sub-step start by the rotation of sin_cos_offset (exact sin_cos once a period).
+            (s0, c0) = sin_cos_offset(th0 + self.tg_phase_rad, s0, c0, st.theta_rad - th0);
             let w_rel = st.omega_rad_s - e_end.w_base_rad_s;
             if resistive {
                 st.current_a = self.current(0.0, w_rel, v).0;
@@ -869,7 +915,6 @@ impl PhysicalModel {
                     st.current_a = self.current(0.0, 0.0, v).0;
                 }
             }
-            e_start = e_end;
         }
 
         let mut bits = 0;
@@ -887,7 +932,7 @@ impl PhysicalModel {
 
     /// The stick state at `t = 0` with the axis at rest relative to the base and `i = 0`.
     fn initially_stuck(&self, st: &State) -> bool {
-        let e = self.exo(0.0, 0.0);
+        let e = self.exo(0.0, Side::Right, 0.0);
         let w_rel = st.omega_rad_s - e.w_base_rad_s;
         let tg = self.tg_gain_nm * (st.theta_rad + self.tg_phase_rad).sin();
         w_rel.abs() <= self.friction.stick_band_rad_s
@@ -899,6 +944,9 @@ impl PhysicalModel {
 // The axis
 // ---------------------------------------------------------------------------------------------
 
+// The reference variant is larger because of its ChaCha8 state; there is one per axis and it
+// never moves in the hot loop, so boxing would only add an indirection.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 enum Model {
     Reference(ReferenceModel),

@@ -85,7 +85,8 @@ pub enum PlantError {
     #[error("axis {axis}: {field} must be {expected}, got {value}")]
     Param {
         axis: &'static str,
-        field: &'static str,
+        /// The field's path in the axis's JSON form, e.g. `dynamics.physical.motor.resistance_ohm`.
+        field: String,
         expected: &'static str,
         value: f64,
     },
@@ -151,7 +152,7 @@ impl Plant {
                 rk4_step_ns: config.rk4_step_ns,
             });
         }
-        if !(config.dj > -1.0) || !config.dj.is_finite() {
+        if !config.dj.is_finite() || config.dj <= -1.0 {
             return Err(PlantError::InertiaDeviation(config.dj));
         }
         let period_s = config.period_ns as f64 * 1e-9;

@@ -19,7 +19,7 @@ pub enum Saturation {
 
 /// The disturbance `delta(t)` of the reference plant, in rad/s^2 (spec section 2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum ReferenceDisturbance {
     /// No disturbance: `delta = 0`.
     None,
@@ -64,7 +64,7 @@ pub struct ReferencePlantParams {
 
 /// How the drive input `u` reaches the motor (spec section 10.1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum Drive {
     /// Voltage-driven armature: `L i' = V - R i - Ke theta'_rel`, `V = Phi(u)` volts.
     Voltage,
@@ -122,7 +122,7 @@ pub struct FrictionParams {
 
 /// Mass-imbalance torque Tg (spec section 10.3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum Imbalance {
     /// No imbalance torque.
     None,
@@ -144,7 +144,7 @@ pub enum Imbalance {
 
 /// One component of the external disturbance torque Td, N m (spec section 10.1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum TorqueDisturbance {
     /// `Td = torque_nm` for `t >= start_s`.
     Step { start_s: f64, torque_nm: f64 },
@@ -198,7 +198,7 @@ pub struct PhysicalPlantParams {
 
 /// Which model an axis uses.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "model", rename_all = "snake_case")]
+#[serde(rename_all = "snake_case")]
 pub enum PlantModel {
     /// Spec section 2.
     Reference(ReferencePlantParams),

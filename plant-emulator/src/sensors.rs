@@ -55,7 +55,7 @@ pub(crate) struct Sensors {
 fn param(field: &'static str, expected: &'static str, value: f64, axis: Axis) -> PlantError {
     PlantError::Param {
         axis: axis.name(),
-        field,
+        field: field.to_string(),
         expected,
         value,
     }

@@ -117,8 +117,14 @@ fn rk4_inner_step_is_converged_to_six_digits() {
     for step_ns in [10_000, 100_000] {
         let coarse = run(&config(step_ns, 0.0, axes.clone()), 5, 1000, test_command);
         for a in Axis::ALL {
-            let scale_theta = fine.iter().map(|s| axis(s, a).angle_rad.abs()).fold(0.0, f64::max);
-            let scale_rate = fine.iter().map(|s| axis(s, a).rate_rad_s.abs()).fold(0.0, f64::max);
+            let scale_theta = fine
+                .iter()
+                .map(|s| axis(s, a).angle_rad.abs())
+                .fold(0.0, f64::max);
+            let scale_rate = fine
+                .iter()
+                .map(|s| axis(s, a).rate_rad_s.abs())
+                .fold(0.0, f64::max);
             let mut worst_theta: f64 = 0.0;
             let mut worst_rate: f64 = 0.0;
             for (f, c) in fine.iter().zip(&coarse) {
@@ -135,6 +141,9 @@ fn rk4_inner_step_is_converged_to_six_digits() {
                     c.angle_rad
                 );
             }
+            eprintln!(
+                "h = {step_ns} ns, axis {a:?}: worst theta {worst_theta:e}, rate {worst_rate:e}"
+            );
             assert!(worst_theta < 5e-7, "h = {step_ns}: theta {worst_theta:e}");
             assert!(worst_rate < 5e-7, "h = {step_ns}: rate {worst_rate:e}");
         }
@@ -155,7 +164,11 @@ fn closed_form(a: f64, bc: f64, t: f64) -> (f64, f64) {
 fn reference_plant_matches_the_closed_form() {
     for dj in [0.0, -0.15, 0.15] {
         let u = 0.5;
-        let cfg = config(10_000, dj, [Some(reference_axis(ReferenceDisturbance::None)), None, None]);
+        let cfg = config(
+            10_000,
+            dj,
+            [Some(reference_axis(ReferenceDisturbance::None)), None, None],
+        );
         let samples = run(&cfg, 1, 1000, |_| [u, 0.0, 0.0]);
         let ratio = 0.255 / (0.255 * (1.0 + dj));
         let (a, b) = (0.5 * ratio, 25.0 * ratio);
@@ -194,7 +207,11 @@ fn same_seed_gives_identical_samples_and_seeds_differ() {
     phys.imbalance = Imbalance::Pitch { m_lc_kg_m: 0.02 };
     let mut phys_axis = physical_axis(phys);
     phys_axis.sensors = sensors;
-    let cfg = config(10_000, 0.0, [Some(ref_axis.clone()), Some(phys_axis), Some(ref_axis)]);
+    let cfg = config(
+        10_000,
+        0.0,
+        [Some(ref_axis.clone()), Some(phys_axis), Some(ref_axis)],
+    );
     let cmd = |k: u64| {
         let t = k as f64 * 1e-3;
         [2.0 * (3.0 * t).sin(), 3.0 * (5.0 * t).sin(), 0.1]
@@ -207,10 +224,19 @@ fn same_seed_gives_identical_samples_and_seeds_differ() {
     // The gyro readings differ from the first sample on; the disturbance draws only act after
     // the 0.6 s onset, so the true angles agree before it and differ after it.
     assert_ne!(axis(&a[1], Axis::A).gyro_lsb, axis(&c[1], Axis::A).gyro_lsb);
-    assert_eq!(axis(&a[600], Axis::A).angle_rad, axis(&c[600], Axis::A).angle_rad);
-    assert_ne!(axis(&a[1000], Axis::A).angle_rad, axis(&c[1000], Axis::A).angle_rad);
+    assert_eq!(
+        axis(&a[600], Axis::A).angle_rad,
+        axis(&c[600], Axis::A).angle_rad
+    );
+    assert_ne!(
+        axis(&a[1000], Axis::A).angle_rad,
+        axis(&c[1000], Axis::A).angle_rad
+    );
     // Axes A and P have the same parameters but their own streams.
-    assert_ne!(axis(&a[1000], Axis::A).angle_rad, axis(&a[1000], Axis::P).angle_rad);
+    assert_ne!(
+        axis(&a[1000], Axis::A).angle_rad,
+        axis(&a[1000], Axis::P).angle_rad
+    );
 }
 
 // (d) hard stop.
@@ -255,7 +281,11 @@ fn pitch_axis_ends_exactly_at_the_stop() {
 
 #[test]
 fn continuous_axis_never_wraps() {
-    let cfg = config(10_000, 0.0, [Some(reference_axis(ReferenceDisturbance::None)), None, None]);
+    let cfg = config(
+        10_000,
+        0.0,
+        [Some(reference_axis(ReferenceDisturbance::None)), None, None],
+    );
     let samples = run(&cfg, 0, 2000, |_| [5.0, 0.0, 0.0]);
     let last = axis(samples.last().unwrap(), Axis::A);
     assert!(last.angle_rad > 4.0 * PI, "{}", last.angle_rad);
@@ -265,7 +295,15 @@ fn continuous_axis_never_wraps() {
 // (e) stick-slip under a slow voltage ramp.
 #[test]
 fn slow_voltage_ramp_sticks_then_breaks_away() {
-    let cfg = config(10_000, 0.0, [Some(physical_axis(physical_params(Drive::Voltage))), None, None]);
+    let cfg = config(
+        10_000,
+        0.0,
+        [
+            Some(physical_axis(physical_params(Drive::Voltage))),
+            None,
+            None,
+        ],
+    );
     // 1 V/s: Kt i reaches Ts = 0.45 N m at V = 0.45 * 5.45 / 1.7 = 1.44 V.
     let samples = run(&cfg, 0, 2000, |k| [k as f64 * 1e-3, 0.0, 0.0]);
     let ts_nm = 0.45;
@@ -301,10 +339,22 @@ fn slow_voltage_ramp_sticks_then_breaks_away() {
 
 #[test]
 fn low_speed_sine_shows_repeated_stick_slip() {
-    let cfg = config(10_000, 0.0, [Some(physical_axis(physical_params(Drive::Voltage))), None, None]);
-    let samples = run(&cfg, 0, 4000, |k| [2.0 * (PI * k as f64 * 1e-3).sin(), 0.0, 0.0]);
-    let stuck: Vec<bool> =
-        samples.iter().map(|s| axis(s, Axis::A).status & status::STUCK != 0).collect();
+    let cfg = config(
+        10_000,
+        0.0,
+        [
+            Some(physical_axis(physical_params(Drive::Voltage))),
+            None,
+            None,
+        ],
+    );
+    let samples = run(&cfg, 0, 4000, |k| {
+        [2.0 * (PI * k as f64 * 1e-3).sin(), 0.0, 0.0]
+    });
+    let stuck: Vec<bool> = samples
+        .iter()
+        .map(|s| axis(s, Axis::A).status & status::STUCK != 0)
+        .collect();
     let breakaways = stuck.windows(2).filter(|w| w[0] && !w[1]).count();
     let sticks = stuck.windows(2).filter(|w| !w[0] && w[1]).count();
     assert!(breakaways >= 3, "{breakaways}");
@@ -320,15 +370,32 @@ fn low_speed_sine_shows_repeated_stick_slip() {
 fn resistive_armature_matches_the_inductive_one() {
     let mut r = physical_params(Drive::Voltage);
     r.motor.inductance_h = 0.0;
-    let cfg_l = config(10_000, 0.0, [Some(physical_axis(physical_params(Drive::Voltage))), None, None]);
+    let cfg_l = config(
+        10_000,
+        0.0,
+        [
+            Some(physical_axis(physical_params(Drive::Voltage))),
+            None,
+            None,
+        ],
+    );
     let cfg_r = config(10_000, 0.0, [Some(physical_axis(r)), None, None]);
     let cmd = |_| [6.0, 0.0, 0.0];
     let a = run(&cfg_l, 0, 1000, cmd);
     let b = run(&cfg_r, 0, 1000, cmd);
-    let (a, b) = (axis(a.last().unwrap(), Axis::A), axis(b.last().unwrap(), Axis::A));
+    let (a, b) = (
+        axis(a.last().unwrap(), Axis::A),
+        axis(b.last().unwrap(), Axis::A),
+    );
     // tau_e = 0.655 ms against tau_m = 0.475 s.
-    assert!((a.rate_rad_s / b.rate_rad_s - 1.0).abs() < 5e-3, "{a:?} {b:?}");
-    assert!((a.current_a / b.current_a - 1.0).abs() < 5e-3, "{a:?} {b:?}");
+    assert!(
+        (a.rate_rad_s / b.rate_rad_s - 1.0).abs() < 5e-3,
+        "{a:?} {b:?}"
+    );
+    assert!(
+        (a.current_a / b.current_a - 1.0).abs() < 5e-3,
+        "{a:?} {b:?}"
+    );
 }
 
 #[test]
@@ -350,7 +417,11 @@ fn current_loop_reaches_its_reference_and_limit() {
     // Free inertia: omega(t) ~ Kt i_ref t / J (minus the loop lag 1/(2 pi 1500)).
     let t = 0.1;
     let want = 1.7 * i_ref / 0.255 * (t - 1.0 / (2.0 * PI * 1500.0));
-    assert!((last.rate_rad_s / want - 1.0).abs() < 1e-6, "{} vs {want}", last.rate_rad_s);
+    assert!(
+        (last.rate_rad_s / want - 1.0).abs() < 1e-6,
+        "{} vs {want}",
+        last.rate_rad_s
+    );
     assert_eq!(last.status & status::SATURATED, 0);
     // Gi Phi(u) beyond 5 A: the reference is clamped, SATURATED.
     let mut p = physical_params(Drive::Current {
@@ -383,9 +454,12 @@ fn base_motion_is_isolated_without_friction_and_followed_when_stuck() {
         stick_band_rad_s: 0.0,
     };
     free.base_motion = Some(base);
-    let samples = run(&config(10_000, 0.0, [Some(physical_axis(free)), None, None]), 0, 1000, |_| {
-        [0.0; 3]
-    });
+    let samples = run(
+        &config(10_000, 0.0, [Some(physical_axis(free)), None, None]),
+        0,
+        1000,
+        |_| [0.0; 3],
+    );
     for s in &samples {
         assert!(axis(s, Axis::A).rate_rad_s.abs() < 1e-12);
     }
@@ -393,9 +467,12 @@ fn base_motion_is_isolated_without_friction_and_followed_when_stuck() {
     let mut held = physical_params(Drive::Voltage);
     held.friction.static_nm = 10.0;
     held.base_motion = Some(base);
-    let samples = run(&config(10_000, 0.0, [Some(physical_axis(held)), None, None]), 0, 1000, |_| {
-        [0.0; 3]
-    });
+    let samples = run(
+        &config(10_000, 0.0, [Some(physical_axis(held)), None, None]),
+        0,
+        1000,
+        |_| [0.0; 3],
+    );
     for s in &samples[1..] {
         let t = s.t_ns as f64 * 1e-9;
         let w_b = 10.0_f64.to_radians() * (2.0 * PI * 2.0 * t).sin();
@@ -428,20 +505,27 @@ fn torque_disturbances_act_on_the_axis() {
             phase_rad: 0.0,
         },
     ];
-    let samples = run(&config(10_000, 0.0, [Some(physical_axis(p)), None, None]), 0, 400, |_| {
-        [0.0; 3]
-    });
+    let samples = run(
+        &config(10_000, 0.0, [Some(physical_axis(p)), None, None]),
+        0,
+        400,
+        |_| [0.0; 3],
+    );
     // omega(t) = -(1/J) int Td: exact for the piecewise-constant parts (RK4 is exact for
     // polynomials), to 1e-9 for the sine.
     let j = 0.255;
     for s in &samples {
         let t = s.t_ns as f64 * 1e-9;
         let step = 0.5 * (t - 0.1).max(0.0);
-        let pulse = -1.0 * ((t.min(0.3) - 0.2).max(0.0));
+        let pulse = -(t.min(0.3) - 0.2).max(0.0);
         let sine = 0.2 * (1.0 - (2.0 * PI * 5.0 * t).cos()) / (2.0 * PI * 5.0);
         let want = -(step + pulse + sine) / j;
         let x = axis(s, Axis::A);
-        assert!((x.rate_rad_s - want).abs() < 1e-9, "t {t}: {} vs {want}", x.rate_rad_s);
+        assert!(
+            (x.rate_rad_s - want).abs() < 1e-9,
+            "t {t}: {} vs {want}",
+            x.rate_rad_s
+        );
     }
 }
 
@@ -449,18 +533,30 @@ fn torque_disturbances_act_on_the_axis() {
 fn tilted_azimuth_imbalance_settles_at_the_heavy_side() {
     // Tg = m g lc sin(gamma) sin(theta - theta0): theta0 is a stable equilibrium.
     let mut p = physical_params(Drive::Voltage);
+    // Critical damping: bv = 2 sqrt(K J), K = m g lc sin(gamma) = 0.245 N m.
     p.friction.static_nm = 0.0;
     p.friction.coulomb_nm = 0.0;
+    p.motor.ke_v_s_per_rad = 0.0;
+    p.friction.viscous_nm_s_per_rad = 2.0 * (0.05 * 9.80665 * 0.5 * 0.255_f64).sqrt();
+    // (no Karnopp band: inside it the friction only balances the net torque, up to Ts = 0).
+    p.friction.stick_band_rad_s = 0.0;
     p.imbalance = Imbalance::TiltedAzimuth {
         m_lc_kg_m: 0.05,
         gamma_base_deg: 30.0,
         theta0_deg: 20.0,
     };
-    let samples = run(&config(10_000, 0.0, [Some(physical_axis(p)), None, None]), 0, 10_000, |_| {
-        [0.0; 3]
-    });
+    let samples = run(
+        &config(10_000, 0.0, [Some(physical_axis(p)), None, None]),
+        0,
+        20_000,
+        |_| [0.0; 3],
+    );
     let last = axis(samples.last().unwrap(), Axis::A);
-    assert!((last.angle_rad - 20.0_f64.to_radians()).abs() < 1e-6, "{}", last.angle_rad);
+    assert!(
+        (last.angle_rad - 20.0_f64.to_radians()).abs() < 1e-6,
+        "{}",
+        last.angle_rad
+    );
 }
 
 // (f) sensor quantisation.
@@ -473,7 +569,12 @@ fn encoder_and_gyro_readings_are_quantised() {
     params.initial_angle_deg = 1.234_567;
     let q = (360.0 / f64::from(1u32 << 19)).to_radians();
     let qw = (100.0 / f64::from(1u32 << 22)).to_radians();
-    let samples = run(&config(10_000, 0.0, [Some(params), None, None]), 9, 1000, test_command);
+    let samples = run(
+        &config(10_000, 0.0, [Some(params), None, None]),
+        9,
+        1000,
+        test_command,
+    );
     for s in &samples {
         let x = axis(s, Axis::A);
         assert_eq!(x.measured_angle_rad, x.encoder_counts as f64 * q);
@@ -491,7 +592,7 @@ fn encoder_and_gyro_readings_are_quantised() {
 // (h) parameter validation.
 #[test]
 fn invalid_parameters_name_the_field() {
-    fn field_of(p: AxisPlantParams) -> &'static str {
+    fn field_of(p: AxisPlantParams) -> String {
         match Plant::new(&config(10_000, 0.0, [None, Some(p), None]), 0) {
             Err(PlantError::Param { axis, field, .. }) => {
                 assert_eq!(axis, "R");
@@ -502,28 +603,49 @@ fn invalid_parameters_name_the_field() {
     }
     let mut r = reference_params(paper());
     r.j0_kg_m2 = 0.0;
-    assert_eq!(field_of(reference_axis_with(r)), "dynamics.j0_kg_m2");
+    assert_eq!(
+        field_of(reference_axis_with(r)),
+        "dynamics.reference.j0_kg_m2"
+    );
     let mut r = reference_params(paper());
     r.phi_max = -1.0;
-    assert_eq!(field_of(reference_axis_with(r)), "dynamics.phi_max");
+    assert_eq!(
+        field_of(reference_axis_with(r)),
+        "dynamics.reference.phi_max"
+    );
 
     let mut p = physical_params(Drive::Voltage);
     p.motor.resistance_ohm = 0.0;
-    assert_eq!(field_of(physical_axis(p)), "dynamics.motor.resistance_ohm");
+    assert_eq!(
+        field_of(physical_axis(p)),
+        "dynamics.physical.motor.resistance_ohm"
+    );
     let mut p = physical_params(Drive::Voltage);
     p.motor.inductance_h = -1e-3;
-    assert_eq!(field_of(physical_axis(p)), "dynamics.motor.inductance_h");
+    assert_eq!(
+        field_of(physical_axis(p)),
+        "dynamics.physical.motor.inductance_h"
+    );
     let mut p = physical_params(Drive::Voltage);
     p.friction.static_nm = 0.2;
-    assert_eq!(field_of(physical_axis(p)), "dynamics.friction.static_nm");
+    assert_eq!(
+        field_of(physical_axis(p)),
+        "dynamics.physical.friction.static_nm"
+    );
     let mut p = physical_params(Drive::Voltage);
     p.friction.coulomb_nm = f64::NAN;
-    assert_eq!(field_of(physical_axis(p)), "dynamics.friction.coulomb_nm");
+    assert_eq!(
+        field_of(physical_axis(p)),
+        "dynamics.physical.friction.coulomb_nm"
+    );
     let p = physical_params(Drive::Current {
         gain_a_per_u: 0.1,
         bandwidth_hz: 0.0,
     });
-    assert_eq!(field_of(physical_axis(p)), "dynamics.motor.drive.bandwidth_hz");
+    assert_eq!(
+        field_of(physical_axis(p)),
+        "dynamics.physical.motor.drive.current.bandwidth_hz"
+    );
 
     let mut a = reference_axis(paper());
     a.travel_limit_deg = Some(0.0);
@@ -540,10 +662,16 @@ fn invalid_parameters_name_the_field() {
     // The message carries the field too.
     let mut p = physical_params(Drive::Voltage);
     p.motor.resistance_ohm = -2.0;
-    let err = Plant::new(&config(10_000, 0.0, [Some(physical_axis(p)), None, None]), 0)
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("axis A") && err.contains("dynamics.motor.resistance_ohm"), "{err}");
+    let err = Plant::new(
+        &config(10_000, 0.0, [Some(physical_axis(p)), None, None]),
+        0,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("axis A") && err.contains("dynamics.physical.motor.resistance_ohm"),
+        "{err}"
+    );
 }
 
 fn reference_axis_with(p: ReferencePlantParams) -> AxisPlantParams {
@@ -563,45 +691,4 @@ fn initial_angle_sets_theta0() {
     assert_eq!(s.k, 0);
     plant.step([0.0; 3]);
     assert_eq!(plant.measure().t_ns, PERIOD_NS);
-}
-
-/// Timing of one period of three axes at h = 10 us. Run with
-/// `cargo test -p plant-emulator --release --test plant -- --ignored --nocapture`.
-#[test]
-#[ignore = "timing; run in release"]
-fn step_timing() {
-    let mut phys = physical_params(Drive::Voltage);
-    phys.imbalance = Imbalance::Pitch { m_lc_kg_m: 0.02 };
-    phys.disturbances = vec![TorqueDisturbance::Sine {
-        amplitude_nm: 0.1,
-        freq_hz: 3.0,
-        phase_rad: 0.0,
-    }];
-    phys.base_motion = Some(BaseMotion {
-        rate_amplitude_dps: 1.0,
-        freq_hz: 1.0,
-        accel_amplitude_m_s2: 0.1,
-    });
-    let mut sensors = SensorParams::default();
-    sensors.encoder.enabled = true;
-    sensors.gyro.enabled = true;
-    sensors.gyro.noise_dps = 0.01;
-    let mut r = reference_axis(paper());
-    r.sensors = sensors;
-    let mut p = physical_axis(phys);
-    p.sensors = sensors;
-    for (name, axes) in [
-        ("reference x3", [Some(r.clone()), Some(r.clone()), Some(r)]),
-        ("physical x3", [Some(p.clone()), Some(p.clone()), Some(p)]),
-    ] {
-        let mut plant = Plant::new(&config(10_000, 0.0, axes), 0).unwrap();
-        let n = 20_000;
-        let start = std::time::Instant::now();
-        for k in 0..n {
-            std::hint::black_box(plant.measure());
-            plant.step(test_command(k));
-        }
-        let per = start.elapsed().as_secs_f64() / n as f64;
-        println!("{name}: {:.2} us per period", per * 1e6);
-    }
 }

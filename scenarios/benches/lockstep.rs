@@ -1,1 +1,53 @@
-fn main() {}
+//! One 1 ms lockstep period of the three-axis plant with the proposed law: measure the
+//! sensors, run the three laws, integrate 100 RK4 sub-steps per axis. The number goes in
+//! docs/performance.md; the target is well under 10 us (lockstep at 100x real time or more).
+
+use std::path::Path;
+
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+
+use controller::LawKind;
+use plant_emulator::Plant;
+use scenarios::node::{ControllerNode, PlantNode};
+use scenarios::runner::{plan, RunFilter, RunPlan};
+
+fn plan_of(file: &str) -> RunPlan {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let s = scenarios::load(&root.join(file)).expect("scenario");
+    let filter = RunFilter {
+        controllers: vec![LawKind::Proposed],
+        seeds: Some(vec![0]),
+    };
+    plan(&s.scenario, &filter).expect("plan").remove(0)
+}
+
+fn bench_period(c: &mut Criterion, name: &str, p: &RunPlan) {
+    let mut plant = PlantNode::new(Plant::new(&p.plant, p.seed).expect("plant"));
+    let mut ctrl = ControllerNode::new(p.laws.clone(), p.plant.period_ns as f64 * 1e-9);
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            let (sample, _) = plant.sample();
+            let (cmd, steps) = ctrl.step(black_box(&sample));
+            plant.apply(black_box(&cmd));
+            black_box(steps);
+        })
+    });
+}
+
+fn lockstep(c: &mut Criterion) {
+    // All three axes on the physical plant (friction, current loop, imbalance, sensors).
+    bench_period(
+        c,
+        "period_1ms/three_axis_physical/proposed",
+        &plan_of("scenarios/three-axis-scan.json"),
+    );
+    // The reference plant, one axis (Case 1).
+    bench_period(
+        c,
+        "period_1ms/one_axis_reference/proposed",
+        &plan_of("scenarios/paper-sine.json"),
+    );
+}
+
+criterion_group!(benches, lockstep);
+criterion_main!(benches);

@@ -11,9 +11,10 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// An axis name as written in scenarios and reports.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, JsonSchema,
-)]
+///
+/// Deserialised from a plain string (not as a serde enum) so that, as a map key, it stays in
+/// the field path of an error message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, JsonSchema)]
 pub enum AxisName {
     /// Azimuth.
     A,
@@ -21,6 +22,27 @@ pub enum AxisName {
     R,
     /// Pitch.
     P,
+}
+
+impl<'de> Deserialize<'de> for AxisName {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = AxisName;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("an axis name: `A`, `R` or `P`")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<AxisName, E> {
+                match v {
+                    "A" => Ok(AxisName::A),
+                    "R" => Ok(AxisName::R),
+                    "P" => Ok(AxisName::P),
+                    other => Err(E::invalid_value(serde::de::Unexpected::Str(other), &self)),
+                }
+            }
+        }
+        d.deserialize_str(V)
+    }
 }
 
 impl AxisName {

@@ -110,7 +110,9 @@ fn convert_path(p: &serde_path_to_error::Path) -> FieldPath {
         match seg {
             serde_path_to_error::Segment::Seq { index } => path = path.index(*index),
             serde_path_to_error::Segment::Map { key } => path = path.key(key.clone()),
-            serde_path_to_error::Segment::Enum { .. } | serde_path_to_error::Segment::Unknown => {}
+            // Externally tagged enums: the variant is the JSON key.
+            serde_path_to_error::Segment::Enum { variant } => path = path.key(variant.clone()),
+            serde_path_to_error::Segment::Unknown => {}
         }
     }
     path

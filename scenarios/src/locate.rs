@@ -216,7 +216,8 @@ impl Cursor<'_> {
 mod tests {
     use super::*;
 
-    const DOC: &str = "{\n  \"a\": 1,\n  \"b\": {\"c\": [10, {\"d\": \"x\\\"y\"}, 30]},\n  \"e\": true\n}\n";
+    const DOC: &str =
+        "{\n  \"a\": 1,\n  \"b\": {\"c\": [10, {\"d\": \"x\\\"y\"}, 30]},\n  \"e\": true\n}\n";
 
     #[test]
     fn finds_keys_and_elements() {
@@ -238,7 +239,10 @@ mod tests {
 
     #[test]
     fn dotted_paths_extend() {
-        let p = FieldPath::root().key("axes").key("A").dotted("plant.dynamics.j0_kg_m2");
+        let p = FieldPath::root()
+            .key("axes")
+            .key("A")
+            .dotted("plant.dynamics.j0_kg_m2");
         assert_eq!(p.to_string(), "axes.A.plant.dynamics.j0_kg_m2");
         let q = FieldPath::root().key("r").dotted("plateaus[1].start_s");
         assert_eq!(q.0[2], Segment::Index(1));

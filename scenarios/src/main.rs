@@ -19,7 +19,11 @@ use scenarios::runner::{plan, run_lockstep, RunFilter};
 use scenarios::trace::TraceWriter;
 
 #[derive(Debug, Parser)]
-#[command(name = "hil", version, about = "Hardware-in-the-loop test harness for gimbal motion controllers")]
+#[command(
+    name = "hil",
+    version,
+    about = "Hardware-in-the-loop test harness for gimbal motion controllers"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -143,7 +147,10 @@ fn sim(
                     .with_context(|| format!("cannot create the folder {}", dir.display()))?;
             }
             let f = File::create(p).with_context(|| format!("cannot create {}", p.display()))?;
-            Some(TraceWriter::new(BufWriter::new(f), &axes).with_context(|| format!("cannot write {}", p.display()))?)
+            Some(
+                TraceWriter::new(BufWriter::new(f), &axes)
+                    .with_context(|| format!("cannot write {}", p.display()))?,
+            )
         }
         None => None,
     };
@@ -152,7 +159,8 @@ fn sim(
     let mut simulated_s = 0.0;
     for (i, p) in plans.iter().enumerate() {
         let t0 = Instant::now();
-        let record = run_lockstep(p).with_context(|| format!("{}: run {}", file.display(), p.label))?;
+        let record =
+            run_lockstep(p).with_context(|| format!("{}: run {}", file.display(), p.label))?;
         wall_s += t0.elapsed().as_secs_f64();
         simulated_s += (p.sample_count() - 1) as f64 * p.plant.period_ns as f64 * 1e-9;
         if let (Some(t), Some(path)) = (tracer.as_mut(), trace.as_ref()) {
@@ -170,7 +178,8 @@ fn sim(
         });
     }
     if let (Some(t), Some(path)) = (tracer, trace.as_ref()) {
-        t.finish().with_context(|| format!("cannot write {}", path.display()))?;
+        t.finish()
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     let gates = evaluate_gates(&s.gates, &runs);
     let passed = gates.iter().all(|g| g.passed);
@@ -179,13 +188,18 @@ fn sim(
         scenario: s.name.clone(),
         file: file.display().to_string(),
         verdict: if passed { "pass" } else { "fail" },
-        sim_speed_x: if wall_s > 0.0 { simulated_s / wall_s } else { f64::INFINITY },
+        sim_speed_x: if wall_s > 0.0 {
+            simulated_s / wall_s
+        } else {
+            f64::INFINITY
+        },
         simulated_s,
         wall_s,
         runs,
         gates,
     };
-    let json_path = json.unwrap_or_else(|| PathBuf::from("out").join(&s.name).join("sim-report.json"));
+    let json_path =
+        json.unwrap_or_else(|| PathBuf::from("out").join(&s.name).join("sim-report.json"));
     let text = serde_json::to_string_pretty(&report).context("cannot serialise the report")?;
     write_file(&json_path, format!("{text}\n").as_bytes())?;
 
@@ -223,16 +237,32 @@ fn opt(v: Option<f64>, width: usize, prec: usize) -> String {
 }
 
 fn print_tables(out: &mut impl Write, r: &Report) -> Result<()> {
-    let sine: Vec<_> = rows_of(r, |m| matches!(m, AxisMetrics::Sine(_) | AxisMetrics::Hold(_)));
+    let sine: Vec<_> = rows_of(r, |m| {
+        matches!(m, AxisMetrics::Sine(_) | AxisMetrics::Hold(_))
+    });
     if !sine.is_empty() {
         writeln!(
             out,
             "{:<22} {:>4} {:>4} {:>11} {:>11} {:>11} {:>11} {:>8} {:>10} {:>11}",
-            "run", "seed", "axis", "posMAE deg", "posRMS deg", "spdMAE dps", "spdRMS dps", "conv s", "lag rad", "preRMS deg"
+            "run",
+            "seed",
+            "axis",
+            "posMAE deg",
+            "posRMS deg",
+            "spdMAE dps",
+            "spdRMS dps",
+            "conv s",
+            "lag rad",
+            "preRMS deg"
         )?;
         for (run, axis, m) in sine {
             let (w, conv, lag, pre) = match m {
-                AxisMetrics::Sine(s) => (s.window, s.convergence_s, Some(s.phase_lag_rad), Some(s.pre_disturbance.pos_rms_deg)),
+                AxisMetrics::Sine(s) => (
+                    s.window,
+                    s.convergence_s,
+                    Some(s.phase_lag_rad),
+                    Some(s.pre_disturbance.pos_rms_deg),
+                ),
                 AxisMetrics::Hold(h) => (*h, None, None, None),
                 AxisMetrics::Steps(_) => continue,
             };
@@ -275,7 +305,7 @@ fn print_tables(out: &mut impl Write, r: &Report) -> Result<()> {
                     opt(p.rise_s, 8, 4),
                     opt(p.settling_s, 8, 4),
                     p.overshoot_pct,
-                    opt(p.ss_rms_deg.map(|x| x * 1.0), 11, 6),
+                    opt(p.ss_rms_deg, 11, 6),
                     opt(p.ss_rms_from_settle_deg, 11, 6),
                 )?;
             }
@@ -284,10 +314,10 @@ fn print_tables(out: &mut impl Write, r: &Report) -> Result<()> {
     Ok(())
 }
 
-fn rows_of<'a>(
-    r: &'a Report,
+fn rows_of(
+    r: &Report,
     pick: impl Fn(&AxisMetrics) -> bool,
-) -> Vec<(&'a RunReport, AxisName, &'a AxisMetrics)> {
+) -> Vec<(&RunReport, AxisName, &AxisMetrics)> {
     r.runs
         .iter()
         .flat_map(|run| run.axes.iter().map(move |(a, m)| (run, *a, m)))

@@ -194,7 +194,12 @@ pub fn sine_metrics(
     omega_rad_s: f64,
 ) -> SineMetrics {
     let w = window(samples, windows.window_start_s, duration_s, true);
-    let pre = window(samples, windows.window_start_s, windows.pre_disturbance_end_s, false);
+    let pre = window(
+        samples,
+        windows.window_start_s,
+        windows.pre_disturbance_end_s,
+        false,
+    );
     let search = window(samples, 0.0, windows.pre_disturbance_end_s, false);
     let convergence_s = match search
         .iter()
@@ -219,7 +224,11 @@ pub fn plateau_metrics(samples: &[MetricSample], p: &StepPlateau) -> PlateauMetr
     let sign = if a_rad < 0.0 { -1.0 } else { 1.0 };
     let a = a_rad.abs();
     let w = window(samples, p.start_s, p.end_s, true);
-    let first_at = |frac: f64| w.iter().find(|s| s.angle_rad * sign >= frac * a).map(MetricSample::t_s);
+    let first_at = |frac: f64| {
+        w.iter()
+            .find(|s| s.angle_rad * sign >= frac * a)
+            .map(MetricSample::t_s)
+    };
     let rise_s = match (first_at(0.1), first_at(0.9)) {
         (Some(t10), Some(t90)) => Some(t90 - t10),
         _ => None,
@@ -231,7 +240,10 @@ pub fn plateau_metrics(samples: &[MetricSample], p: &StepPlateau) -> PlateauMetr
         Some(_) => None,
     };
     let settling_s = settle_idx.map(|i| w[i].t_s() - p.start_s);
-    let peak = w.iter().map(|s| s.angle_rad * sign).fold(f64::NEG_INFINITY, f64::max);
+    let peak = w
+        .iter()
+        .map(|s| s.angle_rad * sign)
+        .fold(f64::NEG_INFINITY, f64::max);
     let overshoot_pct = if a > 0.0 && peak.is_finite() {
         ((peak - a) / a).max(0.0) * 100.0
     } else {
@@ -266,7 +278,10 @@ pub fn axis_metrics(
             2.0 * std::f64::consts::PI * freq_hz,
         )),
         Reference::Steps { plateaus, .. } => AxisMetrics::Steps(StepMetrics {
-            steps: plateaus.iter().map(|p| plateau_metrics(samples, p)).collect(),
+            steps: plateaus
+                .iter()
+                .map(|p| plateau_metrics(samples, p))
+                .collect(),
         }),
         Reference::Hold { .. } => AxisMetrics::Hold(error_figures(window(
             samples,
@@ -301,7 +316,9 @@ mod tests {
     fn phase_lag_of_a_delayed_sine_is_recovered() {
         let w = 4.0 * std::f64::consts::PI;
         let lag = 0.05;
-        let s = series(2001, |t| ((w * t).sin() * 0.01, (w * t - lag).sin() * 0.01 + 1e-4));
+        let s = series(2001, |t| {
+            ((w * t).sin() * 0.01, (w * t - lag).sin() * 0.01 + 1e-4)
+        });
         let m = sine_metrics(&s, 2.0, &MetricWindows::default(), w);
         assert!((m.phase_lag_rad - lag).abs() < 1e-9, "{}", m.phase_lag_rad);
     }

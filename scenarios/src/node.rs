@@ -70,10 +70,7 @@ pub struct ControllerNode {
 
 impl ControllerNode {
     /// `laws[i] = Some((params, nominal, reference))` for each controlled axis.
-    pub fn new(
-        laws: [Option<(LawParams, NominalModel, Reference)>; AXES],
-        period_s: f64,
-    ) -> Self {
+    pub fn new(laws: [Option<(LawParams, NominalModel, Reference)>; AXES], period_s: f64) -> Self {
         Self {
             axes: laws.map(|l| {
                 l.map(|(p, n, r)| AxisLoop {
@@ -93,17 +90,22 @@ impl ControllerNode {
             ..CommandMsg::default()
         };
         let mut steps = [None; AXES];
-        for i in 0..AXES {
-            let fb = &sample.axes[i];
-            if let (Some(ax), 1) = (self.axes[i].as_mut(), fb.present) {
+        for (((fb, ax), out), step) in sample
+            .axes
+            .iter()
+            .zip(self.axes.iter_mut())
+            .zip(cmd.axes.iter_mut())
+            .zip(steps.iter_mut())
+        {
+            if let (Some(ax), 1) = (ax.as_mut(), fb.present) {
                 let reference = ax.reference.eval(t_s);
                 let output = ax.law.step(&LawInput {
                     angle_rad: fb.angle_rad,
                     rate_rad_s: fb.rate_rad_s,
                     reference,
                 });
-                cmd.axes[i].u = output.u;
-                steps[i] = Some(AxisStep { reference, output });
+                out.u = output.u;
+                *step = Some(AxisStep { reference, output });
             }
         }
         (cmd, steps)

@@ -92,12 +92,13 @@ pub fn evaluate_gates(gates: &[Gate], runs: &[RunReport]) -> Vec<GateResult> {
             {
                 continue;
             }
-            let value = run.axes.get(&g.axis).and_then(|m| metric_value(m, &g.metric));
+            let value = run
+                .axes
+                .get(&g.axis)
+                .and_then(|m| metric_value(m, &g.metric));
             let passed = match value {
                 None => false,
-                Some(v) => {
-                    g.max.is_none_or(|mx| v <= mx) && g.min.is_none_or(|mn| v >= mn)
-                }
+                Some(v) => g.max.is_none_or(|mx| v <= mx) && g.min.is_none_or(|mn| v >= mn),
             };
             let mut bounds = Vec::new();
             if let Some(mn) = g.min {

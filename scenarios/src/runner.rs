@@ -223,10 +223,10 @@ pub fn run_lockstep(plan: &RunPlan) -> Result<RunRecord, PlantError> {
             t_ns: truth.t_ns,
             axes: [None; AXES],
         };
-        for i in 0..AXES {
-            row.axes[i] = truth.axes[i].map(|p| AxisRow {
-                plant: p,
-                step: steps[i].unwrap_or_default(),
+        for ((slot, p), step) in row.axes.iter_mut().zip(truth.axes).zip(steps) {
+            *slot = p.map(|plant| AxisRow {
+                plant,
+                step: step.unwrap_or_default(),
             });
         }
         rows.push(row);

@@ -61,7 +61,11 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
     }
     finite_positive(mp.key("convergence_band_deg"), m.convergence_band_deg)?;
     if s.axes.is_empty() {
-        return Err(Invalid::new(root.key("axes"), "at least one of A, R, P", "{}"));
+        return Err(Invalid::new(
+            root.key("axes"),
+            "at least one of A, R, P",
+            "{}",
+        ));
     }
     for (name, ax) in &s.axes {
         let ap = root.key("axes").key(name.as_str());
@@ -81,7 +85,7 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
                     expected,
                     value,
                     ..
-                } => Invalid::new(ap.key("plant").dotted(field), expected, value),
+                } => Invalid::new(ap.key("plant").dotted(&field), expected, value),
                 other => Invalid::new(ap.key("plant"), "a valid plant", other),
             });
         }
@@ -127,7 +131,12 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
         let Some(ax) = s.axes.get(&g.axis) else {
             return Err(Invalid::new(gp.key("axis"), axes_list(s), g.axis.as_str()));
         };
-        let first = g.metric.trim_start_matches('/').split('/').next().unwrap_or("");
+        let first = g
+            .metric
+            .trim_start_matches('/')
+            .split('/')
+            .next()
+            .unwrap_or("");
         // Every run's reference for this axis must offer the metric.
         let refs = std::iter::once(&ax.reference)
             .chain(s.runs.iter().filter_map(|r| r.reference.get(&g.axis)));

@@ -1,0 +1,253 @@
+//! `hil sim` end to end: every shipped scenario, the report's keys, determinism, filters,
+//! gates and exit codes.
+
+mod common;
+use common::{describe, hil, root, shipped_scenarios};
+use serde_json::Value;
+
+const SINE_KEYS: [&str; 6] = [
+    "pos_mae_deg",
+    "pos_rms_deg",
+    "spd_mae_dps",
+    "spd_rms_dps",
+    "convergence_s",
+    "phase_lag_rad",
+];
+const STEP_KEYS: [&str; 6] = [
+    "amplitude_deg",
+    "rise_s",
+    "settling_s",
+    "overshoot_pct",
+    "ss_rms_deg",
+    "ss_rms_from_settle_deg",
+];
+
+fn read_json(p: &std::path::Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(p).expect("report written")).expect("valid JSON")
+}
+
+#[test]
+fn every_shipped_scenario_runs_and_reports_the_spec_keys() {
+    let scenarios = shipped_scenarios();
+    assert!(
+        scenarios.len() >= 5,
+        "expected the five shipped scenarios, found {scenarios:?}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    for sc in &scenarios {
+        let out = dir.path().join("r.json");
+        let o = hil(&[
+            "sim",
+            sc.to_str().unwrap(),
+            "--json",
+            out.to_str().unwrap(),
+            "-q",
+        ]);
+        assert!(
+            matches!(o.status.code(), Some(0 | 1)),
+            "{}: {}",
+            sc.display(),
+            describe(&o)
+        );
+        let r = read_json(&out);
+        assert!(r["sim_speed_x"].as_f64().is_some_and(|x| x > 0.0), "{r}");
+        let runs = r["runs"].as_array().expect("runs");
+        assert!(!runs.is_empty());
+        for run in runs {
+            assert!(["pid", "nftsmc", "anftsmc", "proposed"]
+                .contains(&run["controller"].as_str().unwrap()));
+            assert!(run["dj"].is_number() && run["seed"].is_u64(), "{run}");
+            let axes = run["axes"].as_object().expect("axes");
+            assert!(!axes.is_empty());
+            for (name, m) in axes {
+                assert!(["A", "R", "P"].contains(&name.as_str()));
+                if let Some(steps) = m.get("steps") {
+                    for s in steps.as_array().unwrap() {
+                        for k in STEP_KEYS {
+                            assert!(
+                                s.get(k).is_some(),
+                                "{}: {name} step lacks {k}",
+                                sc.display()
+                            );
+                        }
+                    }
+                } else if m.get("convergence_s").is_some() {
+                    for k in SINE_KEYS {
+                        assert!(m.get(k).is_some(), "{}: {name} lacks {k}", sc.display());
+                    }
+                    for k in &SINE_KEYS[..4] {
+                        assert!(m["pre_disturbance"][k].is_number(), "pre_disturbance.{k}");
+                    }
+                } else {
+                    for k in &SINE_KEYS[..4] {
+                        assert!(
+                            m[k].is_number(),
+                            "{}: hold axis {name} lacks {k}",
+                            sc.display()
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn paper_sine_has_the_four_methods_and_the_inertia_variants() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.json");
+    let o = hil(&[
+        "sim",
+        "scenarios/paper-sine.json",
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let r = read_json(&out);
+    let runs: Vec<(String, f64)> = r["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| {
+            (
+                x["controller"].as_str().unwrap().to_string(),
+                x["dj"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    for law in ["pid", "nftsmc", "anftsmc", "proposed"] {
+        assert!(runs.contains(&(law.to_string(), 0.0)), "{runs:?}");
+    }
+    assert!(runs.contains(&("proposed".into(), -0.15)));
+    assert!(runs.contains(&("proposed".into(), 0.15)));
+    // The table is printed with the simulation speed.
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("posMAE deg") && stdout.contains("real time"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn same_seed_gives_identical_traces_and_another_seed_does_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = |name: &str, seed: &str| {
+        let t = dir.path().join(name);
+        let o = hil(&[
+            "sim",
+            "scenarios/bench-sine.json",
+            "--controller",
+            "proposed",
+            "--seed",
+            seed,
+            "--json",
+            dir.path().join("r.json").to_str().unwrap(),
+            "--trace",
+            t.to_str().unwrap(),
+            "-q",
+        ]);
+        assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+        std::fs::read(&t).unwrap()
+    };
+    let a = trace("a.csv", "7");
+    let b = trace("b.csv", "7");
+    let c = trace("c.csv", "8");
+    assert!(a.len() > 100_000, "trace too short: {} bytes", a.len());
+    assert!(a == b, "same seed, different traces");
+    assert!(
+        a != c,
+        "seed 7 and 8 gave the same trace: the noise is not seeded"
+    );
+    // The header names the per-axis columns, one row per sample k = 0..=2000.
+    let text = String::from_utf8(a).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("run,seed,k,t_s,A_ref_rad,"), "{header}");
+    assert_eq!(lines.count(), 2001);
+}
+
+#[test]
+fn controller_filter_and_unknown_controller() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.json");
+    let o = hil(&[
+        "sim",
+        "scenarios/paper-steps.json",
+        "--controller",
+        "pid",
+        "--controller",
+        "nftsmc",
+        "--seed",
+        "3",
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let r = read_json(&out);
+    let laws: Vec<&str> = r["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["controller"].as_str().unwrap())
+        .collect();
+    assert_eq!(laws, ["pid", "nftsmc"]);
+    assert!(r["runs"][0]["seed"] == 3);
+
+    let o = hil(&["sim", "scenarios/paper-steps.json", "--controller", "lqr"]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown controller `lqr`"));
+}
+
+#[test]
+fn a_failing_gate_exits_1_and_says_which() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc: Value = serde_json::from_str(
+        &std::fs::read_to_string(root().join("scenarios/paper-sine.json")).unwrap(),
+    )
+    .unwrap();
+    doc["gates"] = serde_json::json!([
+        {"axis": "A", "metric": "pos_mae_deg", "controller": "pid", "max": 1e-9},
+        {"axis": "A", "metric": "pre_disturbance/pos_rms_deg", "controller": "nftsmc", "max": 1.0}
+    ]);
+    doc.as_object_mut().unwrap().remove("$schema");
+    let sc = dir.path().join("gated.json");
+    std::fs::write(&sc, serde_json::to_string_pretty(&doc).unwrap()).unwrap();
+    let out = dir.path().join("r.json");
+    let o = hil(&["sim", sc.to_str().unwrap(), "--json", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", describe(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("FAILED gate: A pos_mae_deg <= 0.000000001 (pid"),
+        "{stdout}"
+    );
+    let r = read_json(&out);
+    assert_eq!(r["verdict"], "fail");
+    let gates = r["gates"].as_array().unwrap();
+    let pid_gate = gates.iter().find(|g| g["gate_index"] == 0).unwrap();
+    assert_eq!(pid_gate["passed"], false);
+    let ok_gate = gates.iter().find(|g| g["gate_index"] == 1).unwrap();
+    assert_eq!(ok_gate["passed"], true);
+}
+
+#[test]
+fn the_shipped_schema_is_the_generated_one() {
+    let o = hil(&["schema"]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let shipped = std::fs::read_to_string(root().join("scenarios/schema.json")).unwrap();
+    assert!(
+        String::from_utf8_lossy(&o.stdout) == shipped,
+        "scenarios/schema.json is stale: run `cargo run --bin hil -- schema --out scenarios/schema.json`"
+    );
+}
+
+#[test]
+fn check_accepts_every_shipped_scenario() {
+    let files: Vec<String> = shipped_scenarios()
+        .iter()
+        .map(|p| p.to_str().unwrap().to_string())
+        .collect();
+    let mut args = vec!["check"];
+    args.extend(files.iter().map(String::as_str));
+    let o = hil(&args);
+    assert!(o.status.success(), "{}", describe(&o));
+}
