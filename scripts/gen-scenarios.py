@@ -60,7 +60,13 @@ write("paper-sine.json", {
     "axes": {"A": {**{"plant": reference_plant()}, "gains": {"preset": "paper"}, "reference": SINE}},
     "runs": [{"controller": c} for c in LAWS] +
             [{"controller": "proposed", "dj": -0.15}, {"controller": "proposed", "dj": 0.15}],
-    "gates": [],
+    # Regression bounds about twice the values this implementation gives (docs/paper-reproduction.md).
+    "gates": [
+        {"axis": "A", "metric": "pos_mae_deg", "controller": "pid", "max": 0.03},
+        {"axis": "A", "metric": "pos_mae_deg", "controller": "nftsmc", "max": 0.003},
+        {"axis": "A", "metric": "pre_disturbance/pos_rms_deg", "controller": "nftsmc", "max": 0.001},
+        {"axis": "A", "metric": "pre_disturbance/pos_rms_deg", "controller": "proposed", "label": "proposed", "max": 0.001},
+    ],
 })
 
 write("paper-steps.json", {
@@ -70,7 +76,20 @@ write("paper-steps.json", {
     "duration_s": 3.0, "seeds": [0],
     "axes": {"A": {"plant": reference_plant(), "gains": {"preset": "paper"}, "reference": PAPER_STEPS}},
     "runs": [{"controller": c} for c in LAWS],
-    "gates": [],
+    # The sampled SMC step responses must sit within 10 ms of the ideal-surface 10-90 % rise
+    # times of spec section 9; the PID's first step overshoots about like the linear 25.7 %.
+    "gates": [
+        {"axis": "A", "metric": "steps/0/rise_s", "controller": "nftsmc", "min": 0.1006, "max": 0.1206},
+        {"axis": "A", "metric": "steps/1/rise_s", "controller": "nftsmc", "min": 0.1206, "max": 0.1406},
+        {"axis": "A", "metric": "steps/2/rise_s", "controller": "nftsmc", "min": 0.1308, "max": 0.1508},
+        {"axis": "A", "metric": "steps/0/rise_s", "controller": "anftsmc", "min": 0.1006, "max": 0.1206},
+        {"axis": "A", "metric": "steps/1/rise_s", "controller": "anftsmc", "min": 0.1206, "max": 0.1406},
+        {"axis": "A", "metric": "steps/2/rise_s", "controller": "anftsmc", "min": 0.1308, "max": 0.1508},
+        {"axis": "A", "metric": "steps/0/rise_s", "controller": "proposed", "min": 0.1006, "max": 0.1206},
+        {"axis": "A", "metric": "steps/1/rise_s", "controller": "proposed", "min": 0.1206, "max": 0.1406},
+        {"axis": "A", "metric": "steps/2/rise_s", "controller": "proposed", "min": 0.1308, "max": 0.1508},
+        {"axis": "A", "metric": "steps/0/overshoot_pct", "controller": "pid", "min": 20.0, "max": 40.0},
+    ],
 })
 
 A_IMB = {"tilted_azimuth": {"m_lc_kg_m": 0.03, "gamma_base_deg": 5.0, "theta0_deg": 30.0}}
