@@ -3,13 +3,22 @@
 //! Plain `#[repr(C)]` values with no pointers, so a transport can copy them verbatim into
 //! shared memory or scale them into CAN frames. Every value that crosses the link is here;
 //! a lockstep run through a link must reproduce the in-process run bit for bit.
+//!
+//! Two more messages travel beside the loop, to the bridge only: [`TruthMsg`] (the plant
+//! emulator's true state and its timing of each period) and [`TelemetryMsg`] (the control
+//! laws' internal terms). The controller never reads the truth: it sees [`SampleMsg`] only.
+
+// The ZeroCopySend derive expands to an `unsafe impl` (the types are plain repr(C) data).
+#![allow(unsafe_code)]
+
+use iceoryx2::prelude::ZeroCopySend;
 
 /// Number of axes on the wire (A, R, P in this order).
 pub const AXES: usize = 3;
 
 /// Feedback of one axis at a sample time: what the controller may see.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 pub struct AxisFeedback {
     /// Encoder angle, rad (exact angle when the plant's encoder is off).
     pub angle_rad: f64,
@@ -27,7 +36,7 @@ pub struct AxisFeedback {
 
 /// One sample from the plant, all axes, at `t_k`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 pub struct SampleMsg {
     /// Sequence number: the sample index k.
     pub seq: u64,
@@ -46,11 +55,15 @@ pub struct SampleMsg {
 impl SampleMsg {
     /// The plant is in its safe state (zero torque).
     pub const FLAG_SAFE_STATE: u32 = 1 << 0;
+    /// The last sample of the run: the controller answers it and stops.
+    pub const FLAG_LAST: u32 = 1 << 1;
+    /// The plant stops early (Ctrl-C, error): the controller stops.
+    pub const FLAG_ABORT: u32 = 1 << 2;
 }
 
 /// Command of one axis.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 pub struct AxisCommand {
     /// Drive demand u, drive units (volts for a voltage drive), before the plant's saturation.
     pub u: f64,
@@ -58,7 +71,7 @@ pub struct AxisCommand {
 
 /// One command from the controller, answering the sample with the same `seq`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 pub struct CommandMsg {
     /// Echo of [`SampleMsg::seq`].
     pub seq: u64,
@@ -68,6 +81,12 @@ pub struct CommandMsg {
     pub sent_ns: u64,
     /// Time the control laws took, ns (0 in lockstep simulation).
     pub compute_ns: u64,
+    /// Samples the controller never received (sequence gaps), cumulative.
+    pub rx_gaps: u64,
+    /// Samples the controller received twice, cumulative.
+    pub rx_duplicates: u64,
+    /// Samples the controller skipped because a newer one was already waiting, cumulative.
+    pub rx_stale: u64,
     /// Per axis, in wire order.
     pub axes: [AxisCommand; AXES],
 }
@@ -79,6 +98,98 @@ impl CommandMsg {
     }
 }
 
+/// The plant's true state of one axis at `t_k` and what its sensors read (for the record).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+pub struct AxisTruth {
+    pub angle_rad: f64,
+    pub rate_rad_s: f64,
+    pub current_a: f64,
+    pub measured_angle_rad: f64,
+    pub measured_rate_rad_s: f64,
+    pub encoder_counts: i64,
+    pub gyro_lsb: i64,
+    pub status: u32,
+    pub present: u32,
+}
+
+/// The plant emulator's record of period k, published after the period's command wait.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+pub struct TruthMsg {
+    /// The sample index k.
+    pub seq: u64,
+    /// Plant time `t_k`, ns.
+    pub plant_time_ns: u64,
+    /// Planned start of the period on the monotonic clock, ns (0 in lockstep).
+    pub planned_ns: u64,
+    /// When the plant woke for the period, ns.
+    pub wake_ns: u64,
+    /// When sample k was sent, ns.
+    pub sample_sent_ns: u64,
+    /// The command deadline of the period, ns (0 in lockstep).
+    pub deadline_ns: u64,
+    /// When command k arrived, ns (0 when it missed its deadline).
+    pub command_rx_ns: u64,
+    /// Sequence number of the command applied over the period (held one on a miss).
+    pub command_seq: u64,
+    /// The demands applied over `[t_k, t_k + Ts)` (0 in the safe state).
+    pub applied_u: [f64; AXES],
+    /// Bits of `TruthMsg::FLAG_*`.
+    pub flags: u32,
+    pub reserved: u32,
+    /// Cumulative counters at the end of the period.
+    pub deadline_misses: u64,
+    pub overruns: u64,
+    pub late_commands: u64,
+    pub consecutive_misses: u64,
+    pub safe_state_entries: u64,
+    pub axes: [AxisTruth; AXES],
+}
+
+impl TruthMsg {
+    /// Command k did not arrive by its deadline: the previous command was held.
+    pub const FLAG_MISS: u32 = 1 << 0;
+    /// The plant woke after the whole period had passed: advanced without waiting.
+    pub const FLAG_OVERRUN: u32 = 1 << 1;
+    /// The plant was in its safe state (zero torque) over the period.
+    pub const FLAG_SAFE_STATE: u32 = 1 << 2;
+    /// The last record of the run.
+    pub const FLAG_LAST: u32 = 1 << 3;
+    /// The run was stopped early.
+    pub const FLAG_ABORT: u32 = 1 << 4;
+}
+
+/// A control law's reference and internal terms of one axis at one sample.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+pub struct AxisTelemetry {
+    pub ref_rad: f64,
+    pub ref_rad_s: f64,
+    pub ref_rad_s2: f64,
+    pub u: f64,
+    pub e1_rad: f64,
+    pub e2_rad_s: f64,
+    pub s: f64,
+    pub kbar: f64,
+    pub d_bound: f64,
+    pub d_hat: [f64; 3],
+    pub u_eq: f64,
+    pub u_sw: f64,
+    pub integral: f64,
+    /// 1 when the axis has a law.
+    pub present: u64,
+}
+
+/// The controller's record of one step, published after the command.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+pub struct TelemetryMsg {
+    /// Echo of the sample's `seq`.
+    pub seq: u64,
+    pub axes: [AxisTelemetry; AXES],
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -88,6 +199,6 @@ mod tests {
         // 8 + 8 + 8 + 8 + 4 + 4 bytes per axis.
         assert_eq!(std::mem::size_of::<AxisFeedback>(), 40);
         assert_eq!(std::mem::size_of::<SampleMsg>(), 24 + 3 * 40 + 8);
-        assert_eq!(std::mem::size_of::<CommandMsg>(), 32 + 3 * 8);
+        assert_eq!(std::mem::size_of::<CommandMsg>(), 56 + 3 * 8);
     }
 }

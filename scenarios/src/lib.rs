@@ -6,8 +6,10 @@ pub mod load;
 pub mod locate;
 pub mod metrics;
 pub mod node;
+pub mod proc;
 pub mod report;
 pub mod runner;
+pub mod table;
 pub mod trace;
 pub mod validate;
 

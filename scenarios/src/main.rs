@@ -13,9 +13,11 @@ use clap::{Parser, Subcommand};
 
 use controller::LawKind;
 use scenarios::doc::AxisName;
-use scenarios::metrics::AxisMetrics;
+use scenarios::proc::orchestrate::RunOptions;
+use scenarios::proc::{stop_flag, RunConfig};
 use scenarios::report::{evaluate_gates, Report, RunReport};
 use scenarios::runner::{plan, run_lockstep, RunFilter};
+use scenarios::table::print_tables;
 use scenarios::trace::TraceWriter;
 
 #[derive(Debug, Parser)]
@@ -50,6 +52,74 @@ enum Command {
         /// Print only the verdict line.
         #[arg(long, short)]
         quiet: bool,
+    },
+    /// Run a scenario in real time: the plant emulator, the controller and the bridge as three
+    /// processes closing the 1 kHz loop over iceoryx2.
+    Run {
+        /// The scenario file (scenarios/*.json).
+        scenario: PathBuf,
+        /// The link between the processes.
+        #[arg(long, default_value = "iceoryx2", value_parser = ["iceoryx2"])]
+        link: String,
+        /// Only the runs of this law; repeatable.
+        #[arg(long = "controller", value_name = "NAME", value_parser = parse_law)]
+        controllers: Vec<LawKind>,
+        /// Run with this seed instead of the scenario's seeds; repeatable.
+        #[arg(long = "seed", value_name = "N")]
+        seeds: Vec<u64>,
+        /// Run for this long instead of the scenario's duration, s.
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
+        /// The plant advances only when the command for the current sample has arrived, as
+        /// fast as possible (the trace then equals `hil sim`'s).
+        #[arg(long)]
+        lockstep: bool,
+        /// Command deadline after the start of each period, us.
+        #[arg(long, default_value_t = 500, value_name = "US")]
+        deadline_us: u64,
+        /// Consecutive deadline misses after which the plant goes to its safe state (default:
+        /// 20 ms worth).
+        #[arg(long, default_value_t = 20, value_name = "N")]
+        safe_after_misses: u64,
+        /// The controller spins on its subscriber instead of sleeping on the event.
+        #[arg(long)]
+        busy_poll: bool,
+        /// Do not ask for SCHED_FIFO, CPU pinning, mlockall or cpu_dma_latency.
+        #[arg(long)]
+        no_rt: bool,
+        /// SCHED_FIFO priority of the plant and the controller.
+        #[arg(long, default_value_t = 80, value_name = "1-99")]
+        priority: u8,
+        /// Do not run the machine-noise canary.
+        #[arg(long)]
+        no_noise_canary: bool,
+        /// Where to write the JSON report [default: out/<scenario name>/run-report.json].
+        #[arg(long, value_name = "OUT")]
+        json: Option<PathBuf>,
+        /// Write the trace (the same columns as `hil sim --trace`) to this file.
+        #[arg(long, value_name = "OUT.csv")]
+        trace: Option<PathBuf>,
+        /// Print only the verdict line.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// (internal) The plant-emulator process of a run.
+    #[command(hide = true)]
+    Plant {
+        #[arg(long)]
+        config: PathBuf,
+    },
+    /// (internal) The controller process of a run.
+    #[command(hide = true)]
+    Controller {
+        #[arg(long)]
+        config: PathBuf,
+    },
+    /// (internal) The bridge process of a run.
+    #[command(hide = true)]
+    Bridge {
+        #[arg(long)]
+        config: PathBuf,
     },
     /// Check scenario files without running them.
     Check {
@@ -94,6 +164,60 @@ fn run(cli: Cli) -> Result<bool> {
             trace,
             quiet,
         } => sim(&scenario, controllers, seeds, json, trace, quiet),
+        Command::Run {
+            scenario,
+            link: _,
+            controllers,
+            seeds,
+            duration,
+            lockstep,
+            deadline_us,
+            safe_after_misses,
+            busy_poll,
+            no_rt,
+            priority,
+            no_noise_canary,
+            json,
+            trace,
+            quiet,
+        } => {
+            if !(1..=99).contains(&priority) {
+                bail!("--priority must be in 1..=99, got {priority}");
+            }
+            let opts = RunOptions {
+                scenario,
+                controllers,
+                seeds,
+                duration_s: duration,
+                lockstep,
+                deadline_us,
+                safe_after_misses,
+                busy_poll,
+                realtime: !no_rt,
+                priority,
+                noise_canary: !no_noise_canary,
+                out_dir: None,
+            };
+            rt_run(&opts, json, trace, quiet)
+        }
+        Command::Plant { config } => {
+            let cfg = RunConfig::load(&config)?;
+            let stop = stop_flag()?;
+            scenarios::proc::plant::run(&cfg, &stop).context("plant")?;
+            Ok(true)
+        }
+        Command::Controller { config } => {
+            let cfg = RunConfig::load(&config)?;
+            let stop = stop_flag()?;
+            scenarios::proc::controller::run(&cfg, &stop).context("controller")?;
+            Ok(true)
+        }
+        Command::Bridge { config } => {
+            let cfg = RunConfig::load(&config)?;
+            let stop = stop_flag()?;
+            scenarios::proc::bridge::run(&cfg, &stop).context("bridge")?;
+            Ok(true)
+        }
         Command::Check { scenarios } => {
             for f in &scenarios {
                 let s = scenarios::load(f)?;
@@ -205,7 +329,7 @@ fn sim(
 
     let mut out = std::io::stdout().lock();
     if !quiet {
-        print_tables(&mut out, &report)?;
+        print_tables(&mut out, &report.runs)?;
     }
     let failed: Vec<_> = report.gates.iter().filter(|g| !g.passed).collect();
     for g in &failed {
@@ -229,98 +353,88 @@ fn sim(
     Ok(passed)
 }
 
-fn opt(v: Option<f64>, width: usize, prec: usize) -> String {
-    match v {
-        Some(x) => format!("{x:>width$.prec$}"),
-        None => format!("{:>width$}", "-"),
-    }
-}
-
-fn print_tables(out: &mut impl Write, r: &Report) -> Result<()> {
-    let sine: Vec<_> = rows_of(r, |m| {
-        matches!(m, AxisMetrics::Sine(_) | AxisMetrics::Hold(_))
-    });
-    if !sine.is_empty() {
-        writeln!(
-            out,
-            "{:<22} {:>4} {:>4} {:>11} {:>11} {:>11} {:>11} {:>8} {:>10} {:>11}",
-            "run",
-            "seed",
-            "axis",
-            "posMAE deg",
-            "posRMS deg",
-            "spdMAE dps",
-            "spdRMS dps",
-            "conv s",
-            "lag rad",
-            "preRMS deg"
-        )?;
-        for (run, axis, m) in sine {
-            let (w, conv, lag, pre) = match m {
-                AxisMetrics::Sine(s) => (
-                    s.window,
-                    s.convergence_s,
-                    Some(s.phase_lag_rad),
-                    Some(s.pre_disturbance.pos_rms_deg),
-                ),
-                AxisMetrics::Hold(h) => (*h, None, None, None),
-                AxisMetrics::Steps(_) => continue,
-            };
-            writeln!(
-                out,
-                "{:<22} {:>4} {:>4} {:>11.3e} {:>11.3e} {:>11.3e} {:>11.3e} {} {} {}",
-                run.label,
-                run.seed,
-                axis.as_str(),
-                w.pos_mae_deg,
-                w.pos_rms_deg,
-                w.spd_mae_dps,
-                w.spd_rms_dps,
-                opt(conv, 8, 3),
-                opt(lag, 10, 6),
-                match pre {
-                    Some(p) => format!("{p:>11.3e}"),
-                    None => format!("{:>11}", "-"),
-                }
-            )?;
+fn rt_run(
+    opts: &RunOptions,
+    json: Option<PathBuf>,
+    trace: Option<PathBuf>,
+    quiet: bool,
+) -> Result<bool> {
+    let stop = stop_flag()?;
+    let report = scenarios::proc::orchestrate::run(opts, &stop)?;
+    let name = &report.scenario;
+    let json_path = json.unwrap_or_else(|| PathBuf::from("out").join(name).join("run-report.json"));
+    let text = serde_json::to_string_pretty(&report).context("cannot serialise the report")?;
+    write_file(&json_path, format!("{text}\n").as_bytes())?;
+    if let Some(t) = &trace {
+        // One file for all runs: the header once, then each run's rows.
+        let mut out = String::new();
+        for (i, r) in report.runs.iter().enumerate() {
+            let part = std::fs::read_to_string(Path::new(&r.run_dir).join("trace.csv"))
+                .with_context(|| format!("cannot read the trace of run {}", r.run.label))?;
+            let mut lines = part.split_inclusive('\n');
+            let header = lines.next().unwrap_or_default();
+            if i == 0 {
+                out.push_str(header);
+            }
+            out.extend(lines);
         }
+        write_file(t, out.as_bytes())?;
     }
-    let steps: Vec<_> = rows_of(r, |m| matches!(m, AxisMetrics::Steps(_)));
-    if !steps.is_empty() {
-        writeln!(
-            out,
-            "{:<22} {:>4} {:>4} {:>7} {:>8} {:>8} {:>8} {:>11} {:>11}",
-            "run", "seed", "axis", "A deg", "rise s", "settle s", "OS %", "ssRMS deg", "ssRMS@ts"
-        )?;
-        for (run, axis, m) in steps {
-            let AxisMetrics::Steps(st) = m else { continue };
-            for p in &st.steps {
+    let mut out = std::io::stdout().lock();
+    if !quiet {
+        let runs: Vec<RunReport> = report.runs.iter().map(|r| r.run.clone()).collect();
+        print_tables(&mut out, &runs)?;
+        for r in &report.runs {
+            if let Some(t) = &r.timing {
                 writeln!(
                     out,
-                    "{:<22} {:>4} {:>4} {:>7.2} {} {} {:>8.2} {} {}",
-                    run.label,
-                    run.seed,
-                    axis.as_str(),
-                    p.amplitude_deg,
-                    opt(p.rise_s, 8, 4),
-                    opt(p.settling_s, 8, 4),
-                    p.overshoot_pct,
-                    opt(p.ss_rms_deg, 11, 6),
-                    opt(p.ss_rms_from_settle_deg, 11, 6),
+                    "-- {} (seed {}): {} periods, timing in us",
+                    r.run.label, r.run.seed, t.periods
                 )?;
+                for (n, s) in [
+                    ("round trip", &t.round_trip_us),
+                    ("plant wake lateness", &t.plant_wake_lateness_us),
+                    ("controller compute", &t.controller_compute_us),
+                    ("plant -> controller", &t.plant_to_controller_us),
+                    ("controller -> plant", &t.controller_to_plant_us),
+                ] {
+                    writeln!(out, "{}", bridge::stats::cyclictest_line(n, s))?;
+                }
+                let mn = &t.machine_noise;
+                writeln!(
+                    out,
+                    "deadline misses {} ({} explained by machine noise), overruns {} ({} explained), late commands {}, lost {}, duplicated {}, stale {}, safe-state entries {}",
+                    t.deadline_misses, mn.misses_explained, t.overruns, mn.overruns_explained,
+                    t.late_commands, t.lost_samples, t.duplicate_samples, t.stale_samples, t.safe_state_entries
+                )?;
+            }
+            for p in &r.processes {
+                if !p.success {
+                    writeln!(
+                        out,
+                        "process {}: {}{}",
+                        p.name,
+                        p.status,
+                        if p.stopped { " (stopped)" } else { "" }
+                    )?;
+                }
             }
         }
     }
-    Ok(())
-}
-
-fn rows_of(
-    r: &Report,
-    pick: impl Fn(&AxisMetrics) -> bool,
-) -> Vec<(&RunReport, AxisName, &AxisMetrics)> {
-    r.runs
-        .iter()
-        .flat_map(|run| run.axes.iter().map(move |(a, m)| (run, *a, m)))
-        .filter(|(_, _, m)| pick(m))
-        .collect()
+    for f in &report.failures {
+        writeln!(out, "FAILED: {f}")?;
+    }
+    writeln!(
+        out,
+        "{name}: {} runs over {}, {}; verdict {}; report {}{}",
+        report.runs.len(),
+        report.link,
+        report.mode,
+        report.verdict.to_uppercase(),
+        json_path.display(),
+        trace
+            .map(|t| format!(", trace {}", t.display()))
+            .unwrap_or_default()
+    )?;
+    Ok(report.verdict == "pass")
 }

@@ -5,7 +5,7 @@
 //! on the integer sample times `t_k = k Ts` in ns, so no rounding decides membership.
 
 use nalgebra::{Matrix3, Vector3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use controller::{Reference, StepPlateau};
 
@@ -36,7 +36,7 @@ impl MetricSample {
 }
 
 /// The four error figures over a window.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ErrorFigures {
     /// `max |e1|`, deg.
     pub pos_mae_deg: f64,
@@ -49,7 +49,7 @@ pub struct ErrorFigures {
 }
 
 /// Case 1 (sine) metrics of one axis.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SineMetrics {
     #[serde(flatten)]
     pub window: ErrorFigures,
@@ -64,7 +64,7 @@ pub struct SineMetrics {
 }
 
 /// Case 2 metrics of one plateau.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlateauMetrics {
     pub amplitude_deg: f64,
     /// `t(first theta >= 0.9 A) - t(first theta >= 0.1 A)`, s; `null` if never reached.
@@ -81,13 +81,13 @@ pub struct PlateauMetrics {
 }
 
 /// Case 2 metrics of one axis.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepMetrics {
     pub steps: Vec<PlateauMetrics>,
 }
 
 /// The metrics of one axis, by the kind of its reference.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum AxisMetrics {
     Sine(SineMetrics),

@@ -46,6 +46,11 @@ impl PlantNode {
     pub fn apply(&mut self, cmd: &CommandMsg) {
         self.plant.step(cmd.u());
     }
+
+    /// Holds `u` (per axis) over the next period: a held command, or zeros in the safe state.
+    pub fn apply_u(&mut self, u: [f64; AXES]) {
+        self.plant.step(u);
+    }
 }
 
 /// One axis of the controller: its law and its reference.
@@ -109,5 +114,95 @@ impl ControllerNode {
             }
         }
         (cmd, steps)
+    }
+}
+
+/// The plant's truth of every axis, for the bridge.
+pub fn truth_axes(ps: &PlantSample) -> [bridge::wire::AxisTruth; AXES] {
+    ps.axes.map(|a| match a {
+        Some(a) => bridge::wire::AxisTruth {
+            angle_rad: a.angle_rad,
+            rate_rad_s: a.rate_rad_s,
+            current_a: a.current_a,
+            measured_angle_rad: a.measured_angle_rad,
+            measured_rate_rad_s: a.measured_rate_rad_s,
+            encoder_counts: a.encoder_counts,
+            gyro_lsb: a.gyro_lsb,
+            status: a.status,
+            present: 1,
+        },
+        None => bridge::wire::AxisTruth::default(),
+    })
+}
+
+/// The inverse of [`truth_axes`] for one axis: `None` for an absent axis.
+pub fn axis_sample_of(t: &bridge::wire::AxisTruth) -> Option<plant_emulator::AxisSample> {
+    (t.present == 1).then_some(plant_emulator::AxisSample {
+        angle_rad: t.angle_rad,
+        rate_rad_s: t.rate_rad_s,
+        current_a: t.current_a,
+        measured_angle_rad: t.measured_angle_rad,
+        measured_rate_rad_s: t.measured_rate_rad_s,
+        encoder_counts: t.encoder_counts,
+        gyro_lsb: t.gyro_lsb,
+        status: t.status,
+    })
+}
+
+/// The controller's terms of every axis, for the bridge.
+pub fn telemetry_of(seq: u64, steps: &[Option<AxisStep>; AXES]) -> bridge::wire::TelemetryMsg {
+    let mut t = bridge::wire::TelemetryMsg {
+        seq,
+        ..Default::default()
+    };
+    for (out, step) in t.axes.iter_mut().zip(steps) {
+        if let Some(s) = step {
+            let x = &s.output.terms;
+            *out = bridge::wire::AxisTelemetry {
+                ref_rad: s.reference.pos_rad,
+                ref_rad_s: s.reference.vel_rad_s,
+                ref_rad_s2: s.reference.acc_rad_s2,
+                u: s.output.u,
+                e1_rad: x.e1_rad,
+                e2_rad_s: x.e2_rad_s,
+                s: x.s,
+                kbar: x.kbar,
+                d_bound: x.d_bound,
+                d_hat: x.d_hat,
+                u_eq: x.u_eq,
+                u_sw: x.u_sw,
+                integral: x.integral,
+                present: 1,
+            };
+        }
+    }
+    t
+}
+
+/// The inverse of [`telemetry_of`] for one axis (an absent axis gives the default step).
+pub fn axis_step_of(t: &bridge::wire::AxisTelemetry) -> AxisStep {
+    if t.present != 1 {
+        return AxisStep::default();
+    }
+    AxisStep {
+        reference: RefSample {
+            pos_rad: t.ref_rad,
+            vel_rad_s: t.ref_rad_s,
+            acc_rad_s2: t.ref_rad_s2,
+        },
+        output: LawOutput {
+            u: t.u,
+            terms: controller::LawTerms {
+                e1_rad: t.e1_rad,
+                e2_rad_s: t.e2_rad_s,
+                s: t.s,
+                kbar: t.kbar,
+                d_bound: t.d_bound,
+                d_hat: t.d_hat,
+                u_eq: t.u_eq,
+                u_sw: t.u_sw,
+                integral: t.integral,
+            },
+        },
     }
 }

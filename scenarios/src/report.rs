@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use controller::LawKind;
 
@@ -10,7 +10,7 @@ use crate::doc::{AxisName, Gate};
 use crate::metrics::AxisMetrics;
 
 /// The report of one run (one law, one J deviation, one seed).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunReport {
     /// Index in the scenario's `runs`.
     pub run_index: usize,

@@ -98,6 +98,11 @@ impl<W: Write> TraceWriter<W> {
         Ok(())
     }
 
+    /// Flushes what is buffered to the underlying writer.
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.out.flush()
+    }
+
     /// Flushes and returns the writer.
     pub fn finish(mut self) -> io::Result<W> {
         self.out.flush()?;

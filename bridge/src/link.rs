@@ -1,0 +1,282 @@
+//! The `Link` abstraction: the two ends of a plant/controller connection, whatever carries it.
+//!
+//! A transport provides a [`PlantEnd`] (sends samples, receives commands) and a
+//! [`ControllerEnd`] (receives samples, sends commands). Waits take an absolute deadline on the
+//! monotonic clock (`crate::rt::monotonic_ns`), so a deadline inside a 1 ms period is exact.
+//! [`conformance`] is the one test suite every transport passes.
+
+use crate::wire::{CommandMsg, SampleMsg};
+
+/// A transport failure.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// The transport could not be set up.
+    #[error("cannot open the {transport} link: {detail}")]
+    Open {
+        transport: &'static str,
+        detail: String,
+    },
+    /// A send failed.
+    #[error("{transport} send failed: {detail}")]
+    Send {
+        transport: &'static str,
+        detail: String,
+    },
+    /// A receive or wait failed.
+    #[error("{transport} receive failed: {detail}")]
+    Receive {
+        transport: &'static str,
+        detail: String,
+    },
+}
+
+/// The plant emulator's end.
+pub trait PlantEnd {
+    /// Publishes one sample and wakes the controller.
+    fn send_sample(&mut self, sample: &SampleMsg) -> Result<(), LinkError>;
+    /// Returns the next command received, waiting until `deadline_ns` at most (monotonic ns);
+    /// `None` when the deadline passed with nothing. A deadline in the past polls once.
+    /// Commands come in the order they were sent; the caller checks `seq`.
+    fn recv_command(&mut self, deadline_ns: u64) -> Result<Option<CommandMsg>, LinkError>;
+}
+
+/// The controller's end.
+pub trait ControllerEnd {
+    /// Returns the next sample received, waiting until `deadline_ns` at most; `None` on timeout.
+    fn recv_sample(&mut self, deadline_ns: u64) -> Result<Option<SampleMsg>, LinkError>;
+    /// Publishes one command and wakes the plant.
+    fn send_command(&mut self, command: &CommandMsg) -> Result<(), LinkError>;
+}
+
+/// What a sequence number says about the stream it arrived in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SeqEvent {
+    /// The next one expected (or the first).
+    InOrder,
+    /// `missing` numbers were skipped before this one.
+    Gap { missing: u64 },
+    /// Seen before (or older than the newest seen): not to be used.
+    Duplicate,
+}
+
+/// Tracks a stream of sequence numbers: gaps (lost), repeats (duplicate or stale).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SeqTracker {
+    last: Option<u64>,
+    /// Numbers never seen between two received ones, cumulative.
+    pub gaps: u64,
+    /// Numbers received again or out of order, cumulative.
+    pub duplicates: u64,
+    /// Numbers received in order, cumulative.
+    pub received: u64,
+}
+
+impl SeqTracker {
+    /// Accounts for `seq`.
+    pub fn observe(&mut self, seq: u64) -> SeqEvent {
+        match self.last {
+            Some(last) if seq <= last => {
+                self.duplicates += 1;
+                SeqEvent::Duplicate
+            }
+            Some(last) if seq > last + 1 => {
+                let missing = seq - last - 1;
+                self.gaps += missing;
+                self.received += 1;
+                self.last = Some(seq);
+                SeqEvent::Gap { missing }
+            }
+            _ => {
+                self.received += 1;
+                self.last = Some(seq);
+                SeqEvent::InOrder
+            }
+        }
+    }
+
+    /// The newest number seen.
+    pub fn last(&self) -> Option<u64> {
+        self.last
+    }
+}
+
+/// The conformance suite: call each function with a fresh pair of ends of the transport
+/// under test. Each panics with a message naming what the transport got wrong.
+pub mod conformance {
+    use super::*;
+    use crate::rt::monotonic_ns;
+    use crate::wire::{AxisCommand, AxisFeedback};
+
+    fn sample(seq: u64) -> SampleMsg {
+        let mut s = SampleMsg {
+            seq,
+            plant_time_ns: seq * 1_000_000,
+            sent_ns: 17 + seq,
+            flags: (seq % 3) as u32,
+            ..SampleMsg::default()
+        };
+        for (i, a) in s.axes.iter_mut().enumerate() {
+            *a = AxisFeedback {
+                angle_rad: (seq as f64 + i as f64) * 1.0e-5 - 0.1,
+                rate_rad_s: -(seq as f64) * 3.3e-7,
+                encoder_counts: seq as i64 * 7 - 3,
+                gyro_lsb: -(seq as i64),
+                status: i as u32,
+                present: 1,
+            };
+        }
+        s
+    }
+
+    fn command(seq: u64) -> CommandMsg {
+        CommandMsg {
+            seq,
+            received_ns: 5,
+            sent_ns: 6,
+            compute_ns: 7,
+            rx_gaps: 1,
+            rx_duplicates: 2,
+            rx_stale: 3,
+            axes: [
+                AxisCommand {
+                    u: seq as f64 * 0.5,
+                },
+                AxisCommand { u: -1.0e-300 },
+                AxisCommand { u: f64::MAX },
+            ],
+        }
+    }
+
+    fn soon() -> u64 {
+        monotonic_ns() + 1_000_000_000
+    }
+
+    /// A sample and a command cross unchanged, every bit.
+    pub fn round_trip_preserves_every_field(p: &mut impl PlantEnd, c: &mut impl ControllerEnd) {
+        let s = sample(42);
+        p.send_sample(&s).expect("send_sample");
+        let got = c
+            .recv_sample(soon())
+            .expect("recv_sample")
+            .expect("a sample within 1 s");
+        assert_eq!(got, s, "the sample changed on the way");
+        let cmd = command(42);
+        c.send_command(&cmd).expect("send_command");
+        let got = p
+            .recv_command(soon())
+            .expect("recv_command")
+            .expect("a command within 1 s");
+        assert_eq!(got, cmd, "the command changed on the way");
+        assert_eq!(got.axes[1].u.to_bits(), cmd.axes[1].u.to_bits());
+    }
+
+    /// Messages sent back to back arrive in order, none lost (within the link's buffer).
+    pub fn order_is_kept(p: &mut impl PlantEnd, c: &mut impl ControllerEnd, n: u64) {
+        for k in 0..n {
+            p.send_sample(&sample(k)).expect("send_sample");
+        }
+        for k in 0..n {
+            let got = c.recv_sample(soon()).expect("recv_sample");
+            assert_eq!(
+                got.map(|s| s.seq),
+                Some(k),
+                "sample {k} out of order or lost"
+            );
+        }
+        for k in 0..n {
+            c.send_command(&command(k)).expect("send_command");
+        }
+        for k in 0..n {
+            let got = p.recv_command(soon()).expect("recv_command");
+            assert_eq!(
+                got.map(|c| c.seq),
+                Some(k),
+                "command {k} out of order or lost"
+            );
+        }
+    }
+
+    /// A sender that skips sequence numbers is detected by the receiver's tracker.
+    pub fn sequence_gaps_are_detected(p: &mut impl PlantEnd, c: &mut impl ControllerEnd) {
+        let mut t = SeqTracker::default();
+        for k in [0u64, 1, 2, 5, 6, 6, 9] {
+            p.send_sample(&sample(k)).expect("send_sample");
+        }
+        let mut events = Vec::new();
+        while let Some(s) = c
+            .recv_sample(monotonic_ns() + 200_000_000)
+            .expect("recv_sample")
+        {
+            events.push(t.observe(s.seq));
+            if s.seq == 9 {
+                break;
+            }
+        }
+        assert_eq!(
+            events,
+            [
+                SeqEvent::InOrder,
+                SeqEvent::InOrder,
+                SeqEvent::InOrder,
+                SeqEvent::Gap { missing: 2 },
+                SeqEvent::InOrder,
+                SeqEvent::Duplicate,
+                SeqEvent::Gap { missing: 2 },
+            ]
+        );
+        assert_eq!((t.gaps, t.duplicates, t.received), (4, 1, 6));
+    }
+
+    /// A wait with nothing to receive returns `None`, not before its deadline.
+    pub fn timeouts_return_none_after_the_deadline(
+        p: &mut impl PlantEnd,
+        c: &mut impl ControllerEnd,
+    ) {
+        let deadline = monotonic_ns() + 20_000_000;
+        assert!(c.recv_sample(deadline).expect("recv_sample").is_none());
+        assert!(
+            monotonic_ns() >= deadline,
+            "recv_sample returned before its deadline"
+        );
+        let deadline = monotonic_ns() + 20_000_000;
+        assert!(p.recv_command(deadline).expect("recv_command").is_none());
+        assert!(
+            monotonic_ns() >= deadline,
+            "recv_command returned before its deadline"
+        );
+        // A deadline in the past polls once and returns at once.
+        assert!(p.recv_command(0).expect("poll").is_none());
+        assert!(c.recv_sample(0).expect("poll").is_none());
+    }
+
+    /// Runs the whole suite; `make` gives a fresh connected pair for each case.
+    pub fn run_all<P: PlantEnd, C: ControllerEnd>(mut make: impl FnMut() -> (P, C)) {
+        let (mut p, mut c) = make();
+        round_trip_preserves_every_field(&mut p, &mut c);
+        let (mut p, mut c) = make();
+        order_is_kept(&mut p, &mut c, 500);
+        let (mut p, mut c) = make();
+        sequence_gaps_are_detected(&mut p, &mut c);
+        let (mut p, mut c) = make();
+        timeouts_return_none_after_the_deadline(&mut p, &mut c);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tracker_counts_gaps_and_repeats() {
+        let mut t = SeqTracker::default();
+        assert_eq!(t.observe(10), SeqEvent::InOrder);
+        assert_eq!(t.observe(11), SeqEvent::InOrder);
+        assert_eq!(t.observe(15), SeqEvent::Gap { missing: 3 });
+        assert_eq!(t.observe(12), SeqEvent::Duplicate);
+        assert_eq!(t.observe(15), SeqEvent::Duplicate);
+        assert_eq!(
+            (t.gaps, t.duplicates, t.received, t.last()),
+            (3, 2, 3, Some(15))
+        );
+    }
+}

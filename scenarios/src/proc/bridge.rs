@@ -1,0 +1,415 @@
+//! `hil bridge`: the passive third process. It subscribes to every service of the run and
+//! publishes nothing, so it adds no latency to the loop. Every few milliseconds it drains its
+//! subscriptions, measures the loop's timing from the timestamps the plant and the controller
+//! put in their messages, assembles the trace (the plant's truth and the controller's terms of
+//! each period), and, at the end, writes the run's report.
+//!
+//! Beside the loop a machine-noise canary timestamps the gaps this VM suffers (host
+//! descheduling, invisible to the guest scheduler); each deadline miss and overrun is then
+//! attributed to machine noise when a gap overlaps it, or to the harness when none does.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result};
+use bridge::ipc::IpcNode;
+use bridge::link::SeqTracker;
+use bridge::noise::{explains, NoiseCanary, NoiseConfig, NoiseReport};
+use bridge::rt::{monotonic_ns, sleep_until_ns};
+use bridge::stats::{LatencyHistogram, LatencySummary};
+use bridge::wire::{CommandMsg, TelemetryMsg, TruthMsg, AXES};
+use serde::{Deserialize, Serialize};
+
+use super::RunConfig;
+use crate::node::{axis_sample_of, axis_step_of};
+use crate::report::RunReport;
+use crate::runner::{AxisRow, RunRecord, TraceRow};
+use crate::trace::TraceWriter;
+
+/// Entries kept while a period's messages come together.
+const WINDOW: usize = 8192;
+/// A period whose messages are still incomplete this many periods later is written as is.
+const GIVE_UP_AFTER: u64 = 256;
+/// How often the bridge drains its subscriptions.
+const POLL_NS: u64 = 2_000_000;
+
+/// How the machine noise explains the misses and overruns of the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NoiseAttribution {
+    /// What the canary saw; `null` when it did not run.
+    pub canary: Option<serde_json::Value>,
+    pub misses_explained: u64,
+    pub misses_unexplained: u64,
+    pub overruns_explained: u64,
+    pub overruns_unexplained: u64,
+}
+
+/// Messages the bridge itself did not see (its subscriptions overflowed): the trace and the
+/// statistics lack them; the loop did not.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MonitorLoss {
+    pub samples: u64,
+    pub commands: u64,
+    pub truth: u64,
+    pub telemetry: u64,
+}
+
+/// The `timing` object of a run's report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Timing {
+    /// Periods recorded.
+    pub periods: u64,
+    /// Sample sent -> command received, at the plant.
+    pub round_trip_us: LatencySummary,
+    /// Wake-up time minus the period's planned start (the plant's jitter).
+    pub plant_wake_lateness_us: LatencySummary,
+    /// Time the three laws took in the controller.
+    pub controller_compute_us: LatencySummary,
+    /// Sample sent (plant) -> sample received (controller).
+    pub plant_to_controller_us: LatencySummary,
+    /// Command sent (controller) -> command received (plant).
+    pub controller_to_plant_us: LatencySummary,
+    /// Commands that missed their deadline (the plant held the previous one).
+    pub deadline_misses: u64,
+    /// Periods the plant reached after they were over (it advanced without waiting).
+    pub overruns: u64,
+    /// Commands that arrived after their deadline.
+    pub late_commands: u64,
+    /// Samples published but never received by the controller.
+    pub lost_samples: u64,
+    /// Samples the controller received twice.
+    pub duplicate_samples: u64,
+    /// Samples the controller skipped for a newer one.
+    pub stale_samples: u64,
+    pub safe_state_entries: u64,
+    /// Longest run of consecutive deadline misses.
+    pub max_consecutive_misses: u64,
+    pub machine_noise: NoiseAttribution,
+    pub monitor_loss: MonitorLoss,
+}
+
+/// What the bridge writes: `bridge-report.json` in the run folder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BridgeReport {
+    /// The tracking metrics, as `hil sim` reports them.
+    pub run: serde_json::Value,
+    pub timing: Timing,
+    /// The plant's last record was seen: the run went to its end.
+    pub complete: bool,
+    /// The run was stopped early (Ctrl-C, a process died).
+    pub aborted: bool,
+    pub trace_rows: u64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Slot {
+    truth: Option<TruthMsg>,
+    telemetry: Option<TelemetryMsg>,
+    command: Option<CommandMsg>,
+}
+
+struct Assembler {
+    slots: Vec<Slot>,
+    next: u64,
+    newest_truth: Option<u64>,
+    rows: Vec<TraceRow>,
+    trace: Option<TraceWriter<BufWriter<File>>>,
+    plan_index: usize,
+    seed: u64,
+    lockstep: bool,
+    h_rt: LatencyHistogram,
+    h_wake: LatencyHistogram,
+    h_compute: LatencyHistogram,
+    h_p2c: LatencyHistogram,
+    h_c2p: LatencyHistogram,
+    last_truth: Option<TruthMsg>,
+    last_command: Option<CommandMsg>,
+    max_consecutive: u64,
+    miss_windows: Vec<(u64, u64)>,
+    overrun_windows: Vec<(u64, u64)>,
+    complete: bool,
+    aborted: bool,
+}
+
+impl Assembler {
+    fn slot(&mut self, seq: u64) -> Option<&mut Slot> {
+        // Too old (already written) or too far ahead of what is being written: dropped.
+        if seq < self.next || seq >= self.next + WINDOW as u64 {
+            return None;
+        }
+        Some(&mut self.slots[(seq % WINDOW as u64) as usize])
+    }
+
+    fn on_truth(&mut self, t: TruthMsg) {
+        self.newest_truth = Some(self.newest_truth.map_or(t.seq, |n| n.max(t.seq)));
+        if t.flags & TruthMsg::FLAG_LAST != 0 {
+            self.complete = t.flags & TruthMsg::FLAG_ABORT == 0;
+            self.aborted = t.flags & TruthMsg::FLAG_ABORT != 0;
+        }
+        if let Some(s) = self.slot(t.seq) {
+            s.truth = Some(t);
+        }
+    }
+
+    fn on_telemetry(&mut self, t: TelemetryMsg) {
+        if let Some(s) = self.slot(t.seq) {
+            s.telemetry = Some(t);
+        }
+    }
+
+    fn on_command(&mut self, c: CommandMsg) {
+        self.last_command = Some(c);
+        if let Some(s) = self.slot(c.seq) {
+            s.command = Some(c);
+        }
+    }
+
+    /// Writes every period whose messages are complete, in order; `flush_all` writes what is
+    /// left too (end of run).
+    fn emit(&mut self, flush_all: bool) -> Result<()> {
+        loop {
+            let i = (self.next % WINDOW as u64) as usize;
+            let slot = self.slots[i];
+            let Some(truth) = slot.truth else {
+                // Nothing of this period yet: wait, unless later periods are in.
+                let behind = self
+                    .newest_truth
+                    .is_some_and(|n| n >= self.next + GIVE_UP_AFTER);
+                if (flush_all || behind) && self.newest_truth.is_some_and(|n| n > self.next) {
+                    self.slots[i] = Slot::default();
+                    self.next += 1;
+                    continue;
+                }
+                return Ok(());
+            };
+            let waiting = slot.telemetry.is_none() || slot.command.is_none();
+            let overdue = self
+                .newest_truth
+                .is_some_and(|n| n >= truth.seq + GIVE_UP_AFTER);
+            if waiting && !overdue && !flush_all {
+                return Ok(());
+            }
+            self.record(&truth, slot.command.as_ref(), slot.telemetry.as_ref())?;
+            self.slots[i] = Slot::default();
+            self.next += 1;
+        }
+    }
+
+    fn record(
+        &mut self,
+        t: &TruthMsg,
+        cmd: Option<&CommandMsg>,
+        tel: Option<&TelemetryMsg>,
+    ) -> Result<()> {
+        if !self.lockstep {
+            self.h_wake.record(t.wake_ns.saturating_sub(t.planned_ns));
+            if t.flags & TruthMsg::FLAG_MISS != 0 {
+                self.miss_windows.push((t.planned_ns, t.deadline_ns));
+            }
+            if t.flags & TruthMsg::FLAG_OVERRUN != 0 {
+                self.overrun_windows.push((t.planned_ns, t.wake_ns));
+            }
+        }
+        if t.command_rx_ns != 0 {
+            self.h_rt.record(t.command_rx_ns - t.sample_sent_ns);
+        }
+        if let Some(c) = cmd {
+            self.h_compute.record(c.compute_ns);
+            self.h_p2c
+                .record(c.received_ns.saturating_sub(t.sample_sent_ns));
+            if t.command_rx_ns != 0 {
+                self.h_c2p.record(t.command_rx_ns.saturating_sub(c.sent_ns));
+            }
+        }
+        self.max_consecutive = self.max_consecutive.max(t.consecutive_misses);
+        self.last_truth = Some(*t);
+        let mut row = TraceRow {
+            k: t.seq,
+            t_ns: t.plant_time_ns,
+            axes: [None; AXES],
+        };
+        for (i, slot) in row.axes.iter_mut().enumerate() {
+            *slot = axis_sample_of(&t.axes[i]).map(|plant| AxisRow {
+                plant,
+                step: tel.map(|x| axis_step_of(&x.axes[i])).unwrap_or_default(),
+            });
+        }
+        if let Some(w) = self.trace.as_mut() {
+            w.write_run(self.plan_index, self.seed, std::slice::from_ref(&row))?;
+        }
+        self.rows.push(row);
+        Ok(())
+    }
+}
+
+/// Runs the bridge until the plant's last record (or `stop`), then writes the report.
+pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
+    let (scenario, plan) = cfg.plan()?;
+    let node = IpcNode::open("hil-bridge", cfg.ipc())?;
+    let monitor = node.monitor()?;
+    let (granted, _dma) = bridge::rt::apply(&cfg.rt_bridge);
+    super::write_atomic(
+        &cfg.file("bridge-rt.json"),
+        serde_json::to_string_pretty(&granted)?.as_bytes(),
+    )?;
+    let axes: Vec<crate::doc::AxisName> = scenario.axes.keys().copied().collect();
+    let trace_path = cfg.file("trace.csv");
+    let trace = TraceWriter::new(
+        BufWriter::new(
+            File::create(&trace_path)
+                .with_context(|| format!("cannot create {}", trace_path.display()))?,
+        ),
+        &axes,
+    )?;
+    let canary = cfg
+        .noise_canary
+        .then(|| NoiseCanary::start(NoiseConfig::default()));
+    super::mark_ready(cfg, "bridge")?;
+
+    let n = plan.sample_count();
+    let mut a = Assembler {
+        slots: vec![Slot::default(); WINDOW],
+        next: 0,
+        newest_truth: None,
+        rows: Vec::with_capacity(n as usize),
+        trace: Some(trace),
+        plan_index: cfg.plan_index,
+        seed: plan.seed,
+        lockstep: cfg.lockstep,
+        h_rt: LatencyHistogram::new(),
+        h_wake: LatencyHistogram::new(),
+        h_compute: LatencyHistogram::new(),
+        h_p2c: LatencyHistogram::new(),
+        h_c2p: LatencyHistogram::new(),
+        last_truth: None,
+        last_command: None,
+        max_consecutive: 0,
+        miss_windows: Vec::new(),
+        overrun_windows: Vec::new(),
+        complete: false,
+        aborted: false,
+    };
+    let mut seen = [SeqTracker::default(); 4];
+    let mut stop_at: Option<u64> = None;
+    let mut last_flush = monotonic_ns();
+    loop {
+        let mut got_any = false;
+        while let Some(s) = monitor.next_sample()? {
+            seen[0].observe(s.seq);
+            got_any = true;
+        }
+        while let Some(c) = monitor.next_command()? {
+            seen[1].observe(c.seq);
+            a.on_command(c);
+            got_any = true;
+        }
+        while let Some(t) = monitor.next_telemetry()? {
+            seen[3].observe(t.seq);
+            a.on_telemetry(t);
+            got_any = true;
+        }
+        while let Some(t) = monitor.next_truth()? {
+            seen[2].observe(t.seq);
+            a.on_truth(t);
+            got_any = true;
+        }
+        a.emit(false)?;
+        let now = monotonic_ns();
+        if now - last_flush > 1_000_000_000 {
+            // Bounded loss on a crash: the trace on disk is at most a second behind.
+            if let Some(w) = a.trace.as_mut() {
+                w.flush()?;
+            }
+            last_flush = now;
+        }
+        if (a.complete || a.aborted) && stop_at.is_none() {
+            // The plant is done: let the last telemetry and commands come in.
+            stop_at = Some(now + 300_000_000);
+        }
+        if stop.load(Ordering::Relaxed) && stop_at.is_none() {
+            a.aborted = true;
+            stop_at = Some(now + 300_000_000);
+        }
+        if let Some(t) = stop_at {
+            if now >= t && !got_any {
+                break;
+            }
+        }
+        sleep_until_ns(now + POLL_NS);
+    }
+    a.emit(true)?;
+    if let Some(w) = a.trace.take() {
+        w.finish()?;
+    }
+
+    let noise: Option<NoiseReport> = canary.map(NoiseCanary::stop);
+    let margin_ns = 100_000;
+    let count = |windows: &[(u64, u64)]| -> (u64, u64) {
+        match &noise {
+            Some(r) => {
+                let e = windows
+                    .iter()
+                    .filter(|(s, e)| explains(&r.gap_list, *s, *e, margin_ns))
+                    .count() as u64;
+                (e, windows.len() as u64 - e)
+            }
+            None => (0, windows.len() as u64),
+        }
+    };
+    let (me, mu) = count(&a.miss_windows);
+    let (oe, ou) = count(&a.overrun_windows);
+    let t = a.last_truth.unwrap_or_default();
+    let c = a.last_command.unwrap_or_default();
+    let timing = Timing {
+        periods: a.rows.len() as u64,
+        round_trip_us: a.h_rt.summary(),
+        plant_wake_lateness_us: a.h_wake.summary(),
+        controller_compute_us: a.h_compute.summary(),
+        plant_to_controller_us: a.h_p2c.summary(),
+        controller_to_plant_us: a.h_c2p.summary(),
+        deadline_misses: t.deadline_misses,
+        overruns: t.overruns,
+        late_commands: t.late_commands,
+        lost_samples: c.rx_gaps,
+        duplicate_samples: c.rx_duplicates,
+        stale_samples: c.rx_stale,
+        safe_state_entries: t.safe_state_entries,
+        max_consecutive_misses: a.max_consecutive,
+        machine_noise: NoiseAttribution {
+            canary: noise.as_ref().map(serde_json::to_value).transpose()?,
+            misses_explained: me,
+            misses_unexplained: mu,
+            overruns_explained: oe,
+            overruns_unexplained: ou,
+        },
+        monitor_loss: MonitorLoss {
+            samples: seen[0].gaps,
+            commands: seen[1].gaps,
+            truth: seen[2].gaps,
+            telemetry: seen[3].gaps,
+        },
+    };
+    let record = RunRecord { rows: a.rows };
+    let run = RunReport {
+        run_index: plan.run_index,
+        label: plan.label.clone(),
+        controller: plan.controller,
+        dj: plan.dj,
+        seed: plan.seed,
+        diverged_at_s: record.diverged_at_s(),
+        axes: record.metrics(&plan, &scenario.metrics),
+    };
+    let report = BridgeReport {
+        run: serde_json::to_value(&run)?,
+        timing,
+        complete: a.complete,
+        aborted: a.aborted,
+        trace_rows: record.rows.len() as u64,
+    };
+    super::write_atomic(
+        &cfg.file("bridge-report.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    Ok(report)
+}

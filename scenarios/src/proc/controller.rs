@@ -1,0 +1,97 @@
+//! `hil controller`: the controller process.
+//!
+//! Sleeps on the sample event (or spins with `--busy-poll`), takes the newest sample (an older
+//! one still queued is stale: counted and skipped, never used), runs every axis's law, and
+//! publishes the command with the sample's sequence number, its receive and send times and
+//! its compute time; then the laws' terms, to the bridge.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{bail, Result};
+use bridge::ipc::IpcNode;
+use bridge::link::{ControllerEnd, SeqEvent, SeqTracker};
+use bridge::rt::monotonic_ns;
+use bridge::wire::SampleMsg;
+
+use super::RunConfig;
+use crate::node::{telemetry_of, ControllerNode};
+
+/// Counters of a controller run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ControllerCounters {
+    pub steps: u64,
+    pub gaps: u64,
+    pub duplicates: u64,
+    pub stale: u64,
+}
+
+/// Runs the controller until the plant's last sample, an abort, or `stop`.
+pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<ControllerCounters> {
+    let (_, plan) = cfg.plan()?;
+    let mut ctrl = ControllerNode::new(plan.laws.clone(), plan.plant.period_ns as f64 * 1e-9);
+    let node = IpcNode::open("hil-controller", cfg.ipc())?;
+    let mut link = node.controller_end(cfg.busy_poll)?;
+    let (granted, _dma) = bridge::rt::apply(&cfg.rt_controller);
+    super::write_atomic(
+        &cfg.file("controller-rt.json"),
+        serde_json::to_string_pretty(&granted)?.as_bytes(),
+    )?;
+    super::mark_ready(cfg, "controller")?;
+
+    let mut seq = SeqTracker::default();
+    let mut stale = 0u64;
+    let mut steps = 0u64;
+    let peer_timeout_ns = (cfg.peer_timeout_s * 1e9) as u64;
+    // Before the first sample the plant is still starting: allow it the peer timeout too.
+    let mut last_rx_ns = monotonic_ns();
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        // Wake at least every 100 ms to look at the stop flag.
+        let Some(mut sample) = link.recv_sample(monotonic_ns() + 100_000_000)? else {
+            if monotonic_ns() - last_rx_ns > peer_timeout_ns {
+                bail!(
+                    "no sample for {} s: the plant is not running",
+                    cfg.peer_timeout_s
+                );
+            }
+            continue;
+        };
+        let received_ns = monotonic_ns();
+        last_rx_ns = received_ns;
+        // Newest wins: anything older still queued is stale.
+        if !cfg.lockstep {
+            while let Some(newer) = link.recv_sample(0)? {
+                if seq.observe(sample.seq) != SeqEvent::Duplicate {
+                    stale += 1;
+                }
+                sample = newer;
+            }
+        }
+        if seq.observe(sample.seq) == SeqEvent::Duplicate {
+            continue;
+        }
+        let t_start = monotonic_ns();
+        let (mut cmd, out) = ctrl.step(&sample);
+        let t_end = monotonic_ns();
+        cmd.received_ns = received_ns;
+        cmd.compute_ns = t_end - t_start;
+        cmd.rx_gaps = seq.gaps;
+        cmd.rx_duplicates = seq.duplicates;
+        cmd.rx_stale = stale;
+        cmd.sent_ns = monotonic_ns();
+        link.send_command(&cmd)?;
+        link.send_telemetry(&telemetry_of(sample.seq, &out))?;
+        steps += 1;
+        if sample.flags & (SampleMsg::FLAG_LAST | SampleMsg::FLAG_ABORT) != 0 {
+            break;
+        }
+    }
+    Ok(ControllerCounters {
+        steps,
+        gaps: seq.gaps,
+        duplicates: seq.duplicates,
+        stale,
+    })
+}

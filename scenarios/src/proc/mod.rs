@@ -1,0 +1,135 @@
+//! The three processes of a real-time run (`hil plant`, `hil controller`, `hil bridge`) and
+//! the `hil run` orchestrator that starts, watches and stops them.
+//!
+//! Each process is the same `hil` executable started with a hidden subcommand and the path of
+//! the run's `run.json` ([`RunConfig`]); each loads the scenario itself and plans the same run,
+//! so no state but the link crosses between them.
+
+pub mod bridge;
+pub mod controller;
+pub mod orchestrate;
+pub mod plant;
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use ::bridge::ipc::IpcConfig;
+use ::bridge::rt::RtRequest;
+use serde::{Deserialize, Serialize};
+
+use crate::runner::{plan, RunFilter, RunPlan};
+
+/// Everything the three processes of one run need, written by `hil run` as `run.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Unique per run: names the iceoryx2 services.
+    pub run_id: String,
+    /// The scenario file.
+    pub scenario: PathBuf,
+    /// Index of the plan among the scenario's plans for `controllers`/`seed` below.
+    pub plan_index: usize,
+    /// The law filter the plan was made with.
+    pub controllers: Vec<String>,
+    /// The seed of the run.
+    pub seed: u64,
+    /// Overrides the scenario's duration, s.
+    pub duration_s: Option<f64>,
+    /// The plant advances only when the command for the current sample has arrived.
+    pub lockstep: bool,
+    /// Command deadline after the start of each period, us (real time only).
+    pub deadline_us: u64,
+    /// Consecutive deadline misses after which the plant enters its safe state.
+    pub safe_after_misses: u64,
+    /// The controller spins on the subscriber instead of sleeping on the event.
+    pub busy_poll: bool,
+    /// Real-time settings per process.
+    pub rt_plant: RtRequest,
+    pub rt_controller: RtRequest,
+    pub rt_bridge: RtRequest,
+    /// Run the machine-noise canary in the bridge.
+    pub noise_canary: bool,
+    /// Write an HdrHistogram interval log of the round trip.
+    pub hlog: bool,
+    /// The folder of the run's files.
+    pub run_dir: PathBuf,
+    /// How long a lockstep process waits for its peer before it gives up, s.
+    pub peer_timeout_s: f64,
+}
+
+impl RunConfig {
+    /// Reads `run.json`.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a run configuration", path.display()))
+    }
+
+    /// The iceoryx2 configuration of the run.
+    pub fn ipc(&self) -> IpcConfig {
+        IpcConfig::new(self.run_id.clone(), self.lockstep)
+    }
+
+    /// Loads the scenario and resolves this run's plan (with the duration override applied).
+    pub fn plan(&self) -> anyhow::Result<(crate::Scenario, RunPlan)> {
+        use anyhow::Context;
+        let loaded = crate::load(&self.scenario)?;
+        let mut s = loaded.scenario;
+        if let Some(d) = self.duration_s {
+            s.duration_s = d;
+        }
+        let controllers = self
+            .controllers
+            .iter()
+            .map(|c| {
+                ::controller::LawKind::from_name(c).with_context(|| format!("unknown law {c}"))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let plans = plan(
+            &s,
+            &RunFilter {
+                controllers,
+                seeds: Some(vec![self.seed]),
+            },
+        )?;
+        let p = plans
+            .into_iter()
+            .nth(self.plan_index)
+            .with_context(|| format!("the scenario has no plan {}", self.plan_index))?;
+        Ok((s, p))
+    }
+
+    /// A file of the run.
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.run_dir.join(name)
+    }
+}
+
+/// A flag set by SIGINT or SIGTERM.
+pub fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&flag))?;
+    }
+    Ok(flag)
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename: a reader never sees half.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// Marks a process ready (its ports exist): `<run_dir>/<name>.ready` holding its pid.
+pub fn mark_ready(cfg: &RunConfig, name: &str) -> anyhow::Result<()> {
+    write_atomic(
+        &cfg.file(&format!("{name}.ready")),
+        std::process::id().to_string().as_bytes(),
+    )
+}

@@ -1,0 +1,182 @@
+//! `hil plant`: the plant-emulator process.
+//!
+//! Real time, each period k on an absolute timer (`clock_nanosleep(TIMER_ABSTIME)`):
+//! 1. wake at `t0 + k Ts`, measure the sensors, publish sample k and notify;
+//! 2. wait for command k until `t0 + k Ts + deadline` (ppoll, precise); a command that has not
+//!    arrived by then is a counted miss and the previous command is held; after
+//!    `safe_after_misses` consecutive misses the plant enters its safe state (zero demand,
+//!    latched, flagged);
+//! 3. integrate the period with the command held (ZOH) and publish the period's record
+//!    (truth and timing) to the bridge.
+//!
+//! Physics time never skips: after a late wake-up the plant goes through every period it
+//! missed, without waiting for their commands (each counted as an overrun).
+//!
+//! Lockstep: no timer; each period waits for its command, as long as it takes (up to the peer
+//! timeout), so the run is the in-process `hil sim` run, through the link.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{bail, Context, Result};
+use bridge::ipc::IpcNode;
+use bridge::link::PlantEnd;
+use bridge::rt::{monotonic_ns, sleep_until_ns};
+use bridge::wire::{CommandMsg, SampleMsg, TruthMsg};
+use plant_emulator::Plant;
+
+use super::RunConfig;
+use crate::node::{truth_axes, PlantNode};
+
+/// Counters of a plant run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PlantCounters {
+    pub deadline_misses: u64,
+    pub overruns: u64,
+    pub late_commands: u64,
+    pub consecutive_misses: u64,
+    pub safe_state_entries: u64,
+}
+
+/// Runs the plant process to the end of the run, or until `stop` is set.
+pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
+    let (_, plan) = cfg.plan()?;
+    let period_ns = plan.plant.period_ns;
+    let n = plan.sample_count();
+    let mut plant = PlantNode::new(Plant::new(&plan.plant, plan.seed).context("plant")?);
+    let node = IpcNode::open("hil-plant", cfg.ipc())?;
+    let mut link = node.plant_end()?;
+
+    let (granted, _dma) = bridge::rt::apply(&cfg.rt_plant);
+    super::write_atomic(
+        &cfg.file("plant-rt.json"),
+        serde_json::to_string_pretty(&granted)?.as_bytes(),
+    )?;
+    super::mark_ready(cfg, "plant")?;
+
+    let mut c = PlantCounters::default();
+    let mut held = CommandMsg::default();
+    let mut safe = false;
+    // Start on a whole millisecond a little ahead, so every process is settled.
+    let t0 = (monotonic_ns() / 1_000_000 + 20) * 1_000_000;
+    let deadline_offset_ns = cfg.deadline_us * 1_000;
+    let peer_timeout_ns = (cfg.peer_timeout_s * 1e9) as u64;
+
+    for k in 0..n {
+        let last = k + 1 == n;
+        let aborting = stop.load(Ordering::Relaxed);
+        let planned_ns = if cfg.lockstep { 0 } else { t0 + k * period_ns };
+        if !cfg.lockstep {
+            sleep_until_ns(planned_ns);
+        }
+        let wake_ns = monotonic_ns();
+        let overrun = !cfg.lockstep && wake_ns >= planned_ns + period_ns;
+
+        let (mut sample, truth) = plant.sample();
+        if safe {
+            sample.flags |= SampleMsg::FLAG_SAFE_STATE;
+        }
+        if last {
+            sample.flags |= SampleMsg::FLAG_LAST;
+        }
+        if aborting {
+            sample.flags |= SampleMsg::FLAG_ABORT;
+        }
+        sample.sent_ns = monotonic_ns();
+        link.send_sample(&sample)?;
+        let sample_sent_ns = sample.sent_ns;
+
+        // Wait for command k.
+        let deadline_ns = if cfg.lockstep {
+            sample_sent_ns + peer_timeout_ns
+        } else if overrun {
+            0 // poll once: the period is already over
+        } else {
+            planned_ns + deadline_offset_ns
+        };
+        let mut got: Option<(CommandMsg, u64)> = None;
+        while let Some(cmd) = link.recv_command(deadline_ns)? {
+            let rx_ns = monotonic_ns();
+            if cmd.seq == k {
+                got = Some((cmd, rx_ns));
+                break;
+            }
+            if cmd.seq < k {
+                c.late_commands += 1; // answered an older sample after its deadline
+            }
+        }
+        let mut flags = 0;
+        let command_rx_ns = match got {
+            Some((cmd, rx)) => {
+                held = cmd;
+                c.consecutive_misses = 0;
+                rx
+            }
+            None if cfg.lockstep && !aborting => {
+                bail!(
+                    "no command for sample {k} within {} s: the controller is not answering",
+                    cfg.peer_timeout_s
+                )
+            }
+            None => {
+                if overrun {
+                    c.overruns += 1;
+                    flags |= TruthMsg::FLAG_OVERRUN;
+                } else {
+                    c.deadline_misses += 1;
+                    c.consecutive_misses += 1;
+                    flags |= TruthMsg::FLAG_MISS;
+                }
+                0
+            }
+        };
+        if !safe && c.consecutive_misses >= cfg.safe_after_misses {
+            safe = true;
+            c.safe_state_entries += 1;
+            eprintln!(
+                "plant: {} consecutive deadline misses at t = {:.3} s: safe state (zero demand)",
+                c.consecutive_misses,
+                sample.plant_time_ns as f64 * 1e-9
+            );
+        }
+        let u = if safe { [0.0; 3] } else { held.u() };
+        if safe {
+            flags |= TruthMsg::FLAG_SAFE_STATE;
+        }
+        if last || aborting {
+            flags |= TruthMsg::FLAG_LAST;
+        }
+        if aborting {
+            flags |= TruthMsg::FLAG_ABORT;
+        }
+        if !last && !aborting {
+            plant.apply_u(u);
+        }
+        link.send_truth(&TruthMsg {
+            seq: k,
+            plant_time_ns: sample.plant_time_ns,
+            planned_ns,
+            wake_ns,
+            sample_sent_ns,
+            deadline_ns: if cfg.lockstep {
+                0
+            } else {
+                planned_ns + deadline_offset_ns
+            },
+            command_rx_ns,
+            command_seq: held.seq,
+            applied_u: u,
+            flags,
+            reserved: 0,
+            deadline_misses: c.deadline_misses,
+            overruns: c.overruns,
+            late_commands: c.late_commands,
+            consecutive_misses: c.consecutive_misses,
+            safe_state_entries: c.safe_state_entries,
+            axes: truth_axes(&truth),
+        })?;
+        if aborting {
+            break;
+        }
+    }
+    Ok(c)
+}
