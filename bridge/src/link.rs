@@ -170,7 +170,8 @@ pub mod conformance {
         assert_eq!(got.axes[1].u.to_bits(), cmd.axes[1].u.to_bits());
     }
 
-    /// Messages sent back to back arrive in order, none lost (within the link's buffer).
+    /// Messages sent back to back arrive in order, none lost (`n` within the link's buffer:
+    /// every transport buffers at least 50 messages each way).
     pub fn order_is_kept(p: &mut impl PlantEnd, c: &mut impl ControllerEnd, n: u64) {
         for k in 0..n {
             p.send_sample(&sample(k)).expect("send_sample");
@@ -254,7 +255,7 @@ pub mod conformance {
         let (mut p, mut c) = make();
         round_trip_preserves_every_field(&mut p, &mut c);
         let (mut p, mut c) = make();
-        order_is_kept(&mut p, &mut c, 500);
+        order_is_kept(&mut p, &mut c, 50);
         let (mut p, mut c) = make();
         sequence_gaps_are_detected(&mut p, &mut c);
         let (mut p, mut c) = make();

@@ -99,6 +99,10 @@ enum Command {
         /// Write the trace (the same columns as `hil sim --trace`) to this file.
         #[arg(long, value_name = "OUT.csv")]
         trace: Option<PathBuf>,
+        /// The folder of the runs' files (run.json, traces, per-process reports)
+        /// [default: out/<scenario name>].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
         /// Print only the verdict line.
         #[arg(long, short)]
         quiet: bool,
@@ -179,6 +183,7 @@ fn run(cli: Cli) -> Result<bool> {
             no_noise_canary,
             json,
             trace,
+            out,
             quiet,
         } => {
             if !(1..=99).contains(&priority) {
@@ -196,7 +201,7 @@ fn run(cli: Cli) -> Result<bool> {
                 realtime: !no_rt,
                 priority,
                 noise_canary: !no_noise_canary,
-                out_dir: None,
+                out_dir: out,
             };
             rt_run(&opts, json, trace, quiet)
         }

@@ -13,6 +13,12 @@ use crate::doc::MetricWindows;
 
 const DEG: f64 = 180.0 / std::f64::consts::PI;
 
+/// Reads an f64 metric that JSON holds as `null` when it is undefined (serde_json writes NaN
+/// as `null`), so a report can be read back.
+fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// One sample of one axis as the metrics need it.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct MetricSample {
@@ -39,12 +45,16 @@ impl MetricSample {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ErrorFigures {
     /// `max |e1|`, deg.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub pos_mae_deg: f64,
     /// Sample standard deviation (n-1, mean removed) of e1, deg.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub pos_rms_deg: f64,
     /// `max |e2|`, deg/s.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub spd_mae_dps: f64,
     /// Sample standard deviation (n-1) of e2, deg/s.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub spd_rms_dps: f64,
 }
 
@@ -58,6 +68,7 @@ pub struct SineMetrics {
     pub convergence_s: Option<f64>,
     /// `phase(theta_d) - phase(theta)` of the least-squares fits on
     /// `[sin(w t), cos(w t), 1]` over the window, rad, in (-pi, pi].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub phase_lag_rad: f64,
     /// The four error figures over `[window_start, pre_disturbance_end)`.
     pub pre_disturbance: ErrorFigures,
@@ -66,6 +77,7 @@ pub struct SineMetrics {
 /// Case 2 metrics of one plateau.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlateauMetrics {
+    #[serde(deserialize_with = "f64_or_nan")]
     pub amplitude_deg: f64,
     /// `t(first theta >= 0.9 A) - t(first theta >= 0.1 A)`, s; `null` if never reached.
     pub rise_s: Option<f64>,
@@ -73,6 +85,7 @@ pub struct PlateauMetrics {
     /// `null` when the last sample of the plateau is still outside.
     pub settling_s: Option<f64>,
     /// `max(0, (max theta - A)/A) 100`, %.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub overshoot_pct: f64,
     /// Sample standard deviation (n-1) of e1 over the last 0.1 s of the plateau, deg.
     pub ss_rms_deg: Option<f64>,
@@ -224,6 +237,17 @@ pub fn plateau_metrics(samples: &[MetricSample], p: &StepPlateau) -> PlateauMetr
     let sign = if a_rad < 0.0 { -1.0 } else { 1.0 };
     let a = a_rad.abs();
     let w = window(samples, p.start_s, p.end_s, true);
+    if w.is_empty() {
+        // The run ended before the plateau (a shortened or interrupted run).
+        return PlateauMetrics {
+            amplitude_deg: p.amplitude_deg,
+            rise_s: None,
+            settling_s: None,
+            overshoot_pct: f64::NAN,
+            ss_rms_deg: None,
+            ss_rms_from_settle_deg: None,
+        };
+    }
     let first_at = |frac: f64| {
         w.iter()
             .find(|s| s.angle_rad * sign >= frac * a)
@@ -366,6 +390,33 @@ mod tests {
         assert!((m.settling_s.unwrap() - tau * 50f64.ln()).abs() <= 1.0e-3);
         assert_eq!(m.overshoot_pct, 0.0);
         assert!(m.ss_rms_deg.unwrap() < 1e-6);
+    }
+
+    #[test]
+    fn undefined_figures_survive_a_json_round_trip() {
+        let f = ErrorFigures {
+            pos_mae_deg: 1.0,
+            pos_rms_deg: f64::NAN,
+            spd_mae_dps: 2.0,
+            spd_rms_dps: f64::NAN,
+        };
+        let text = serde_json::to_string(&f).unwrap();
+        assert!(text.contains("\"pos_rms_deg\":null"), "{text}");
+        let back: ErrorFigures = serde_json::from_str(&text).unwrap();
+        assert!(back.pos_rms_deg.is_nan() && back.spd_mae_dps == 2.0);
+    }
+
+    #[test]
+    fn a_plateau_after_the_end_of_the_run_has_no_figures() {
+        let s = series(100, |_| (0.0, 0.0));
+        let p = StepPlateau {
+            start_s: 1.0,
+            end_s: 1.5,
+            amplitude_deg: 5.0,
+        };
+        let m = plateau_metrics(&s, &p);
+        assert_eq!((m.rise_s, m.settling_s, m.ss_rms_deg), (None, None, None));
+        assert!(m.overshoot_pct.is_nan());
     }
 
     #[test]
