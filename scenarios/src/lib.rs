@@ -1,6 +1,7 @@
 //! Scenarios: the document, its loader and validator, the lockstep runner, the tracking
 //! metrics, the trace and the report. The `hil` binary is the command-line front end.
 
+pub mod alloc_count;
 pub mod doc;
 pub mod load;
 pub mod locate;

@@ -139,6 +139,10 @@ enum Command {
     },
 }
 
+/// Counts allocations so the real-time loops can report that they make none.
+#[global_allocator]
+static ALLOC: scenarios::alloc_count::CountingAlloc = scenarios::alloc_count::CountingAlloc;
+
 fn parse_law(s: &str) -> Result<LawKind, String> {
     LawKind::from_name(s).ok_or_else(|| {
         format!("unknown controller `{s}`: expected one of pid, nftsmc, anftsmc, proposed")

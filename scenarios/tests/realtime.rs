@@ -156,6 +156,12 @@ fn a_real_time_run_loses_and_duplicates_nothing_and_reports_its_timing() {
             );
         }
     }
+    // The harness's real-time loops allocate nothing (the link's own allocations are apart).
+    for p in ["plant", "controller"] {
+        let a = &run["loop_allocations"][p];
+        assert!(a["periods"].as_u64().is_some_and(|n| n > 1900), "{a}");
+        assert_eq!(a["allocations"], 0, "the {p} loop allocated: {a}");
+    }
     // The tracking metrics are there, as hil sim reports them.
     assert!(run["axes"]["A"]["pos_mae_deg"].is_number(), "{run}");
     assert!(run["axes"]["P"]["steps"].is_array(), "{run}");

@@ -44,6 +44,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<ControllerCounters> {
     let peer_timeout_ns = (cfg.peer_timeout_s * 1e9) as u64;
     // Before the first sample the plant is still starting: allow it the peer timeout too.
     let mut last_rx_ns = monotonic_ns();
+    let mut allocs = super::LoopAllocations::default();
     loop {
         if stop.load(Ordering::Relaxed) {
             break;
@@ -60,6 +61,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<ControllerCounters> {
         };
         let received_ns = monotonic_ns();
         last_rx_ns = received_ns;
+        allocs.period(steps);
         // Newest wins: anything older still queued is stale.
         if !cfg.lockstep {
             while let Some(newer) = link.recv_sample(0)? {
@@ -81,13 +83,15 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<ControllerCounters> {
         cmd.rx_duplicates = seq.duplicates;
         cmd.rx_stale = stale;
         cmd.sent_ns = monotonic_ns();
-        link.send_command(&cmd)?;
-        link.send_telemetry(&telemetry_of(sample.seq, &out))?;
+        allocs.link(|| link.send_command(&cmd))?;
+        let record = telemetry_of(sample.seq, &out);
+        allocs.link(|| link.send_telemetry(&record))?;
         steps += 1;
         if sample.flags & (SampleMsg::FLAG_LAST | SampleMsg::FLAG_ABORT) != 0 {
             break;
         }
     }
+    allocs.finish(cfg, "controller")?;
     Ok(ControllerCounters {
         steps,
         gaps: seq.gaps,

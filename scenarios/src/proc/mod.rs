@@ -133,3 +133,61 @@ pub fn mark_ready(cfg: &RunConfig, name: &str) -> anyhow::Result<()> {
         std::process::id().to_string().as_bytes(),
     )
 }
+
+/// Counts the allocations of a real-time loop after its first periods (which may set up
+/// lazily allocated state in the transport), and writes them to `<name>-loop.json`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LoopAllocations {
+    /// Periods counted.
+    pub periods: u64,
+    /// Allocations made by the process during those periods outside the link's calls
+    /// (must be 0).
+    pub allocations: u64,
+    /// Allocations inside the link's publish calls (iceoryx2 0.10 allocates one small block
+    /// per loaned sample; see `bridge/tests/loop_allocations.rs`).
+    pub link_allocations: u64,
+    /// The first period counted.
+    pub from_period: u64,
+    #[serde(skip)]
+    start: Option<u64>,
+}
+
+impl LoopAllocations {
+    /// The periods before this one are not counted.
+    pub const WARM_UP: u64 = 3;
+
+    /// Call at the top of each period.
+    #[inline]
+    pub fn period(&mut self, k: u64) {
+        if k == Self::WARM_UP {
+            self.start = Some(crate::alloc_count::allocations());
+            self.from_period = k;
+        }
+        if self.start.is_some() {
+            self.periods += 1;
+        }
+    }
+
+    /// Runs a link call, counting its allocations apart.
+    #[inline]
+    pub fn link<T>(&mut self, f: impl FnOnce() -> T) -> T {
+        let before = crate::alloc_count::allocations();
+        let out = f();
+        if self.start.is_some() {
+            self.link_allocations += crate::alloc_count::allocations() - before;
+        }
+        out
+    }
+
+    /// Call after the loop; writes the file.
+    pub fn finish(mut self, cfg: &RunConfig, name: &str) -> anyhow::Result<Self> {
+        if let Some(s) = self.start {
+            self.allocations = crate::alloc_count::allocations() - s - self.link_allocations;
+        }
+        write_atomic(
+            &cfg.file(&format!("{name}-loop.json")),
+            serde_json::to_string_pretty(&self)?.as_bytes(),
+        )?;
+        Ok(self)
+    }
+}

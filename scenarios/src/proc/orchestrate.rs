@@ -63,6 +63,8 @@ pub struct RtRunReport {
     /// The real-time settings of each process, as granted.
     pub rt: serde_json::Map<String, serde_json::Value>,
     pub processes: Vec<ProcessExit>,
+    /// Allocations in the plant's and the controller's real-time loops (must be 0).
+    pub loop_allocations: serde_json::Map<String, serde_json::Value>,
     pub complete: bool,
     pub interrupted: bool,
     pub run_dir: String,
@@ -250,6 +252,12 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
             rt.insert(name.to_string(), v);
         }
     }
+    let mut loop_allocations = serde_json::Map::new();
+    for name in ["plant", "controller"] {
+        if let Some(v) = read_json(&cfg.file(&format!("{name}-loop.json"))) {
+            loop_allocations.insert(name.to_string(), v);
+        }
+    }
     let bridge_report: Option<BridgeReport> =
         read_json(&cfg.file("bridge-report.json")).and_then(|v| serde_json::from_value(v).ok());
     let (_, plan) = cfg.plan()?;
@@ -280,6 +288,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
         timing,
         rt,
         processes,
+        loop_allocations,
         complete,
         interrupted: aborted || stop.load(Ordering::Relaxed),
         run_dir: cfg.run_dir.display().to_string(),
@@ -397,6 +406,15 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
                 failures.push(format!(
                     "{}: {} samples lost and {} duplicated on the link",
                     r.run.label, t.lost_samples, t.duplicate_samples
+                ));
+            }
+        }
+        for (name, v) in &r.loop_allocations {
+            let n = v["allocations"].as_u64().unwrap_or(0);
+            if n > 0 {
+                failures.push(format!(
+                    "{}: the {name} allocated {n} times in its real-time loop",
+                    r.run.label
                 ));
             }
         }

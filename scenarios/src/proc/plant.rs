@@ -61,7 +61,9 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
     let deadline_offset_ns = cfg.deadline_us * 1_000;
     let peer_timeout_ns = (cfg.peer_timeout_s * 1e9) as u64;
 
+    let mut allocs = super::LoopAllocations::default();
     for k in 0..n {
+        allocs.period(k);
         let last = k + 1 == n;
         let aborting = stop.load(Ordering::Relaxed);
         let planned_ns = if cfg.lockstep { 0 } else { t0 + k * period_ns };
@@ -82,7 +84,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
             sample.flags |= SampleMsg::FLAG_ABORT;
         }
         sample.sent_ns = monotonic_ns();
-        link.send_sample(&sample)?;
+        allocs.link(|| link.send_sample(&sample))?;
         let sample_sent_ns = sample.sent_ns;
 
         // Wait for command k.
@@ -94,7 +96,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
             planned_ns + deadline_offset_ns
         };
         let mut got: Option<(CommandMsg, u64)> = None;
-        while let Some(cmd) = link.recv_command(deadline_ns)? {
+        while let Some(cmd) = allocs.link(|| link.recv_command(deadline_ns))? {
             let rx_ns = monotonic_ns();
             if cmd.seq == k {
                 got = Some((cmd, rx_ns));
@@ -151,7 +153,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
         if !last && !aborting {
             plant.apply_u(u);
         }
-        link.send_truth(&TruthMsg {
+        let record = TruthMsg {
             seq: k,
             plant_time_ns: sample.plant_time_ns,
             planned_ns,
@@ -173,10 +175,12 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
             consecutive_misses: c.consecutive_misses,
             safe_state_entries: c.safe_state_entries,
             axes: truth_axes(&truth),
-        })?;
+        };
+        allocs.link(|| link.send_truth(&record))?;
         if aborting {
             break;
         }
     }
+    allocs.finish(cfg, "plant")?;
     Ok(c)
 }
