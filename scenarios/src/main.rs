@@ -93,6 +93,10 @@ enum Command {
         /// Do not run the machine-noise canary.
         #[arg(long)]
         no_noise_canary: bool,
+        /// Do not start the bridge (no trace, no metrics; only the plant's own timing): to
+        /// measure what the bridge costs the loop.
+        #[arg(long)]
+        no_bridge: bool,
         /// Where to write the JSON report [default: out/<scenario name>/run-report.json].
         #[arg(long, value_name = "OUT")]
         json: Option<PathBuf>,
@@ -185,6 +189,7 @@ fn run(cli: Cli) -> Result<bool> {
             no_rt,
             priority,
             no_noise_canary,
+            no_bridge,
             json,
             trace,
             out,
@@ -205,6 +210,7 @@ fn run(cli: Cli) -> Result<bool> {
                 realtime: !no_rt,
                 priority,
                 noise_canary: !no_noise_canary,
+                with_bridge: !no_bridge,
                 out_dir: out,
             };
             rt_run(&opts, json, trace, quiet)
@@ -374,6 +380,9 @@ fn rt_run(
     let json_path = json.unwrap_or_else(|| PathBuf::from("out").join(name).join("run-report.json"));
     let text = serde_json::to_string_pretty(&report).context("cannot serialise the report")?;
     write_file(&json_path, format!("{text}\n").as_bytes())?;
+    if let (Some(_), false) = (&trace, opts.with_bridge) {
+        bail!("--trace needs the bridge (it records the trace): drop --no-bridge");
+    }
     if let Some(t) = &trace {
         // One file for all runs: the header once, then each run's rows.
         let mut out = String::new();
@@ -415,6 +424,28 @@ fn rt_run(
                     "deadline misses {} ({} explained by machine noise), overruns {} ({} explained), late commands {}, lost {}, duplicated {}, stale {}, safe-state entries {}",
                     t.deadline_misses, mn.misses_explained, t.overruns, mn.overruns_explained,
                     t.late_commands, t.lost_samples, t.duplicate_samples, t.stale_samples, t.safe_state_entries
+                )?;
+            }
+            if let (None, Some(pt)) = (&r.timing, &r.plant_timing) {
+                writeln!(
+                    out,
+                    "-- {} (seed {}): plant's view, no bridge, timing in us",
+                    r.run.label, r.run.seed
+                )?;
+                for (n, k) in [
+                    ("round trip", "round_trip_us"),
+                    ("plant wake lateness", "plant_wake_lateness_us"),
+                ] {
+                    if let Ok(s) =
+                        serde_json::from_value::<bridge::stats::LatencySummary>(pt[k].clone())
+                    {
+                        writeln!(out, "{}", bridge::stats::cyclictest_line(n, &s))?;
+                    }
+                }
+                writeln!(
+                    out,
+                    "deadline misses {}, overruns {}, safe-state entries {}",
+                    pt["deadline_misses"], pt["overruns"], pt["safe_state_entries"]
                 )?;
             }
             for p in &r.processes {

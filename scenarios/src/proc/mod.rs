@@ -50,8 +50,8 @@ pub struct RunConfig {
     pub rt_bridge: RtRequest,
     /// Run the machine-noise canary in the bridge.
     pub noise_canary: bool,
-    /// Write an HdrHistogram interval log of the round trip.
-    pub hlog: bool,
+    /// Start the bridge (off only to measure what the bridge costs the loop).
+    pub with_bridge: bool,
     /// The folder of the run's files.
     pub run_dir: PathBuf,
     /// How long a lockstep process waits for its peer before it gives up, s.

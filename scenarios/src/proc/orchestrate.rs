@@ -40,6 +40,9 @@ pub struct RunOptions {
     pub realtime: bool,
     pub priority: u8,
     pub noise_canary: bool,
+    /// Start the bridge; without it there is no trace, no tracking metric and only the
+    /// plant's own timing (to measure what the bridge costs the loop).
+    pub with_bridge: bool,
     pub out_dir: Option<PathBuf>,
 }
 
@@ -60,6 +63,8 @@ pub struct RtRunReport {
     #[serde(flatten)]
     pub run: RunReport,
     pub timing: Option<Timing>,
+    /// The plant's own view of the timing (independent of the bridge).
+    pub plant_timing: Option<serde_json::Value>,
     /// The real-time settings of each process, as granted.
     pub rt: serde_json::Map<String, serde_json::Value>,
     pub processes: Vec<ProcessExit>,
@@ -191,9 +196,16 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     let cfg_path = cfg.file("run.json");
     write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
 
-    let mut bridge = Proc::spawn("bridge", &cfg_path)?;
+    let mut bridge = if cfg.with_bridge {
+        Some(Proc::spawn("bridge", &cfg_path)?)
+    } else {
+        None
+    };
     let mut ctrl = Proc::spawn("controller", &cfg_path)?;
-    let ready = wait_ready(cfg, &mut [&mut bridge, &mut ctrl], stop);
+    let ready = match bridge.as_mut() {
+        Some(b) => wait_ready(cfg, &mut [b, &mut ctrl], stop),
+        None => wait_ready(cfg, &mut [&mut ctrl], stop),
+    };
     let mut plant = match ready {
         Ok(()) => Some(Proc::spawn("plant", &cfg_path)?),
         Err(e) => {
@@ -205,7 +217,8 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     let limit = Instant::now() + Duration::from_secs_f64(expected_s * 3.0 + 60.0);
     let mut died_at: Option<Instant> = None;
     let mut forwarded = false;
-    let mut procs: Vec<&mut Proc> = vec![&mut bridge, &mut ctrl];
+    let mut procs: Vec<&mut Proc> = bridge.iter_mut().collect();
+    procs.push(&mut ctrl);
     if let Some(p) = plant.as_mut() {
         procs.push(p);
     } else {
@@ -279,13 +292,15 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
                 axes: Default::default(),
             },
             None,
-            false,
-            true,
+            // Without a bridge there is no report to miss: the plant's exit says it all.
+            !cfg.with_bridge && processes.iter().all(|p| p.success),
+            cfg.with_bridge,
         ),
     };
     Ok(RtRunReport {
         run,
         timing,
+        plant_timing: read_json(&cfg.file("plant-timing.json")),
         rt,
         processes,
         loop_allocations,
@@ -375,7 +390,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             rt_controller,
             rt_bridge,
             noise_canary: o.noise_canary && !o.lockstep,
-            hlog: false,
+            with_bridge: o.with_bridge,
             run_dir: out_dir.join(format!("run-{run_id}")),
             peer_timeout_s: 10.0,
         };
@@ -418,7 +433,9 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
                 ));
             }
         }
-        if r.interrupted {
+        if !o.with_bridge {
+            // No bridge, no trace: only the plant's timing is reported.
+        } else if r.interrupted {
             failures.push(format!("{}: interrupted before its end", r.run.label));
         } else if !r.complete {
             failures.push(format!(

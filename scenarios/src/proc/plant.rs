@@ -27,6 +27,19 @@ use plant_emulator::Plant;
 use super::RunConfig;
 use crate::node::{truth_axes, PlantNode};
 
+/// The plant's own view of the loop's timing, written to `plant-timing.json`: it does not
+/// depend on the bridge, so runs with and without the bridge can be compared.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PlantTiming {
+    pub periods: u64,
+    pub round_trip_us: bridge::stats::LatencySummary,
+    pub plant_wake_lateness_us: bridge::stats::LatencySummary,
+    pub deadline_misses: u64,
+    pub overruns: u64,
+    pub late_commands: u64,
+    pub safe_state_entries: u64,
+}
+
 /// Counters of a plant run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PlantCounters {
@@ -62,7 +75,11 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
     let peer_timeout_ns = (cfg.peer_timeout_s * 1e9) as u64;
 
     let mut allocs = super::LoopAllocations::default();
+    let mut h_rt = bridge::stats::LatencyHistogram::new();
+    let mut h_wake = bridge::stats::LatencyHistogram::new();
+    let mut periods = 0u64;
     for k in 0..n {
+        periods += 1;
         allocs.period(k);
         let last = k + 1 == n;
         let aborting = stop.load(Ordering::Relaxed);
@@ -71,6 +88,9 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
             sleep_until_ns(planned_ns);
         }
         let wake_ns = monotonic_ns();
+        if !cfg.lockstep {
+            h_wake.record(wake_ns.saturating_sub(planned_ns));
+        }
         let overrun = !cfg.lockstep && wake_ns >= planned_ns + period_ns;
 
         let (mut sample, truth) = plant.sample();
@@ -109,6 +129,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
         let mut flags = 0;
         let command_rx_ns = match got {
             Some((cmd, rx)) => {
+                h_rt.record(rx - sample_sent_ns);
                 held = cmd;
                 c.consecutive_misses = 0;
                 rx
@@ -182,5 +203,18 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
         }
     }
     allocs.finish(cfg, "plant")?;
+    let timing = PlantTiming {
+        periods,
+        round_trip_us: h_rt.summary(),
+        plant_wake_lateness_us: h_wake.summary(),
+        deadline_misses: c.deadline_misses,
+        overruns: c.overruns,
+        late_commands: c.late_commands,
+        safe_state_entries: c.safe_state_entries,
+    };
+    super::write_atomic(
+        &cfg.file("plant-timing.json"),
+        serde_json::to_string_pretty(&timing)?.as_bytes(),
+    )?;
     Ok(c)
 }
