@@ -216,21 +216,27 @@ fn run(cli: Cli) -> Result<bool> {
             rt_run(&opts, json, trace, quiet)
         }
         Command::Plant { config } => {
+            let started = std::time::Instant::now();
             let cfg = RunConfig::load(&config)?;
             let stop = stop_flag()?;
             scenarios::proc::plant::run(&cfg, &stop).context("plant")?;
+            scenarios::proc::write_cpu_use(&cfg, "plant", started)?;
             Ok(true)
         }
         Command::Controller { config } => {
+            let started = std::time::Instant::now();
             let cfg = RunConfig::load(&config)?;
             let stop = stop_flag()?;
             scenarios::proc::controller::run(&cfg, &stop).context("controller")?;
+            scenarios::proc::write_cpu_use(&cfg, "controller", started)?;
             Ok(true)
         }
         Command::Bridge { config } => {
+            let started = std::time::Instant::now();
             let cfg = RunConfig::load(&config)?;
             let stop = stop_flag()?;
             scenarios::proc::bridge::run(&cfg, &stop).context("bridge")?;
+            scenarios::proc::write_cpu_use(&cfg, "bridge", started)?;
             Ok(true)
         }
         Command::Check { scenarios } => {

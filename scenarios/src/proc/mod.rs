@@ -191,3 +191,32 @@ impl LoopAllocations {
         Ok(self)
     }
 }
+
+/// CPU time of this process, written to `<name>-cpu.json` when it ends.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CpuUse {
+    pub user_s: f64,
+    pub system_s: f64,
+    pub wall_s: f64,
+    /// `(user + system) / wall`, in % of one CPU.
+    pub cpu_pct: f64,
+    /// Peak resident set size, KiB.
+    pub max_rss_kib: i64,
+}
+
+/// Measures this process since `started` and writes `<name>-cpu.json`.
+pub fn write_cpu_use(cfg: &RunConfig, name: &str, started: std::time::Instant) -> anyhow::Result<()> {
+    use nix::sys::resource::{getrusage, UsageWho};
+    let u = getrusage(UsageWho::RUSAGE_SELF)?;
+    let secs = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
+    let (user_s, system_s) = (secs(u.user_time()), secs(u.system_time()));
+    let wall_s = started.elapsed().as_secs_f64();
+    let c = CpuUse {
+        user_s,
+        system_s,
+        wall_s,
+        cpu_pct: if wall_s > 0.0 { (user_s + system_s) / wall_s * 100.0 } else { 0.0 },
+        max_rss_kib: u.max_rss(),
+    };
+    write_atomic(&cfg.file(&format!("{name}-cpu.json")), serde_json::to_string_pretty(&c)?.as_bytes())
+}

@@ -68,6 +68,8 @@ pub struct RtRunReport {
     /// The real-time settings of each process, as granted.
     pub rt: serde_json::Map<String, serde_json::Value>,
     pub processes: Vec<ProcessExit>,
+    /// CPU time of each process.
+    pub cpu: serde_json::Map<String, serde_json::Value>,
     /// Allocations in the plant's and the controller's real-time loops (must be 0).
     pub loop_allocations: serde_json::Map<String, serde_json::Value>,
     pub complete: bool,
@@ -265,6 +267,12 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
             rt.insert(name.to_string(), v);
         }
     }
+    let mut cpu = serde_json::Map::new();
+    for name in ["plant", "controller", "bridge"] {
+        if let Some(v) = read_json(&cfg.file(&format!("{name}-cpu.json"))) {
+            cpu.insert(name.to_string(), v);
+        }
+    }
     let mut loop_allocations = serde_json::Map::new();
     for name in ["plant", "controller"] {
         if let Some(v) = read_json(&cfg.file(&format!("{name}-loop.json"))) {
@@ -303,6 +311,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
         plant_timing: read_json(&cfg.file("plant-timing.json")),
         rt,
         processes,
+        cpu,
         loop_allocations,
         complete,
         interrupted: aborted || stop.load(Ordering::Relaxed),
