@@ -205,7 +205,11 @@ pub struct CpuUse {
 }
 
 /// Measures this process since `started` and writes `<name>-cpu.json`.
-pub fn write_cpu_use(cfg: &RunConfig, name: &str, started: std::time::Instant) -> anyhow::Result<()> {
+pub fn write_cpu_use(
+    cfg: &RunConfig,
+    name: &str,
+    started: std::time::Instant,
+) -> anyhow::Result<()> {
     use nix::sys::resource::{getrusage, UsageWho};
     let u = getrusage(UsageWho::RUSAGE_SELF)?;
     let secs = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
@@ -215,8 +219,15 @@ pub fn write_cpu_use(cfg: &RunConfig, name: &str, started: std::time::Instant) -
         user_s,
         system_s,
         wall_s,
-        cpu_pct: if wall_s > 0.0 { (user_s + system_s) / wall_s * 100.0 } else { 0.0 },
+        cpu_pct: if wall_s > 0.0 {
+            (user_s + system_s) / wall_s * 100.0
+        } else {
+            0.0
+        },
         max_rss_kib: u.max_rss(),
     };
-    write_atomic(&cfg.file(&format!("{name}-cpu.json")), serde_json::to_string_pretty(&c)?.as_bytes())
+    write_atomic(
+        &cfg.file(&format!("{name}-cpu.json")),
+        serde_json::to_string_pretty(&c)?.as_bytes(),
+    )
 }
