@@ -181,12 +181,22 @@ pub struct AxisTelemetry {
     pub present: u64,
 }
 
-/// The controller's record of one step, published after the command.
+/// The controller's record of one step, published after the command. It repeats the
+/// command's timestamps and counters, so the bridge gets them whatever link carried the
+/// command (a CAN frame has no room for them).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 pub struct TelemetryMsg {
     /// Echo of the sample's `seq`.
     pub seq: u64,
+    /// As in the command: receive, send and compute times, ns.
+    pub received_ns: u64,
+    pub sent_ns: u64,
+    pub compute_ns: u64,
+    /// As in the command: the controller's cumulative receive counters.
+    pub rx_gaps: u64,
+    pub rx_duplicates: u64,
+    pub rx_stale: u64,
     pub axes: [AxisTelemetry; AXES],
 }
 

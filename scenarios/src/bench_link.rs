@@ -418,7 +418,12 @@ impl<S: Datagram> SocketEnd<S> {
                 transport: self.transport,
                 detail: format!("a datagram of {n} bytes where {expected} were expected"),
             }),
-            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) =>
+            {
                 Ok(false)
             }
             Err(e) => Err(LinkError::Receive {
@@ -449,7 +454,8 @@ impl<S: Datagram> Echo for SocketEnd<S> {
         if !self.recv(SAMPLE_BYTES)? {
             return Ok(None);
         }
-        self.sample_buf.copy_from_slice(&self.scratch[..SAMPLE_BYTES]);
+        self.sample_buf
+            .copy_from_slice(&self.scratch[..SAMPLE_BYTES]);
         Ok(Some(decode_sample(&self.sample_buf)))
     }
     fn send_command(&mut self, c: &CommandMsg) -> Result<(), LinkError> {
@@ -499,8 +505,8 @@ fn initiate(
         if i == opts.warmup {
             allocs_at_start = allocations();
         }
-        if period_ns > 0 {
-            rt::sleep_until_ns((monotonic_ns() / period_ns + 1) * period_ns);
+        if let Some(periods) = monotonic_ns().checked_div(period_ns) {
+            rt::sleep_until_ns((periods + 1) * period_ns);
         }
         sample.seq = i;
         sample.flags = if i + 1 == total {
@@ -639,7 +645,10 @@ fn ratios(other: &TransportResult, base: &TransportResult) -> Ratio {
 /// Runs the three transports one after the other. `note:` lines of refused real-time settings
 /// go to stderr, each once.
 pub fn run(opts: &BenchOptions) -> Result<LinkBenchReport> {
-    anyhow::ensure!(opts.count > 0, "the count of round trips must be at least 1");
+    anyhow::ensure!(
+        opts.count > 0,
+        "the count of round trips must be at least 1"
+    );
     let mut notes: Vec<String> = Vec::new();
     let mut rt: Option<BenchRt> = None;
     let mut keep = |init: &InitiatorOutcome, echo_granted: RtGranted, echo_notes: Vec<u8>| {
@@ -771,7 +780,12 @@ pub fn describe_rt(g: &RtGranted) -> String {
         "pinned to",
         &g.affinity.detail,
     );
-    add(g.mlock.requested, g.mlock.granted, "mlockall", &g.mlock.detail);
+    add(
+        g.mlock.requested,
+        g.mlock.granted,
+        "mlockall",
+        &g.mlock.detail,
+    );
     add(
         g.dma_latency.requested,
         g.dma_latency.granted,

@@ -2,6 +2,7 @@
 //! metrics, the trace and the report. The `hil` binary is the command-line front end.
 
 pub mod alloc_count;
+pub mod bench_link;
 pub mod doc;
 pub mod load;
 pub mod locate;

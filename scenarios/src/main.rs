@@ -141,6 +141,34 @@ enum Command {
         #[arg(long, value_name = "OUT")]
         out: Option<PathBuf>,
     },
+    /// Measure the harness's building blocks.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// Round trip of a sample and its command over iceoryx2, a Unix datagram socket pair and
+    /// UDP on 127.0.0.1, between two threads pinned to CPU 0 and CPU 1.
+    Link {
+        /// Measured round trips per transport.
+        #[arg(long, default_value_t = 20_000, value_name = "N")]
+        count: u64,
+        /// Round trips before the measured ones, per transport.
+        #[arg(long, default_value_t = 1_000, value_name = "N")]
+        warmup: u64,
+        /// 0: back to back; P > 0: one sample at each multiple of P us.
+        #[arg(long, default_value_t = 0, value_name = "P")]
+        period_us: u64,
+        /// Do not ask for SCHED_FIFO, CPU pinning, mlockall or cpu_dma_latency.
+        #[arg(long)]
+        no_rt: bool,
+        /// Where to write the JSON report.
+        #[arg(long, value_name = "OUT", default_value = "out/bench/link.json")]
+        json: PathBuf,
+    },
 }
 
 /// Counts allocations so the real-time loops can report that they make none.
@@ -254,7 +282,38 @@ fn run(cli: Cli) -> Result<bool> {
             }
             Ok(true)
         }
+        Command::Bench {
+            what:
+                BenchCommand::Link {
+                    count,
+                    warmup,
+                    period_us,
+                    no_rt,
+                    json,
+                },
+        } => bench_link(
+            &scenarios::bench_link::BenchOptions {
+                count,
+                warmup,
+                period_us,
+                realtime: !no_rt,
+            },
+            &json,
+        ),
     }
+}
+
+fn bench_link(opts: &scenarios::bench_link::BenchOptions, json: &Path) -> Result<bool> {
+    if opts.count == 0 {
+        bail!("--count must be at least 1");
+    }
+    let report = scenarios::bench_link::run(opts)?;
+    let text = serde_json::to_string_pretty(&report).context("cannot serialise the report")?;
+    write_file(json, format!("{text}\n").as_bytes())?;
+    let mut out = std::io::stdout().lock();
+    scenarios::bench_link::print_report(&mut out, &report)?;
+    writeln!(out, "report {}", json.display())?;
+    Ok(true)
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {

@@ -18,7 +18,7 @@ use bridge::link::SeqTracker;
 use bridge::noise::{explains, NoiseCanary, NoiseConfig, NoiseReport};
 use bridge::rt::{monotonic_ns, sleep_until_ns};
 use bridge::stats::{LatencyHistogram, LatencySummary};
-use bridge::wire::{CommandMsg, TelemetryMsg, TruthMsg, AXES};
+use bridge::wire::{TelemetryMsg, TruthMsg, AXES};
 use serde::{Deserialize, Serialize};
 
 use super::RunConfig;
@@ -106,7 +106,6 @@ pub struct BridgeReport {
 struct Slot {
     truth: Option<TruthMsg>,
     telemetry: Option<TelemetryMsg>,
-    command: Option<CommandMsg>,
 }
 
 struct Assembler {
@@ -124,7 +123,7 @@ struct Assembler {
     h_p2c: LatencyHistogram,
     h_c2p: LatencyHistogram,
     last_truth: Option<TruthMsg>,
-    last_command: Option<CommandMsg>,
+    last_telemetry: Option<TelemetryMsg>,
     max_consecutive: u64,
     miss_windows: Vec<(u64, u64)>,
     overrun_windows: Vec<(u64, u64)>,
@@ -153,15 +152,9 @@ impl Assembler {
     }
 
     fn on_telemetry(&mut self, t: TelemetryMsg) {
+        self.last_telemetry = Some(t);
         if let Some(s) = self.slot(t.seq) {
             s.telemetry = Some(t);
-        }
-    }
-
-    fn on_command(&mut self, c: CommandMsg) {
-        self.last_command = Some(c);
-        if let Some(s) = self.slot(c.seq) {
-            s.command = Some(c);
         }
     }
 
@@ -183,25 +176,20 @@ impl Assembler {
                 }
                 return Ok(());
             };
-            let waiting = slot.telemetry.is_none() || slot.command.is_none();
+            let waiting = slot.telemetry.is_none();
             let overdue = self
                 .newest_truth
                 .is_some_and(|n| n >= truth.seq + GIVE_UP_AFTER);
             if waiting && !overdue && !flush_all {
                 return Ok(());
             }
-            self.record(&truth, slot.command.as_ref(), slot.telemetry.as_ref())?;
+            self.record(&truth, slot.telemetry.as_ref())?;
             self.slots[i] = Slot::default();
             self.next += 1;
         }
     }
 
-    fn record(
-        &mut self,
-        t: &TruthMsg,
-        cmd: Option<&CommandMsg>,
-        tel: Option<&TelemetryMsg>,
-    ) -> Result<()> {
+    fn record(&mut self, t: &TruthMsg, tel: Option<&TelemetryMsg>) -> Result<()> {
         if !self.lockstep {
             self.h_wake.record(t.wake_ns.saturating_sub(t.planned_ns));
             if t.flags & TruthMsg::FLAG_MISS != 0 {
@@ -214,7 +202,7 @@ impl Assembler {
         if t.command_rx_ns != 0 {
             self.h_rt.record(t.command_rx_ns - t.sample_sent_ns);
         }
-        if let Some(c) = cmd {
+        if let Some(c) = tel {
             self.h_compute.record(c.compute_ns);
             self.h_p2c
                 .record(c.received_ns.saturating_sub(t.sample_sent_ns));
@@ -283,7 +271,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         h_p2c: LatencyHistogram::new(),
         h_c2p: LatencyHistogram::new(),
         last_truth: None,
-        last_command: None,
+        last_telemetry: None,
         max_consecutive: 0,
         miss_windows: Vec::new(),
         overrun_windows: Vec::new(),
@@ -301,7 +289,6 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         }
         while let Some(c) = monitor.next_command()? {
             seen[1].observe(c.seq);
-            a.on_command(c);
             got_any = true;
         }
         while let Some(t) = monitor.next_telemetry()? {
@@ -360,7 +347,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
     let (me, mu) = count(&a.miss_windows);
     let (oe, ou) = count(&a.overrun_windows);
     let t = a.last_truth.unwrap_or_default();
-    let c = a.last_command.unwrap_or_default();
+    let c = a.last_telemetry.unwrap_or_default();
     let timing = Timing {
         periods: a.rows.len() as u64,
         round_trip_us: a.h_rt.summary(),

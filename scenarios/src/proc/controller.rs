@@ -84,7 +84,13 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<ControllerCounters> {
         cmd.rx_stale = stale;
         cmd.sent_ns = monotonic_ns();
         allocs.link(|| link.send_command(&cmd))?;
-        let record = telemetry_of(sample.seq, &out);
+        let mut record = telemetry_of(sample.seq, &out);
+        record.received_ns = cmd.received_ns;
+        record.sent_ns = cmd.sent_ns;
+        record.compute_ns = cmd.compute_ns;
+        record.rx_gaps = cmd.rx_gaps;
+        record.rx_duplicates = cmd.rx_duplicates;
+        record.rx_stale = cmd.rx_stale;
         allocs.link(|| link.send_telemetry(&record))?;
         steps += 1;
         if sample.flags & (SampleMsg::FLAG_LAST | SampleMsg::FLAG_ABORT) != 0 {

@@ -1,0 +1,89 @@
+//! `hil bench link` end to end: the JSON report's structure. No latency bound is checked (the
+//! machine is a shared, noisy VM): latency lives in the report.
+
+use std::process::Command;
+
+use serde_json::Value;
+
+mod common;
+use common::{describe, root};
+
+const TRANSPORTS: [&str; 3] = ["iceoryx2", "unix_datagram", "udp_loopback"];
+const SERIES: [&str; 3] = [
+    "round_trip_us",
+    "plant_to_controller_us",
+    "controller_to_plant_us",
+];
+
+fn num(v: &Value, what: &str) -> f64 {
+    v.as_f64()
+        .unwrap_or_else(|| panic!("{what}: not a number: {v}"))
+}
+
+#[test]
+fn bench_link_reports_three_transports() {
+    let dir = tempfile::tempdir().unwrap();
+    let json_path = dir.path().join("nested").join("link.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args(["bench", "link", "--count", "300", "--json"])
+        .arg(&json_path)
+        .current_dir(root())
+        .output()
+        .expect("spawn hil");
+    assert!(out.status.success(), "{}", describe(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    for name in TRANSPORTS {
+        assert!(stdout.contains(&format!("-- {name}")), "{}", describe(&out));
+    }
+    assert!(
+        stdout.contains("unix_datagram / iceoryx2 round trip p50 = "),
+        "{}",
+        describe(&out)
+    );
+
+    let text = std::fs::read_to_string(&json_path).unwrap();
+    let r: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(r["count"], 300);
+    assert_eq!(r["period_us"], 0);
+    assert_eq!(r["message_bytes"]["sample"], 152);
+    assert_eq!(r["message_bytes"]["command"], 80);
+    for side in ["initiator", "echo"] {
+        for key in ["priority", "affinity", "mlock", "dma_latency"] {
+            assert!(
+                r["rt"][side][key]["granted"].is_boolean(),
+                "rt.{side}.{key}: {}",
+                r["rt"]
+            );
+        }
+    }
+
+    let transports = r["transports"].as_object().expect("transports");
+    assert_eq!(transports.len(), 3, "{text}");
+    for name in TRANSPORTS {
+        for series in SERIES {
+            let s = &r["transports"][name][series];
+            let what = format!("{name}.{series}");
+            assert_eq!(s["count"], 300, "{what}: {s}");
+            let (min, p50, p99, p999, max) = (
+                num(&s["min"], &what),
+                num(&s["p50"], &what),
+                num(&s["p99"], &what),
+                num(&s["p999"], &what),
+                num(&s["max"], &what),
+            );
+            assert!(
+                min <= p50 && p50 <= p99 && p99 <= p999 && p999 <= max,
+                "{what}: {s}"
+            );
+        }
+    }
+
+    let ratios = r["ratios_vs_iceoryx2"].as_object().expect("ratios");
+    assert_eq!(ratios.len(), 2, "{text}");
+    for name in ["unix_datagram", "udp_loopback"] {
+        for q in ["p50", "p99"] {
+            let v = num(&r["ratios_vs_iceoryx2"][name][q], &format!("{name}.{q}"));
+            assert!(v.is_finite() && v > 0.0, "{name}.{q} = {v}");
+        }
+    }
+}
