@@ -119,7 +119,7 @@ fn a_real_time_run_loses_and_duplicates_nothing_and_reports_its_timing() {
     assert_eq!(t["periods"], 2001, "{t}");
     assert_eq!(t["lost_samples"], 0, "{t}");
     assert_eq!(t["duplicate_samples"], 0, "{t}");
-    for k in ["samples", "commands", "truth", "telemetry"] {
+    for k in ["samples", "truth"] {
         assert_eq!(t["monitor_loss"][k], 0, "the bridge missed {k}: {t}");
     }
     for k in [

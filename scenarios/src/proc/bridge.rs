@@ -46,13 +46,13 @@ pub struct NoiseAttribution {
 }
 
 /// Messages the bridge itself did not see (its subscriptions overflowed): the trace and the
-/// statistics lack them; the loop did not.
+/// statistics lack them; the loop did not. Only the plant's streams count: it publishes every
+/// period, so a gap is the bridge's loss. (The controller's commands and telemetry skip the
+/// samples it skipped; those are `stale_samples`.)
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MonitorLoss {
     pub samples: u64,
-    pub commands: u64,
     pub truth: u64,
-    pub telemetry: u64,
 }
 
 /// The `timing` object of a run's report.
@@ -372,9 +372,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         },
         monitor_loss: MonitorLoss {
             samples: seen[0].gaps,
-            commands: seen[1].gaps,
             truth: seen[2].gaps,
-            telemetry: seen[3].gaps,
         },
     };
     let record = RunRecord { rows: a.rows };
