@@ -171,8 +171,17 @@ impl IpcNode {
             sample_event: self.notifier("sample-event")?,
             command_sub: self.subscriber("command", 64)?,
             command_event: self.listener("command-event")?,
-            truth_pub: self.publisher("truth")?,
         })
+    }
+
+    /// The plant's record of each period, to the bridge (whatever link closes the loop).
+    pub fn truth_publisher(&self) -> Result<IpcPublisher<TruthMsg>, LinkError> {
+        Ok(IpcPublisher(self.publisher("truth")?))
+    }
+
+    /// The controller's terms of each step, to the bridge (whatever link closes the loop).
+    pub fn telemetry_publisher(&self) -> Result<IpcPublisher<TelemetryMsg>, LinkError> {
+        Ok(IpcPublisher(self.publisher("telemetry")?))
     }
 
     /// The controller's end of the run. `busy_poll` spins on the subscriber instead of
@@ -183,7 +192,6 @@ impl IpcNode {
             sample_event: self.listener("sample-event")?,
             command_pub: self.publisher("command")?,
             command_event: self.notifier("command-event")?,
-            telemetry_pub: self.publisher("telemetry")?,
             busy_poll,
         })
     }
@@ -280,13 +288,16 @@ pub struct IpcPlantEnd {
     sample_event: Notifier<ipc::Service>,
     command_sub: Subscriber<ipc::Service, CommandMsg, ()>,
     command_event: Listener<ipc::Service>,
-    truth_pub: Publisher<ipc::Service, TruthMsg, ()>,
 }
 
-impl IpcPlantEnd {
-    /// Publishes the plant's record of a period (to the bridge).
-    pub fn send_truth(&mut self, truth: &TruthMsg) -> Result<(), LinkError> {
-        send(&self.truth_pub, truth)
+/// A publisher of one record type (truth, telemetry) with no event.
+#[derive(Debug)]
+pub struct IpcPublisher<P: Debug + ZeroCopySend + Copy + 'static>(Publisher<ipc::Service, P, ()>);
+
+impl<P: Debug + ZeroCopySend + Copy + 'static> IpcPublisher<P> {
+    /// Publishes one record.
+    pub fn send(&mut self, value: &P) -> Result<(), LinkError> {
+        send(&self.0, value)
     }
 }
 
@@ -312,15 +323,7 @@ pub struct IpcControllerEnd {
     sample_event: Listener<ipc::Service>,
     command_pub: Publisher<ipc::Service, CommandMsg, ()>,
     command_event: Notifier<ipc::Service>,
-    telemetry_pub: Publisher<ipc::Service, TelemetryMsg, ()>,
     busy_poll: bool,
-}
-
-impl IpcControllerEnd {
-    /// Publishes the laws' terms of a step (to the bridge).
-    pub fn send_telemetry(&mut self, t: &TelemetryMsg) -> Result<(), LinkError> {
-        send(&self.telemetry_pub, t)
-    }
 }
 
 impl ControllerEnd for IpcControllerEnd {

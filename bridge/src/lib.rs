@@ -3,10 +3,12 @@
 //! real-time utilities and the timing statistics. It knows neither the physics nor the
 //! control laws: it moves and measures plain numbers.
 
+pub mod can;
 pub mod ipc;
 pub mod link;
 pub mod noise;
 pub mod rt;
+pub mod socketcan_link;
 pub mod stats;
 pub mod wire;
 

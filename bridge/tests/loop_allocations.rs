@@ -57,6 +57,8 @@ fn receiving_allocates_nothing_and_each_publish_allocates_once_in_iceoryx2() {
     let mut c = cn.controller_end(false).unwrap();
     let mon = bn.monitor().unwrap();
     let mut p = pn.plant_end().unwrap();
+    let mut truth = pn.truth_publisher().unwrap();
+    let mut telemetry = cn.telemetry_publisher().unwrap();
     let mut totals = [0u64; 8];
     for k in 0..200u64 {
         let s = SampleMsg {
@@ -78,11 +80,12 @@ fn receiving_allocates_nothing_and_each_publish_allocates_once_in_iceoryx2() {
                 .unwrap()
             }),
             count(|| {
-                c.send_telemetry(&TelemetryMsg {
-                    seq: k,
-                    ..Default::default()
-                })
-                .unwrap()
+                telemetry
+                    .send(&TelemetryMsg {
+                        seq: k,
+                        ..Default::default()
+                    })
+                    .unwrap()
             }),
             count(|| {
                 p.recv_command(monotonic_ns() + 1_000_000_000)
@@ -90,11 +93,12 @@ fn receiving_allocates_nothing_and_each_publish_allocates_once_in_iceoryx2() {
                     .unwrap();
             }),
             count(|| {
-                p.send_truth(&TruthMsg {
-                    seq: k,
-                    ..Default::default()
-                })
-                .unwrap()
+                truth
+                    .send(&TruthMsg {
+                        seq: k,
+                        ..Default::default()
+                    })
+                    .unwrap()
             }),
             count(|| {
                 assert!(p.recv_command(monotonic_ns() + 50_000).unwrap().is_none());

@@ -3,6 +3,7 @@
 
 pub mod alloc_count;
 pub mod bench_link;
+pub mod can_tools;
 pub mod doc;
 pub mod load;
 pub mod locate;

@@ -16,7 +16,7 @@ use scenarios::doc::AxisName;
 use scenarios::proc::orchestrate::RunOptions;
 use scenarios::proc::{stop_flag, RunConfig};
 use scenarios::report::{evaluate_gates, Report, RunReport};
-use scenarios::runner::{plan, run_lockstep, RunFilter};
+use scenarios::runner::{plan, run_lockstep_over, RunFilter, Wire};
 use scenarios::table::print_tables;
 use scenarios::trace::TraceWriter;
 
@@ -49,6 +49,11 @@ enum Command {
         /// Write the trace (one CSV row per period and run) to this file.
         #[arg(long, value_name = "OUT.csv")]
         trace: Option<PathBuf>,
+        /// Carry samples and commands as this link would: `direct` (the wire types, as
+        /// iceoryx2 does), `can` or `can-fd` (through the CAN frame protocol and its scaling,
+        /// so the run equals `hil run --link can:IFACE --lockstep`).
+        #[arg(long, default_value = "direct", value_parser = ["direct", "can", "can-fd"])]
+        wire: String,
         /// Print only the verdict line.
         #[arg(long, short)]
         quiet: bool,
@@ -58,9 +63,13 @@ enum Command {
     Run {
         /// The scenario file (scenarios/*.json).
         scenario: PathBuf,
-        /// The link between the processes.
-        #[arg(long, default_value = "iceoryx2", value_parser = ["iceoryx2"])]
+        /// The link that closes the loop: `iceoryx2` (shared memory) or `can:IFACE`
+        /// (SocketCAN, e.g. can:vcan0 or can:can0).
+        #[arg(long, default_value = "iceoryx2", value_name = "LINK")]
         link: String,
+        /// With `--link can:IFACE`: the CAN FD frame set instead of classic CAN.
+        #[arg(long)]
+        can_fd: bool,
         /// Only the runs of this law; repeatable.
         #[arg(long = "controller", value_name = "NAME", value_parser = parse_law)]
         controllers: Vec<LawKind>,
@@ -141,6 +150,30 @@ enum Command {
         #[arg(long, value_name = "OUT")]
         out: Option<PathBuf>,
     },
+    /// Print the DBC file of the CAN frame protocol (classic, or CAN FD with --fd).
+    Dbc {
+        /// The CAN FD frame set.
+        #[arg(long)]
+        fd: bool,
+        /// Write it to this file instead of standard output.
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+    },
+    /// Worst-case bus load and response times of the CAN frame set (classic and CAN FD).
+    Busload {
+        /// Nominal (arbitration) bitrate, bit/s.
+        #[arg(long, default_value_t = 1_000_000, value_name = "B")]
+        bitrate: u64,
+        /// CAN FD data bitrate, bit/s.
+        #[arg(long, default_value_t = 5_000_000, value_name = "B")]
+        fd_bitrate: u64,
+        /// The cycle period, us.
+        #[arg(long, default_value_t = 1000, value_name = "P")]
+        period_us: u64,
+        /// Also write the numbers as JSON to this file.
+        #[arg(long, value_name = "OUT")]
+        json: Option<PathBuf>,
+    },
     /// Measure the harness's building blocks.
     Bench {
         #[command(subcommand)]
@@ -202,11 +235,20 @@ fn run(cli: Cli) -> Result<bool> {
             seeds,
             json,
             trace,
+            wire,
             quiet,
-        } => sim(&scenario, controllers, seeds, json, trace, quiet),
+        } => {
+            let wire = match wire.as_str() {
+                "can" => Wire::Can(bridge::can::Variant::Classic),
+                "can-fd" => Wire::Can(bridge::can::Variant::Fd),
+                _ => Wire::Direct,
+            };
+            sim(&scenario, controllers, seeds, json, trace, wire, quiet)
+        }
         Command::Run {
             scenario,
-            link: _,
+            link,
+            can_fd,
             controllers,
             seeds,
             duration,
@@ -227,6 +269,7 @@ fn run(cli: Cli) -> Result<bool> {
                 bail!("--priority must be in 1..=99, got {priority}");
             }
             let opts = RunOptions {
+                link: scenarios::proc::LinkSpec::parse(&link, can_fd)?,
                 scenario,
                 controllers,
                 seeds,
@@ -272,6 +315,31 @@ fn run(cli: Cli) -> Result<bool> {
                 let s = scenarios::load(f)?;
                 println!("{}: ok ({} runs)", f.display(), s.scenario.runs.len());
             }
+            Ok(true)
+        }
+        Command::Dbc { fd, out } => {
+            let text = scenarios::can_tools::dbc_text(fd);
+            match out {
+                Some(p) => write_file(&p, text.as_bytes())?,
+                None => print!("{text}"),
+            }
+            Ok(true)
+        }
+        Command::Busload {
+            bitrate,
+            fd_bitrate,
+            period_us,
+            json,
+        } => {
+            if bitrate == 0 || fd_bitrate == 0 || period_us == 0 {
+                bail!("--bitrate, --fd-bitrate and --period-us must be positive");
+            }
+            let r = scenarios::can_tools::busload(bitrate, fd_bitrate, period_us);
+            if let Some(p) = &json {
+                let text = serde_json::to_string_pretty(&r).context("cannot serialise")?;
+                write_file(p, format!("{text}\n").as_bytes())?;
+            }
+            scenarios::can_tools::print_busload(&mut std::io::stdout().lock(), &r)?;
             Ok(true)
         }
         Command::Schema { out } => {
@@ -334,6 +402,7 @@ fn sim(
     seeds: Vec<u64>,
     json: Option<PathBuf>,
     trace: Option<PathBuf>,
+    wire: Wire,
     quiet: bool,
 ) -> Result<bool> {
     let loaded = scenarios::load(file)?;
@@ -363,8 +432,8 @@ fn sim(
     let mut simulated_s = 0.0;
     for (i, p) in plans.iter().enumerate() {
         let t0 = Instant::now();
-        let record =
-            run_lockstep(p).with_context(|| format!("{}: run {}", file.display(), p.label))?;
+        let record = run_lockstep_over(p, wire)
+            .with_context(|| format!("{}: run {}", file.display(), p.label))?;
         wall_s += t0.elapsed().as_secs_f64();
         simulated_s += (p.sample_count() - 1) as f64 * p.plant.period_ns as f64 * 1e-9;
         if let (Some(t), Some(path)) = (tracer.as_mut(), trace.as_ref()) {

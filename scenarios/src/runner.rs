@@ -36,6 +36,11 @@ pub struct RunPlan {
 }
 
 impl RunPlan {
+    /// Which axes the plant simulates, in wire order.
+    pub fn present_axes(&self) -> [bool; AXES] {
+        [0, 1, 2].map(|i| self.plant.axes[i].is_some())
+    }
+
     /// Number of samples recorded: k = 0 ..= N with `N = round(T / Ts)`.
     pub fn sample_count(&self) -> u64 {
         (self.duration_s * 1e9 / self.plant.period_ns as f64).round() as u64 + 1
@@ -206,18 +211,99 @@ impl RunRecord {
     }
 }
 
+/// How the lockstep runner carries samples and commands between the cores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Wire {
+    /// The wire types as they are (what iceoryx2 carries).
+    #[default]
+    Direct,
+    /// Through the CAN frame protocol: every sample and command is encoded into frames and
+    /// decoded again, exactly as the SocketCAN link does, so the run equals a CAN run.
+    Can(bridge::can::Variant),
+}
+
+/// A run that cannot be executed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+    /// The scenario does not fit the CAN protocol's fixed scaling, or a frame was refused.
+    #[error("CAN protocol: {0}")]
+    Can(String),
+}
+
+/// Checks that every axis's sensors match the CAN protocol's fixed scaling (the feedback
+/// frames carry encoder counts and gyro LSB, so both sensors must be on, at the protocol's
+/// resolutions).
+pub fn check_can_scaling(plan: &RunPlan) -> Result<(), RunError> {
+    for (i, ax) in plan.plant.axes.iter().enumerate() {
+        let Some(ax) = ax else { continue };
+        let name = ["A", "R", "P"][i];
+        let s = &ax.sensors;
+        if !s.encoder.enabled || !s.gyro.enabled {
+            return Err(RunError::Can(format!(
+                "axis {name}: the CAN feedback frames carry encoder counts and gyro LSB, so sensors.encoder.enabled and sensors.gyro.enabled must be true"
+            )));
+        }
+        bridge::can::protocol::check_sample_scaling(
+            s.encoder.resolution_deg,
+            s.gyro.resolution_dps,
+        )
+        .map_err(|e| RunError::Can(format!("axis {name}: {e}")))?;
+    }
+    Ok(())
+}
+
 /// Runs one plan in lockstep: per period, sample at `t_k`, control, record, hold `u_k`
 /// over `[t_k, t_k + Ts)`. The last sample (k = N) is recorded but not stepped past.
 ///
 /// Allocation-free per period: the rows are reserved up front.
-pub fn run_lockstep(plan: &RunPlan) -> Result<RunRecord, PlantError> {
+pub fn run_lockstep(plan: &RunPlan) -> Result<RunRecord, RunError> {
+    run_lockstep_over(plan, Wire::Direct)
+}
+
+/// [`run_lockstep`] with the samples and commands carried as `wire` carries them.
+pub fn run_lockstep_over(plan: &RunPlan, wire: Wire) -> Result<RunRecord, RunError> {
+    use bridge::can::protocol::{
+        encode_command, encode_sample, CommandDecoder, SampleAssembler, TxCounters,
+    };
     let mut plant = PlantNode::new(Plant::new(&plan.plant, plan.seed)?);
     let mut ctrl = ControllerNode::new(plan.laws.clone(), plan.plant.period_ns as f64 * 1e-9);
     let n = plan.sample_count();
     let mut rows = Vec::with_capacity(n as usize);
+    let mut can = match wire {
+        Wire::Direct => None,
+        Wire::Can(v) => {
+            check_can_scaling(plan)?;
+            Some((
+                v,
+                TxCounters::default(),
+                SampleAssembler::new(v, plan.present_axes(), plan.plant.period_ns),
+                TxCounters::default(),
+                CommandDecoder::new(v),
+            ))
+        }
+    };
+    let can_err = |e: bridge::can::CanError| RunError::Can(e.to_string());
     for k in 0..n {
-        let (sample, truth) = plant.sample();
-        let (cmd, steps) = ctrl.step(&sample);
+        let (mut sample, truth) = plant.sample();
+        if let Some((v, tx, asm, _, _)) = can.as_mut() {
+            let mut got = None;
+            for f in encode_sample(*v, &sample, tx).iter() {
+                if let Some(s) = asm.push(f).map_err(can_err)? {
+                    got = Some(s);
+                }
+            }
+            sample = got.ok_or_else(|| RunError::Can(format!("sample {k} did not decode")))?;
+        }
+        let (mut cmd, steps) = ctrl.step(&sample);
+        if let Some((v, _, _, tx, dec)) = can.as_mut() {
+            let f = encode_command(*v, &cmd, tx);
+            cmd = dec
+                .push(&f, k)
+                .map_err(can_err)?
+                .ok_or_else(|| RunError::Can(format!("command {k} did not decode")))?;
+        }
         let mut row = TraceRow {
             k: truth.k,
             t_ns: truth.t_ns,

@@ -8,12 +8,12 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{bail, Result};
-use bridge::ipc::IpcNode;
+use bridge::ipc::{IpcNode, IpcPublisher};
 use bridge::link::{ControllerEnd, SeqEvent, SeqTracker};
 use bridge::rt::monotonic_ns;
-use bridge::wire::SampleMsg;
+use bridge::wire::{SampleMsg, TelemetryMsg};
 
-use super::RunConfig;
+use super::{LinkSpec, RunConfig};
 use crate::node::{telemetry_of, ControllerNode};
 
 /// Counters of a controller run.
@@ -28,9 +28,48 @@ pub struct ControllerCounters {
 /// Runs the controller until the plant's last sample, an abort, or `stop`.
 pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<ControllerCounters> {
     let (_, plan) = cfg.plan()?;
-    let mut ctrl = ControllerNode::new(plan.laws.clone(), plan.plant.period_ns as f64 * 1e-9);
+    let ctrl = ControllerNode::new(plan.laws.clone(), plan.plant.period_ns as f64 * 1e-9);
     let node = IpcNode::open("hil-controller", cfg.ipc())?;
-    let mut link = node.controller_end(cfg.busy_poll)?;
+    let mut telemetry = node.telemetry_publisher()?;
+    match &cfg.link {
+        LinkSpec::Iceoryx2 => {
+            let mut link = node.controller_end(cfg.busy_poll)?;
+            run_loop(
+                cfg,
+                plan.sample_count(),
+                ctrl,
+                stop,
+                &mut link,
+                &mut telemetry,
+            )
+        }
+        LinkSpec::Can { iface, fd } => {
+            let mut link = bridge::socketcan_link::CanControllerEnd::open(
+                iface,
+                *fd,
+                &plan.present_axes(),
+                plan.plant.period_ns,
+            )?;
+            run_loop(
+                cfg,
+                plan.sample_count(),
+                ctrl,
+                stop,
+                &mut link,
+                &mut telemetry,
+            )
+        }
+    }
+}
+
+fn run_loop<L: ControllerEnd>(
+    cfg: &RunConfig,
+    n: u64,
+    mut ctrl: ControllerNode,
+    stop: &AtomicBool,
+    link: &mut L,
+    telemetry: &mut IpcPublisher<TelemetryMsg>,
+) -> Result<ControllerCounters> {
     let (granted, _dma) = bridge::rt::apply(&cfg.rt_controller);
     super::write_atomic(
         &cfg.file("controller-rt.json"),
@@ -91,9 +130,12 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<ControllerCounters> {
         record.rx_gaps = cmd.rx_gaps;
         record.rx_duplicates = cmd.rx_duplicates;
         record.rx_stale = cmd.rx_stale;
-        allocs.link(|| link.send_telemetry(&record))?;
+        allocs.link(|| telemetry.send(&record))?;
         steps += 1;
-        if sample.flags & (SampleMsg::FLAG_LAST | SampleMsg::FLAG_ABORT) != 0 {
+        // The last sample: flagged on iceoryx2; over CAN (no room for the flag) known from
+        // the plan, which the controller shares.
+        if sample.flags & (SampleMsg::FLAG_LAST | SampleMsg::FLAG_ABORT) != 0 || sample.seq + 1 >= n
+        {
             break;
         }
     }

@@ -20,12 +20,53 @@ use serde::{Deserialize, Serialize};
 
 use crate::runner::{plan, RunFilter, RunPlan};
 
+/// The link that closes the loop between the plant and the controller. The bridge's
+/// records (truth, telemetry) travel over iceoryx2 whatever the link.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkSpec {
+    /// iceoryx2 shared memory.
+    Iceoryx2,
+    /// SocketCAN on an interface (`vcan0`, `can0`), classic CAN or CAN FD.
+    Can { iface: String, fd: bool },
+}
+
+impl LinkSpec {
+    /// Parses `iceoryx2` or `can:IFACE`; `fd` selects the CAN FD frame set.
+    pub fn parse(s: &str, fd: bool) -> anyhow::Result<Self> {
+        match s.split_once(':') {
+            None if s == "iceoryx2" => {
+                anyhow::ensure!(!fd, "--can-fd needs --link can:IFACE");
+                Ok(LinkSpec::Iceoryx2)
+            }
+            Some(("can", iface)) if !iface.is_empty() && iface.len() < 16 => Ok(LinkSpec::Can {
+                iface: iface.to_string(),
+                fd,
+            }),
+            _ => anyhow::bail!(
+                "--link {s}: expected `iceoryx2` or `can:IFACE` (for example can:vcan0)"
+            ),
+        }
+    }
+
+    /// `iceoryx2`, `can:vcan0` or `canfd:vcan0`, for reports.
+    pub fn name(&self) -> String {
+        match self {
+            LinkSpec::Iceoryx2 => "iceoryx2".into(),
+            LinkSpec::Can { iface, fd: false } => format!("can:{iface}"),
+            LinkSpec::Can { iface, fd: true } => format!("canfd:{iface}"),
+        }
+    }
+}
+
 /// Everything the three processes of one run need, written by `hil run` as `run.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunConfig {
     /// Unique per run: names the iceoryx2 services.
     pub run_id: String,
+    /// The link that closes the loop.
+    pub link: LinkSpec,
     /// The scenario file.
     pub scenario: PathBuf,
     /// Index of the plan among the scenario's plans for `controllers`/`seed` below.

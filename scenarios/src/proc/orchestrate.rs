@@ -29,6 +29,8 @@ use crate::runner::{plan, RunFilter};
 #[derive(Debug, Clone)]
 pub struct RunOptions {
     pub scenario: PathBuf,
+    /// The link that closes the loop.
+    pub link: super::LinkSpec,
     pub controllers: Vec<LawKind>,
     pub seeds: Vec<u64>,
     pub duration_s: Option<f64>,
@@ -82,7 +84,8 @@ pub struct RtRunReport {
 pub struct RtReport {
     /// `run` (real time) or `lockstep`.
     pub mode: &'static str,
-    pub link: &'static str,
+    /// `iceoryx2`, `can:vcan0`, `canfd:vcan0`.
+    pub link: String,
     pub scenario: String,
     pub file: String,
     pub verdict: &'static str,
@@ -211,8 +214,12 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     let mut plant = match ready {
         Ok(()) => Some(Proc::spawn("plant", &cfg_path)?),
         Err(e) => {
-            eprintln!("hil run: {e:#}");
-            None
+            // A harness process that cannot start is an error, not a verdict: stop the rest.
+            for p in [bridge.as_mut(), Some(&mut ctrl)].into_iter().flatten() {
+                p.signal(Signal::SIGKILL);
+                let _ = p.child.wait();
+            }
+            return Err(e.context(format!("run {} could not start", cfg.run_id)));
         }
     };
     // Watch.
@@ -386,6 +393,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
         );
         let cfg = RunConfig {
             run_id: run_id.clone(),
+            link: o.link.clone(),
             scenario: o.scenario.clone(),
             plan_index: *idx,
             controllers: o.controllers.iter().map(|c| c.name().to_string()).collect(),
@@ -455,7 +463,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
     }
     Ok(RtReport {
         mode: if o.lockstep { "lockstep" } else { "run" },
-        link: "iceoryx2",
+        link: o.link.name(),
         scenario: s.name.clone(),
         file: o.scenario.display().to_string(),
         verdict: if failures.is_empty() { "pass" } else { "fail" },

@@ -18,13 +18,13 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{bail, Context, Result};
-use bridge::ipc::IpcNode;
+use bridge::ipc::{IpcNode, IpcPublisher};
 use bridge::link::PlantEnd;
 use bridge::rt::{monotonic_ns, sleep_until_ns};
 use bridge::wire::{CommandMsg, SampleMsg, TruthMsg};
 use plant_emulator::Plant;
 
-use super::RunConfig;
+use super::{LinkSpec, RunConfig};
 use crate::node::{truth_axes, PlantNode};
 
 /// The plant's own view of the loop's timing, written to `plant-timing.json`: it does not
@@ -53,12 +53,32 @@ pub struct PlantCounters {
 /// Runs the plant process to the end of the run, or until `stop` is set.
 pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
     let (_, plan) = cfg.plan()?;
+    let plant = PlantNode::new(Plant::new(&plan.plant, plan.seed).context("plant")?);
+    let node = IpcNode::open("hil-plant", cfg.ipc())?;
+    let mut truth = node.truth_publisher()?;
+    match &cfg.link {
+        LinkSpec::Iceoryx2 => {
+            let mut link = node.plant_end()?;
+            run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
+        }
+        LinkSpec::Can { iface, fd } => {
+            let mut link =
+                bridge::socketcan_link::CanPlantEnd::open(iface, *fd, &plan.present_axes())?;
+            run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
+        }
+    }
+}
+
+fn run_loop<L: PlantEnd>(
+    cfg: &RunConfig,
+    plan: &crate::runner::RunPlan,
+    mut plant: PlantNode,
+    stop: &AtomicBool,
+    link: &mut L,
+    truth_pub: &mut IpcPublisher<TruthMsg>,
+) -> Result<PlantCounters> {
     let period_ns = plan.plant.period_ns;
     let n = plan.sample_count();
-    let mut plant = PlantNode::new(Plant::new(&plan.plant, plan.seed).context("plant")?);
-    let node = IpcNode::open("hil-plant", cfg.ipc())?;
-    let mut link = node.plant_end()?;
-
     let (granted, _dma) = bridge::rt::apply(&cfg.rt_plant);
     super::write_atomic(
         &cfg.file("plant-rt.json"),
@@ -197,7 +217,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
             safe_state_entries: c.safe_state_entries,
             axes: truth_axes(&truth),
         };
-        allocs.link(|| link.send_truth(&record))?;
+        allocs.link(|| truth_pub.send(&record))?;
         if aborting {
             break;
         }

@@ -1,0 +1,460 @@
+//! The DBC description of the frame set, for cantools, SavvyCAN, CANalyzer and friends.
+//!
+//! `hil dbc [--fd]` prints it; `docs/hil.dbc` and `docs/hil-fd.dbc` are the shipped copies (a
+//! test checks they equal [`dbc`]'s output).
+
+use std::fmt::Write as _;
+
+use super::protocol::{
+    fd_axis_offset, DEMAND_LSB, DEMAND_RAW_MAX, ENCODER_RESOLUTION_DEG, FD_COMMAND_LEN,
+    FD_DEMAND_LSB, FD_DEMAND_RAW_MAX, FD_FEEDBACK_LEN, GYRO_RESOLUTION_DPS, I24_MAX, I24_MIN,
+};
+use super::{Variant, COMMAND_ID, FD_COMMAND_ID, FD_FEEDBACK_ID, FEEDBACK_IDS, SYNC_ID};
+
+/// Axis names in wire order.
+const AXIS_NAMES: [&str; 3] = ["A", "R", "P"];
+
+struct Signal {
+    name: String,
+    start: u32,
+    size: u32,
+    signed: bool,
+    factor: f64,
+    min: f64,
+    max: f64,
+    unit: &'static str,
+    comment: String,
+}
+
+struct Message {
+    id: u32,
+    name: String,
+    size: u8,
+    sender: &'static str,
+    receiver: &'static str,
+    fd: bool,
+    comment: String,
+    signals: Vec<Signal>,
+}
+
+fn raw(name: impl Into<String>, start: u32, size: u32, max: u32, comment: &str) -> Signal {
+    Signal {
+        name: name.into(),
+        start,
+        size,
+        signed: false,
+        factor: 1.0,
+        min: 0.0,
+        max: f64::from(max),
+        unit: "",
+        comment: comment.to_string(),
+    }
+}
+
+fn status_signals(ax: &str, start: u32) -> Vec<Signal> {
+    [
+        ("AtStop", "the axis is at a mechanical stop"),
+        ("Stuck", "the axis is stuck (static friction holds it)"),
+        ("Saturated", "the drive demand is saturated"),
+        (
+            "SafeState",
+            "the plant is in its safe state (zero torque); the same in every axis",
+        ),
+    ]
+    .iter()
+    .enumerate()
+    .map(|(b, (n, c))| raw(format!("{ax}_Status_{n}"), start + b as u32, 1, 1, c))
+    .collect()
+}
+
+fn sensor_signals(ax: &str, enc_start: u32, gyro_start: u32, size: u32) -> Vec<Signal> {
+    let (lo, hi) = if size == 24 {
+        (I24_MIN as f64, I24_MAX as f64)
+    } else {
+        (f64::from(i32::MIN), f64::from(i32::MAX))
+    };
+    vec![
+        Signal {
+            name: format!("{ax}_Encoder_Pos"),
+            start: enc_start,
+            size,
+            signed: true,
+            factor: ENCODER_RESOLUTION_DEG,
+            min: lo * ENCODER_RESOLUTION_DEG,
+            max: hi * ENCODER_RESOLUTION_DEG,
+            unit: "deg",
+            comment: format!(
+                "Encoder angle of axis {ax} at the SYNC time t_k: counts of 360/2^19 deg"
+            ),
+        },
+        Signal {
+            name: format!("{ax}_Gyro_Rate"),
+            start: gyro_start,
+            size,
+            signed: true,
+            factor: GYRO_RESOLUTION_DPS,
+            min: lo * GYRO_RESOLUTION_DPS,
+            max: hi * GYRO_RESOLUTION_DPS,
+            unit: "deg/s",
+            comment: format!("Gyro rate of axis {ax} at the SYNC time t_k: LSB of 100/2^22 deg/s"),
+        },
+    ]
+}
+
+fn sync_message() -> Message {
+    Message {
+        id: SYNC_ID,
+        name: "SYNC".into(),
+        size: 1,
+        sender: "PLANT",
+        receiver: "CONTROLLER",
+        fd: false,
+        comment: "CANopen-style SYNC: starts cycle k (period 1 ms). Sent by the cycle master: the \
+                  plant emulator at t_k, or the controller on the bench with the real gimbal."
+            .into(),
+        signals: vec![raw(
+            "Sync_Counter",
+            0,
+            8,
+            255,
+            "k mod 256: the receiver rebuilds k from it",
+        )],
+    }
+}
+
+fn messages(v: Variant) -> Vec<Message> {
+    let mut out = vec![sync_message()];
+    match v {
+        Variant::Classic => {
+            for (i, ax) in AXIS_NAMES.iter().enumerate() {
+                let mut signals = vec![
+                    raw(
+                        format!("Fb_{ax}_CRC"),
+                        0,
+                        8,
+                        255,
+                        "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..7",
+                    ),
+                    raw(
+                        format!("Fb_{ax}_Counter"),
+                        8,
+                        4,
+                        14,
+                        "E2E alive counter 0..14, +1 per frame",
+                    ),
+                ];
+                signals.extend(status_signals(ax, 12));
+                signals.extend(sensor_signals(ax, 16, 40, 24));
+                out.push(Message {
+                    id: FEEDBACK_IDS[i],
+                    name: format!("Fb_{ax}"),
+                    size: 8,
+                    sender: "PLANT",
+                    receiver: "CONTROLLER",
+                    fd: false,
+                    comment: format!(
+                        "Feedback of axis {ax} (TPDO1 of node {}), sampled at t_k, sent right \
+                         after SYNC k; absent axes send no frame.",
+                        i + 1
+                    ),
+                    signals,
+                });
+            }
+            let mut signals = vec![
+                raw(
+                    "Cmd_CRC",
+                    0,
+                    8,
+                    255,
+                    "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..7",
+                ),
+                raw(
+                    "Cmd_Counter",
+                    8,
+                    4,
+                    14,
+                    "E2E alive counter 0..14, +1 per frame",
+                ),
+                raw(
+                    "Cmd_Echo",
+                    12,
+                    4,
+                    15,
+                    "k mod 16 of the SYNC this command answers",
+                ),
+            ];
+            let lim = f64::from(DEMAND_RAW_MAX) * DEMAND_LSB;
+            for (i, ax) in AXIS_NAMES.iter().enumerate() {
+                signals.push(Signal {
+                    name: format!("Cmd_{ax}_Demand"),
+                    start: 16 + 16 * i as u32,
+                    size: 16,
+                    signed: true,
+                    factor: DEMAND_LSB,
+                    min: -lim,
+                    max: lim,
+                    unit: "V",
+                    comment: format!(
+                        "Drive demand u of axis {ax}, drive units (volts for a voltage drive), \
+                         saturating"
+                    ),
+                });
+            }
+            out.push(Message {
+                id: COMMAND_ID,
+                name: "Cmd".into(),
+                size: 8,
+                sender: "CONTROLLER",
+                receiver: "PLANT",
+                fd: false,
+                comment: "Command of all axes (RPDO1 of node 1), answering SYNC k.".into(),
+                signals,
+            });
+        }
+        Variant::Fd => {
+            let mut signals = vec![
+                raw(
+                    "Fb_CRC",
+                    0,
+                    8,
+                    255,
+                    "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..31",
+                ),
+                raw(
+                    "Fb_Counter",
+                    8,
+                    4,
+                    14,
+                    "E2E alive counter 0..14, +1 per frame",
+                ),
+            ];
+            for (i, ax) in AXIS_NAMES.iter().enumerate() {
+                signals.push(raw(
+                    format!("Fb_Present_{ax}"),
+                    12 + i as u32,
+                    1,
+                    1,
+                    "1 when the axis exists (its block is valid)",
+                ));
+            }
+            for (i, ax) in AXIS_NAMES.iter().enumerate() {
+                let o = 8 * fd_axis_offset(i) as u32;
+                signals.extend(sensor_signals(ax, o, o + 32, 32));
+                signals.extend(status_signals(ax, o + 64));
+            }
+            out.push(Message {
+                id: FD_FEEDBACK_ID,
+                name: "Fb".into(),
+                size: FD_FEEDBACK_LEN,
+                sender: "PLANT",
+                receiver: "CONTROLLER",
+                fd: true,
+                comment: "Feedback of all axes (CAN FD, BRS), sampled at t_k, sent right after \
+                          SYNC k; bytes 29..31 are padding (0)."
+                    .into(),
+                signals,
+            });
+            let mut signals = vec![
+                raw(
+                    "Cmd_CRC",
+                    0,
+                    8,
+                    255,
+                    "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..15",
+                ),
+                raw(
+                    "Cmd_Counter",
+                    8,
+                    4,
+                    14,
+                    "E2E alive counter 0..14, +1 per frame",
+                ),
+                raw(
+                    "Cmd_Echo",
+                    12,
+                    4,
+                    15,
+                    "k mod 16 of the SYNC this command answers",
+                ),
+            ];
+            let lim = f64::from(FD_DEMAND_RAW_MAX) * FD_DEMAND_LSB;
+            for (i, ax) in AXIS_NAMES.iter().enumerate() {
+                signals.push(Signal {
+                    name: format!("Cmd_{ax}_Demand"),
+                    start: 16 + 32 * i as u32,
+                    size: 32,
+                    signed: true,
+                    factor: FD_DEMAND_LSB,
+                    min: -lim,
+                    max: lim,
+                    unit: "V",
+                    comment: format!(
+                        "Drive demand u of axis {ax}, drive units (volts for a voltage drive), \
+                         saturating"
+                    ),
+                });
+            }
+            out.push(Message {
+                id: FD_COMMAND_ID,
+                name: "Cmd".into(),
+                size: FD_COMMAND_LEN,
+                sender: "CONTROLLER",
+                receiver: "PLANT",
+                fd: true,
+                comment: "Command of all axes (CAN FD, BRS), answering SYNC k; bytes 14..15 are \
+                          padding (0)."
+                    .into(),
+                signals,
+            });
+        }
+    }
+    out
+}
+
+fn quote(s: &str) -> String {
+    s.replace('"', "'")
+}
+
+/// The DBC file of the variant's frame set.
+pub fn dbc(v: Variant) -> String {
+    let msgs = messages(v);
+    let mut s = String::new();
+    let _ = writeln!(s, "VERSION \"gimbal-hil {} {}\"", v.name(), "1");
+    s.push_str("\n\nNS_ :\n");
+    for ns in [
+        "NS_DESC_",
+        "CM_",
+        "BA_DEF_",
+        "BA_",
+        "VAL_",
+        "CAT_DEF_",
+        "CAT_",
+        "FILTER",
+        "BA_DEF_DEF_",
+        "EV_DATA_",
+        "ENVVAR_DATA_",
+        "SGTYPE_",
+        "SGTYPE_VAL_",
+        "BA_DEF_SGTYPE_",
+        "BA_SGTYPE_",
+        "SIG_TYPE_REF_",
+        "VAL_TABLE_",
+        "SIG_GROUP_",
+        "SIG_VALTYPE_",
+        "SIGTYPE_VALTYPE_",
+        "BO_TX_BU_",
+        "BA_DEF_REL_",
+        "BA_REL_",
+        "BA_DEF_DEF_REL_",
+        "BU_SG_REL_",
+        "BU_EV_REL_",
+        "BU_BO_REL_",
+        "SG_MUL_VAL_",
+    ] {
+        let _ = writeln!(s, "\t{ns}");
+    }
+    s.push_str("\nBS_:\n\nBU_: PLANT CONTROLLER\n\n");
+    for m in &msgs {
+        let _ = writeln!(s, "BO_ {} {}: {} {}", m.id, m.name, m.size, m.sender);
+        for g in &m.signals {
+            let _ = writeln!(
+                s,
+                " SG_ {} : {}|{}@1{} ({},0) [{}|{}] \"{}\" {}",
+                g.name,
+                g.start,
+                g.size,
+                if g.signed { '-' } else { '+' },
+                g.factor,
+                g.min,
+                g.max,
+                g.unit,
+                m.receiver
+            );
+        }
+        s.push('\n');
+    }
+    let _ = writeln!(
+        s,
+        "CM_ \"Gimbal HIL frame set, {}: SYNC 0x080, feedback, command; period 1 ms. See \
+         docs/protocol.md.\";",
+        match v {
+            Variant::Classic => "classic CAN 1 Mbit/s",
+            Variant::Fd => "CAN FD 1 Mbit/s arbitration, 5 Mbit/s data",
+        }
+    );
+    let _ = writeln!(
+        s,
+        "CM_ BU_ PLANT \"The plant emulator (or the gimbal's drives and sensors).\";"
+    );
+    let _ = writeln!(
+        s,
+        "CM_ BU_ CONTROLLER \"The motion controller under test.\";"
+    );
+    for m in &msgs {
+        let _ = writeln!(s, "CM_ BO_ {} \"{}\";", m.id, quote(&m.comment));
+        for g in &m.signals {
+            let _ = writeln!(s, "CM_ SG_ {} {} \"{}\";", m.id, g.name, quote(&g.comment));
+        }
+    }
+    s.push_str("BA_DEF_ BO_ \"GenMsgCycleTime\" INT 0 65535;\n");
+    if v == Variant::Fd {
+        s.push_str("BA_DEF_ \"BusType\" STRING ;\n");
+        s.push_str(
+            "BA_DEF_ BO_ \"VFrameFormat\" ENUM \"StandardCAN\",\"ExtendedCAN\",\"reserved\",\
+             \"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\
+             \"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"StandardCAN_FD\",\
+             \"ExtendedCAN_FD\";\n",
+        );
+    }
+    s.push_str("BA_DEF_DEF_ \"GenMsgCycleTime\" 0;\n");
+    if v == Variant::Fd {
+        s.push_str("BA_DEF_DEF_ \"BusType\" \"CAN FD\";\n");
+        s.push_str("BA_DEF_DEF_ \"VFrameFormat\" \"StandardCAN\";\n");
+        s.push_str("BA_ \"BusType\" \"CAN FD\";\n");
+    }
+    for m in &msgs {
+        let _ = writeln!(s, "BA_ \"GenMsgCycleTime\" BO_ {} 1;", m.id);
+    }
+    if v == Variant::Fd {
+        for m in &msgs {
+            let _ = writeln!(
+                s,
+                "BA_ \"VFrameFormat\" BO_ {} {};",
+                m.id,
+                if m.fd { 14 } else { 0 }
+            );
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn signals_fit_their_frames_without_overlap() {
+        for v in [Variant::Classic, Variant::Fd] {
+            for m in messages(v) {
+                let mut used = vec![false; usize::from(m.size) * 8];
+                for g in &m.signals {
+                    for b in g.start..g.start + g.size {
+                        let b = b as usize;
+                        assert!(b < used.len(), "{} {} beyond the frame", m.name, g.name);
+                        assert!(!used[b], "{} {} overlaps", m.name, g.name);
+                        used[b] = true;
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn factors_print_exactly() {
+        let t = dbc(Variant::Classic);
+        assert!(t.contains("(0.0006866455078125,0)"), "{t}");
+        assert!(t.contains("(0.00002384185791015625,0)"), "{t}");
+        assert!(t.contains("BA_ \"GenMsgCycleTime\" BO_ 513 1;"));
+        assert!(dbc(Variant::Fd).contains("BA_ \"VFrameFormat\" BO_ 384 14;"));
+    }
+}
