@@ -82,11 +82,10 @@ pub fn open_error(iface: &str, e: &io::Error) -> String {
         Ok(()) => io::Error::from_raw_os_error(e.raw_os_error().unwrap_or(0)),
     };
     match e.raw_os_error() {
-        Some(libc::EAFNOSUPPORT) => format!(
-            "this kernel has no CAN support (socket(AF_CAN) failed with EAFNOSUPPORT, errno 97); \
-             run the CAN tests with `scripts/vcan-in-vm`, which boots a kernel that has vcan, or \
-             on a machine where `ip link add dev vcan0 type vcan` works"
-        ),
+        Some(libc::EAFNOSUPPORT) => "this kernel has no CAN support (socket(AF_CAN) failed with \
+             EAFNOSUPPORT, errno 97); run the CAN tests with `scripts/vcan-in-vm`, which boots a \
+             kernel that has vcan, or on a machine where `ip link add dev vcan0 type vcan` works"
+            .to_string(),
         Some(libc::ENODEV) => format!(
             "no CAN interface `{iface}`: create it with `ip link add dev {iface} type vcan && ip link set up {iface}` \
              (a virtual bus), or bring up the adapter with `ip link set {iface} type can bitrate 1000000 && ip link set up {iface}`"
@@ -306,4 +305,213 @@ pub fn candump_line(
 /// The raw descriptor, for callers that multiplex several sockets.
 pub fn raw_fd(sock: &CanFdSocket) -> i32 {
     sock.as_raw_fd()
+}
+
+/// What the SocketCAN link delivers of a sample (for the conformance suite and the docs):
+/// the seq, `t_k = seq period_ns`, per present axis the counts and LSB, the angle and rate
+/// decoded from them, the three status bits, and the safe-state flag; no timestamps.
+pub fn delivered_sample(sent: &SampleMsg, period_ns: u64) -> SampleMsg {
+    use crate::can::protocol::{Q_ENC_RAD, Q_GYRO_RAD};
+    let mut s = SampleMsg {
+        seq: sent.seq,
+        plant_time_ns: sent.seq * period_ns,
+        flags: sent.flags & SampleMsg::FLAG_SAFE_STATE,
+        ..SampleMsg::default()
+    };
+    for (out, a) in s.axes.iter_mut().zip(sent.axes.iter()) {
+        if a.present == 1 {
+            *out = crate::wire::AxisFeedback {
+                angle_rad: a.encoder_counts as f64 * Q_ENC_RAD,
+                rate_rad_s: a.gyro_lsb as f64 * Q_GYRO_RAD,
+                encoder_counts: a.encoder_counts,
+                gyro_lsb: a.gyro_lsb,
+                status: a.status & 0x7,
+                present: 1,
+            };
+        }
+    }
+    s
+}
+
+/// What the SocketCAN link delivers of a command: the seq (from the echo), the demands as
+/// the frame scales them; no timestamps, no counters.
+pub fn delivered_command(v: Variant, sent: &CommandMsg) -> CommandMsg {
+    let q = crate::can::protocol::quantize_command(v, sent);
+    CommandMsg {
+        seq: sent.seq,
+        axes: q.axes,
+        ..CommandMsg::default()
+    }
+}
+
+/// What the bridge saw on the bus, for the CAN timing report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BusReport {
+    /// Frames received (data frames of any ID).
+    pub frames: u64,
+    /// CAN error frames (bus errors, error passive, bus-off, ...).
+    pub error_frames: u64,
+    /// Frames whose E2E CRC did not match.
+    pub crc_errors: u64,
+    /// Frames whose alive counter did not advance by one.
+    pub counter_errors: u64,
+    /// Frames missing (from the alive counters and the cycles).
+    pub lost_frames: u64,
+    /// Cycles (SYNCs) missing.
+    pub lost_cycles: u64,
+    /// Measured bus load at the nominal bit rates, with worst-case bit stuffing, %.
+    pub bus_load_pct: f64,
+    /// Seconds between the first and the last frame.
+    pub span_s: f64,
+}
+
+/// The bridge's passive listener on the bus: every frame, with the kernel's receive time
+/// (SO_TIMESTAMPNS), checked with the protocol's E2E rules, counted, and optionally written
+/// to a candump log. It never transmits.
+#[derive(Debug)]
+pub struct CanMonitor {
+    sock: CanFdSocket,
+    iface: String,
+    asm: SampleAssembler,
+    dec: CommandDecoder,
+    cycle: u64,
+    report: BusReport,
+    bits_time_ns: f64,
+    first_ns: Option<u64>,
+    last_ns: u64,
+    bitrate: u64,
+    fd_bitrate: u64,
+    log: Option<std::io::BufWriter<std::fs::File>>,
+    /// Kernel receive time of the last SYNC and of the last command, realtime ns.
+    pub last_sync_rx_ns: u64,
+    pub last_command_rx_ns: u64,
+}
+
+impl CanMonitor {
+    /// Opens a listener on `iface` for a run of the `present` axes; `log` receives the
+    /// candump log.
+    pub fn open(
+        iface: &str,
+        fd: bool,
+        present: &[bool; AXES],
+        period_ns: u64,
+        log: Option<std::fs::File>,
+    ) -> Result<Self, LinkError> {
+        let sock = open_socket(iface, fd, &[])?;
+        let setup = || -> io::Result<()> {
+            sock.set_error_filter_accept_all()?;
+            sock.set_recv_timestamp(true)?;
+            // A listener must not lose frames while it is descheduled: a deep receive queue
+            // (8 MiB; forced past rmem_max when we may, else as much as allowed).
+            use nix::sys::socket::{setsockopt, sockopt};
+            if setsockopt(&sock.as_fd(), sockopt::RcvBufForce, &(8 << 20)).is_err() {
+                let _ = setsockopt(&sock.as_fd(), sockopt::RcvBuf, &(8 << 20));
+            }
+            Ok(())
+        };
+        setup().map_err(|e| LinkError::Open {
+            transport: T,
+            detail: format!("{iface}: {e}"),
+        })?;
+        let v = variant(fd);
+        Ok(Self {
+            sock,
+            iface: iface.to_string(),
+            asm: SampleAssembler::new(v, *present, period_ns),
+            dec: CommandDecoder::new(v),
+            cycle: 0,
+            report: BusReport::default(),
+            bits_time_ns: 0.0,
+            first_ns: None,
+            last_ns: 0,
+            bitrate: 1_000_000,
+            fd_bitrate: 5_000_000,
+            log: log.map(std::io::BufWriter::new),
+            last_sync_rx_ns: 0,
+            last_command_rx_ns: 0,
+        })
+    }
+
+    /// Reads every frame waiting; returns how many.
+    pub fn drain(&mut self) -> Result<usize, LinkError> {
+        let mut n = 0;
+        loop {
+            let (any, ts) = match self.sock.read_frame_with_timestamp() {
+                Ok(x) => x,
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(n),
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => {
+                    return Err(LinkError::Receive {
+                        transport: T,
+                        detail: format!("{}: {e}", self.iface),
+                    })
+                }
+            };
+            n += 1;
+            let rx_ns = ts
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as u64)
+                .unwrap_or(0);
+            self.first_ns.get_or_insert(rx_ns);
+            self.last_ns = rx_ns;
+            match from_socketcan(&any) {
+                Some(Ok(f)) => self.on_frame(&f, rx_ns),
+                Some(Err(())) => self.report.error_frames += 1,
+                None => {}
+            }
+        }
+    }
+
+    fn on_frame(&mut self, f: &Frame, rx_ns: u64) {
+        use crate::can::busload::{classic_frame_bits, fd_frame_bits};
+        self.report.frames += 1;
+        let len = u32::from(f.len);
+        self.bits_time_ns += if f.fd {
+            let (arb, data) = fd_frame_bits(len);
+            arb as f64 * 1e9 / self.bitrate as f64 + data as f64 * 1e9 / self.fd_bitrate as f64
+        } else {
+            classic_frame_bits(len) as f64 * 1e9 / self.bitrate as f64
+        };
+        if let Some(log) = self.log.as_mut() {
+            let _ = candump_line(log, rx_ns, &self.iface, f);
+        }
+        if f.id == COMMAND_ID || f.id == FD_COMMAND_ID {
+            self.last_command_rx_ns = rx_ns;
+            let _ = self.dec.push(f, self.cycle);
+        } else {
+            if f.id == SYNC_ID {
+                self.last_sync_rx_ns = rx_ns;
+            }
+            if let Ok(Some(s)) = self.asm.push(f) {
+                self.cycle = s.seq;
+            } else if let Some(k) = self.asm.cycle() {
+                self.cycle = k;
+            }
+        }
+    }
+
+    /// The report so far.
+    pub fn report(&mut self) -> BusReport {
+        if let Some(log) = self.log.as_mut() {
+            let _ = log.flush();
+        }
+        let a = self.asm.stats();
+        let d = self.dec.stats();
+        let span_ns = self
+            .last_ns
+            .saturating_sub(self.first_ns.unwrap_or(self.last_ns));
+        BusReport {
+            crc_errors: a.crc_errors + d.crc_errors,
+            counter_errors: a.counter_errors + d.counter_errors,
+            lost_frames: a.lost_frames + d.lost_frames,
+            lost_cycles: a.lost_cycles,
+            bus_load_pct: if span_ns > 0 {
+                self.bits_time_ns / span_ns as f64 * 100.0
+            } else {
+                0.0
+            },
+            span_s: span_ns as f64 * 1e-9,
+            ..self.report
+        }
+    }
 }

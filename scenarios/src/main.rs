@@ -83,9 +83,10 @@ enum Command {
         /// fast as possible (the trace then equals `hil sim`'s).
         #[arg(long)]
         lockstep: bool,
-        /// Command deadline after the start of each period, us.
-        #[arg(long, default_value_t = 500, value_name = "US")]
-        deadline_us: u64,
+        /// Command deadline after the start of each period, us [default: 500; 800 on classic
+        /// CAN, whose five frames alone take up to 605 us of bus time at 1 Mbit/s].
+        #[arg(long, value_name = "US")]
+        deadline_us: Option<u64>,
         /// Consecutive deadline misses after which the plant goes to its safe state (default:
         /// 20 ms worth).
         #[arg(long, default_value_t = 20, value_name = "N")]
@@ -268,8 +269,13 @@ fn run(cli: Cli) -> Result<bool> {
             if !(1..=99).contains(&priority) {
                 bail!("--priority must be in 1..=99, got {priority}");
             }
+            let link = scenarios::proc::LinkSpec::parse(&link, can_fd)?;
+            let deadline_us = deadline_us.unwrap_or(match &link {
+                scenarios::proc::LinkSpec::Can { fd: false, .. } => 800,
+                _ => 500,
+            });
             let opts = RunOptions {
-                link: scenarios::proc::LinkSpec::parse(&link, can_fd)?,
+                link,
                 scenario,
                 controllers,
                 seeds,

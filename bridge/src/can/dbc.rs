@@ -319,7 +319,7 @@ fn quote(s: &str) -> String {
 pub fn dbc(v: Variant) -> String {
     let msgs = messages(v);
     let mut s = String::new();
-    let _ = writeln!(s, "VERSION \"gimbal-hil {} {}\"", v.name(), "1");
+    let _ = writeln!(s, "VERSION \"gimbal-hil {} 1\"", v.name());
     s.push_str("\n\nNS_ :\n");
     for ns in [
         "NS_DESC_",

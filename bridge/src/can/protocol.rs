@@ -814,7 +814,7 @@ mod tests {
         assert_eq!(CRC_8_SAE_J1850.poly, 0x1d);
         assert_eq!(CRC_8_SAE_J1850.init, 0xff);
         assert_eq!(CRC_8_SAE_J1850.xorout, 0xff);
-        assert!(!CRC_8_SAE_J1850.refin && !CRC_8_SAE_J1850.refout);
+        const { assert!(!CRC_8_SAE_J1850.refin && !CRC_8_SAE_J1850.refout) };
     }
 
     #[test]
@@ -1191,11 +1191,11 @@ mod tests {
                 let m = rx.push(&f, seq).unwrap().unwrap();
                 prop_assert_eq!(m.seq, seq);
                 prop_assert_eq!(m.u(), quantize_command(v, &c).u());
-                for i in 0..AXES {
+                for (ui, a) in u.iter().zip(m.axes.iter()) {
                     let lim = match v { Variant::Classic => 327.67, Variant::Fd => 21474.83647 };
-                    let expect = u[i].clamp(-lim, lim);
+                    let expect = ui.clamp(-lim, lim);
                     let tol = match v { Variant::Classic => 0.005, Variant::Fd => 0.000005 } + 1e-9;
-                    prop_assert!((m.axes[i].u - expect).abs() <= tol, "{} -> {}", u[i], m.axes[i].u);
+                    prop_assert!((a.u - expect).abs() <= tol, "{} -> {}", ui, a.u);
                 }
             }
         }

@@ -87,6 +87,22 @@ pub struct Timing {
     pub max_consecutive_misses: u64,
     pub machine_noise: NoiseAttribution,
     pub monitor_loss: MonitorLoss,
+    /// On a CAN link: the measured bus load, %, with worst-case bit stuffing at 1 Mbit/s
+    /// (and 5 Mbit/s data for CAN FD).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bus_load_pct: Option<f64>,
+    /// On a CAN link: frames whose E2E CRC failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crc_errors: Option<u64>,
+    /// On a CAN link: frames whose alive counter jumped or repeated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub counter_errors: Option<u64>,
+    /// On a CAN link: frames missing on the bus.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lost_frames: Option<u64>,
+    /// On a CAN link: everything the bus listener counted (error frames, cycles, ...).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bus: Option<bridge::socketcan_link::BusReport>,
 }
 
 /// What the bridge writes: `bridge-report.json` in the run folder.
@@ -250,9 +266,28 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         ),
         &axes,
     )?;
-    let canary = cfg
-        .noise_canary
-        .then(|| NoiseCanary::start(NoiseConfig::default()));
+    let mut bus = match &cfg.link {
+        super::LinkSpec::Can { iface, fd } => {
+            let log = File::create(cfg.file("bus.log"))
+                .with_context(|| format!("cannot create {}", cfg.file("bus.log").display()))?;
+            Some(bridge::socketcan_link::CanMonitor::open(
+                iface,
+                *fd,
+                &plan.present_axes(),
+                plan.plant.period_ns,
+                Some(log),
+            )?)
+        }
+        super::LinkSpec::Iceoryx2 => None,
+    };
+    // Gaps over 50 us: longer than the loop's own threads run per period (so their preemption
+    // of the canary is not counted as noise), far shorter than the host's 10-35 ms stalls.
+    let canary = cfg.noise_canary.then(|| {
+        NoiseCanary::start(NoiseConfig {
+            threshold_ns: 50_000,
+            ..NoiseConfig::default()
+        })
+    });
     super::mark_ready(cfg, "bridge")?;
 
     let n = plan.sample_count();
@@ -283,6 +318,9 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
     let mut last_flush = monotonic_ns();
     loop {
         let mut got_any = false;
+        if let Some(b) = bus.as_mut() {
+            got_any |= b.drain()? > 0;
+        }
         while let Some(s) = monitor.next_sample()? {
             seen[0].observe(s.seq);
             got_any = true;
@@ -374,7 +412,21 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
             samples: seen[0].gaps,
             truth: seen[2].gaps,
         },
+        bus_load_pct: None,
+        crc_errors: None,
+        counter_errors: None,
+        lost_frames: None,
+        bus: None,
     };
+    let mut timing = timing;
+    if let Some(b) = bus.as_mut() {
+        let r = b.report();
+        timing.bus_load_pct = Some(r.bus_load_pct);
+        timing.crc_errors = Some(r.crc_errors);
+        timing.counter_errors = Some(r.counter_errors);
+        timing.lost_frames = Some(r.lost_frames);
+        timing.bus = Some(r);
+    }
     let record = RunRecord { rows: a.rows };
     let run = RunReport {
         run_index: plan.run_index,

@@ -327,7 +327,9 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
 }
 
 fn rt_requests(o: &RunOptions) -> (RtRequest, RtRequest, RtRequest) {
-    if !o.realtime {
+    // Lockstep measures no time: FIFO processes that never sleep would only starve the
+    // bridge (and everything else) on a small machine.
+    if !o.realtime || o.lockstep {
         return Default::default();
     }
     let fifo = Some(o.priority);

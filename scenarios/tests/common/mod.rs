@@ -13,9 +13,18 @@ pub fn root() -> PathBuf {
         .to_path_buf()
 }
 
+/// The `hil` binary under test: this package's (`CARGO_BIN_EXE_hil`), or `$HIL_BIN` when set
+/// (the CAN suite in the VM uses the release build: the debug build is too slow for a 1 kHz
+/// loop under software emulation).
+pub fn hil_bin() -> PathBuf {
+    std::env::var_os("HIL_BIN")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_hil")))
+}
+
 /// Runs `hil` with `args` in the workspace root.
 pub fn hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hil"))
+    Command::new(hil_bin())
         .args(args)
         .current_dir(root())
         .output()

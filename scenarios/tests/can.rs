@@ -1,0 +1,159 @@
+//! The loop over a real kernel CAN bus (vcan). This kernel may have no CAN: these tests are
+//! `#[ignore]`d with the reason, and `scripts/vcan-in-vm` runs them (`--ignored`) inside a VM
+//! whose stock kernel has vcan (CI does, on every run). On a machine where
+//! `ip link add dev vcan0 type vcan` works they run natively the same way.
+
+use std::path::Path;
+
+use serde_json::Value;
+
+mod common;
+use common::{describe, hil};
+
+const WHY: &str = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)";
+
+fn iface() -> String {
+    std::env::var("HIL_CAN_IFACE").unwrap_or_else(|_| "vcan0".into())
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn json(p: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+fn lockstep_equals_sim(fd: bool) {
+    let dir = tempfile::tempdir().unwrap();
+    let (sim, run) = (dir.path().join("sim.csv"), dir.path().join("run.csv"));
+    let wire = if fd { "can-fd" } else { "can" };
+    let o = hil(&[
+        "sim",
+        "scenarios/three-axis-scan.json",
+        "--controller",
+        "proposed",
+        "--seed",
+        "3",
+        "--wire",
+        wire,
+        "--trace",
+        s(&sim),
+        "--json",
+        s(&dir.path().join("s.json")),
+        "-q",
+    ]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let link = format!("can:{}", iface());
+    let (report, runs) = (dir.path().join("r.json"), dir.path().join("runs"));
+    let mut args = vec![
+        "run",
+        "scenarios/three-axis-scan.json",
+        "--link",
+        &link,
+        "--lockstep",
+        "--controller",
+        "proposed",
+        "--seed",
+        "3",
+        "--duration",
+        "1.0",
+        "--trace",
+        s(&run),
+        "--json",
+        s(&report),
+        "--out",
+        s(&runs),
+        "-q",
+    ];
+    if fd {
+        args.push("--can-fd");
+    }
+    let o = hil(&args);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let sim = std::fs::read_to_string(&sim).unwrap();
+    let run = std::fs::read_to_string(&run).unwrap();
+    let run_lines: Vec<&str> = run.lines().collect();
+    assert_eq!(run_lines.len(), 1002, "one header and 1001 periods");
+    for (i, (a, b)) in sim.lines().zip(&run_lines).enumerate() {
+        assert_eq!(
+            a, *b,
+            "line {i} of the CAN lockstep trace differs from hil sim --wire {wire}"
+        );
+    }
+    let r = json(&report);
+    let t = &r["runs"][0]["timing"];
+    for k in ["crc_errors", "counter_errors", "lost_frames"] {
+        assert_eq!(t[k], 0, "{k}: {t}");
+    }
+}
+
+#[test]
+#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
+fn lockstep_over_classic_can_equals_hil_sim_with_the_can_scaling() {
+    let _ = WHY;
+    lockstep_equals_sim(false);
+}
+
+#[test]
+#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
+fn lockstep_over_can_fd_equals_hil_sim_with_the_can_fd_scaling() {
+    lockstep_equals_sim(true);
+}
+
+#[test]
+#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
+fn a_real_time_run_over_vcan_loses_and_corrupts_no_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("r.json");
+    let link = format!("can:{}", iface());
+    let o = hil(&[
+        "run",
+        "scenarios/three-axis-scan.json",
+        "--link",
+        &link,
+        "--controller",
+        "nftsmc",
+        "--duration",
+        "3",
+        "--json",
+        s(&report),
+        "--out",
+        s(&dir.path().join("runs")),
+    ]);
+    // The verdict may fail on emulator noise (a stall tripping the watchdog); an error may not.
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let r = json(&report);
+    assert_eq!(r["link"], link);
+    let run = &r["runs"][0];
+    let t = &run["timing"];
+    assert_eq!(run["complete"], true, "{run}");
+    assert_eq!(t["periods"], 3001, "{t}");
+    for k in [
+        "crc_errors",
+        "counter_errors",
+        "lost_frames",
+        "lost_samples",
+        "duplicate_samples",
+    ] {
+        assert_eq!(t[k], 0, "{k}: {t}");
+    }
+    assert!(
+        t["bus_load_pct"]
+            .as_f64()
+            .is_some_and(|l| l > 10.0 && l < 100.0),
+        "{t}"
+    );
+    assert!(
+        t["bus"]["frames"].as_u64().is_some_and(|n| n >= 3 * 3000),
+        "{t}"
+    );
+    // The bus log is in candump's format.
+    let log = std::fs::read_to_string(Path::new(run["run_dir"].as_str().unwrap()).join("bus.log"))
+        .unwrap();
+    let first = log.lines().next().unwrap();
+    assert!(
+        first.starts_with('(') && first.contains(&format!(") {} ", iface())) && first.contains('#'),
+        "{first}"
+    );
+}
