@@ -107,6 +107,10 @@ enum Command {
         /// measure what the bridge costs the loop.
         #[arg(long)]
         no_bridge: bool,
+        /// Write an HdrHistogram interval log of the round trip (one interval per second) to
+        /// `round-trip.hlog` in each run's folder.
+        #[arg(long)]
+        hlog: bool,
         /// Where to write the JSON report [default: out/<scenario name>/run-report.json].
         #[arg(long, value_name = "OUT")]
         json: Option<PathBuf>,
@@ -261,6 +265,7 @@ fn run(cli: Cli) -> Result<bool> {
             priority,
             no_noise_canary,
             no_bridge,
+            hlog,
             json,
             trace,
             out,
@@ -288,6 +293,7 @@ fn run(cli: Cli) -> Result<bool> {
                 priority,
                 noise_canary: !no_noise_canary,
                 with_bridge: !no_bridge,
+                hlog,
                 out_dir: out,
             };
             rt_run(&opts, json, trace, quiet)

@@ -109,6 +109,7 @@ fn a_real_time_run_loses_and_duplicates_nothing_and_reports_its_timing() {
         s(&report),
         "--out",
         s(&dir.path().join("runs")),
+        "--hlog",
     ]);
     // A verdict may fail on this shared VM (a host stall can trip the watchdog); an error may not.
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
@@ -162,6 +163,20 @@ fn a_real_time_run_loses_and_duplicates_nothing_and_reports_its_timing() {
         assert!(a["periods"].as_u64().is_some_and(|n| n > 1900), "{a}");
         assert_eq!(a["allocations"], 0, "the {p} loop allocated: {a}");
     }
+    // The HdrHistogram interval log: a header and one interval per second.
+    let hlog = std::fs::read_to_string(
+        Path::new(run["run_dir"].as_str().unwrap()).join("round-trip.hlog"),
+    )
+    .unwrap();
+    assert!(hlog.contains("#[StartTime: "), "{hlog}");
+    let intervals = hlog
+        .lines()
+        .filter(|l| l.starts_with("Tag=round_trip,"))
+        .count();
+    assert_eq!(
+        intervals, 3,
+        "2001 periods: two full seconds and one period: {hlog}"
+    );
     // The tracking metrics are there, as hil sim reports them.
     assert!(run["axes"]["A"]["pos_mae_deg"].is_number(), "{run}");
     assert!(run["axes"]["P"]["steps"].is_array(), "{run}");

@@ -138,6 +138,9 @@ struct Assembler {
     h_compute: LatencyHistogram,
     h_p2c: LatencyHistogram,
     h_c2p: LatencyHistogram,
+    /// The round trip of the current interval, and the interval log it goes to.
+    h_interval: LatencyHistogram,
+    hlog: Option<(bridge::stats::IntervalLog<BufWriter<File>>, u64)>,
     last_truth: Option<TruthMsg>,
     last_telemetry: Option<TelemetryMsg>,
     max_consecutive: u64,
@@ -217,6 +220,20 @@ impl Assembler {
         }
         if t.command_rx_ns != 0 {
             self.h_rt.record(t.command_rx_ns - t.sample_sent_ns);
+            self.h_interval.record(t.command_rx_ns - t.sample_sent_ns);
+        }
+        // One interval of the HdrHistogram log per second of plant time.
+        if let Some((log, start_k)) = self.hlog.as_mut() {
+            if t.seq + 1 - *start_k >= 1000 {
+                log.write_interval(
+                    &self.h_interval,
+                    *start_k * 1_000_000,
+                    (t.seq + 1 - *start_k) * 1_000_000,
+                    Some("round_trip"),
+                )?;
+                self.h_interval.reset();
+                *start_k = t.seq + 1;
+            }
         }
         if let Some(c) = tel {
             self.h_compute.record(c.compute_ns);
@@ -305,6 +322,23 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         h_compute: LatencyHistogram::new(),
         h_p2c: LatencyHistogram::new(),
         h_c2p: LatencyHistogram::new(),
+        h_interval: LatencyHistogram::new(),
+        hlog: match cfg.hlog {
+            false => None,
+            true => {
+                let path = cfg.file("round-trip.hlog");
+                let f = File::create(&path)
+                    .with_context(|| format!("cannot create {}", path.display()))?;
+                Some((
+                    bridge::stats::IntervalLog::new(
+                        BufWriter::new(f),
+                        std::time::SystemTime::now(),
+                        &format!("gimbal-hil round trip (ns), run {}", cfg.run_id),
+                    )?,
+                    0,
+                ))
+            }
+        },
         last_truth: None,
         last_telemetry: None,
         max_consecutive: 0,
@@ -366,6 +400,18 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
     a.emit(true)?;
     if let Some(w) = a.trace.take() {
         w.finish()?;
+    }
+    if let Some((mut log, start_k)) = a.hlog.take() {
+        let end_k = a.last_truth.map_or(start_k, |t| t.seq + 1);
+        if end_k > start_k && a.h_interval.count() > 0 {
+            log.write_interval(
+                &a.h_interval,
+                start_k * 1_000_000,
+                (end_k - start_k) * 1_000_000,
+                Some("round_trip"),
+            )?;
+        }
+        log.into_inner()?;
     }
 
     let noise: Option<NoiseReport> = canary.map(NoiseCanary::stop);

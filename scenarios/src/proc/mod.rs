@@ -93,6 +93,9 @@ pub struct RunConfig {
     pub noise_canary: bool,
     /// Start the bridge (off only to measure what the bridge costs the loop).
     pub with_bridge: bool,
+    /// The bridge writes an HdrHistogram interval log of the round trip (`round-trip.hlog`,
+    /// one interval per second).
+    pub hlog: bool,
     /// The folder of the run's files.
     pub run_dir: PathBuf,
     /// How long a lockstep process waits for its peer before it gives up, s.

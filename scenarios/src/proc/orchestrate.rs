@@ -42,6 +42,8 @@ pub struct RunOptions {
     pub realtime: bool,
     pub priority: u8,
     pub noise_canary: bool,
+    /// Write an HdrHistogram interval log of the round trip in each run's folder.
+    pub hlog: bool,
     /// Start the bridge; without it there is no trace, no tracking metric and only the
     /// plant's own timing (to measure what the bridge costs the loop).
     pub with_bridge: bool,
@@ -410,6 +412,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             rt_bridge,
             noise_canary: o.noise_canary && !o.lockstep,
             with_bridge: o.with_bridge,
+            hlog: o.hlog,
             run_dir: out_dir.join(format!("run-{run_id}")),
             peer_timeout_s: 10.0,
         };
