@@ -38,6 +38,19 @@ pub trait PlantEnd {
     /// `None` when the deadline passed with nothing. A deadline in the past polls once.
     /// Commands come in the order they were sent; the caller checks `seq`.
     fn recv_command(&mut self, deadline_ns: u64) -> Result<Option<CommandMsg>, LinkError>;
+
+    /// Whether the bus, not the plant's timer, starts each cycle (a drive answering SYNC).
+    fn is_cycle_slave(&self) -> bool {
+        false
+    }
+
+    /// For a cycle slave: waits until `deadline_ns` for the next cycle start; returns the
+    /// cycle index and the monotonic time it was seen, `None` on timeout. A cycle master never
+    /// calls it.
+    fn wait_cycle(&mut self, deadline_ns: u64) -> Result<Option<(u64, u64)>, LinkError> {
+        let _ = deadline_ns;
+        Ok(None)
+    }
 }
 
 /// The controller's end.

@@ -217,6 +217,110 @@ impl PlantEnd for CanPlantEnd {
     }
 }
 
+/// The plant's end as a drive on a bus whose cycle master is the controller (the bench's
+/// arrangement, rehearsed on vcan with `hil drive-emulator`): it waits for SYNC, answers
+/// with the feedback frames of that cycle (no SYNC of its own), then takes the command.
+#[derive(Debug)]
+pub struct CanDriveEnd {
+    sock: CanFdSocket,
+    v: Variant,
+    tx: TxCounters,
+    dec: CommandDecoder,
+    expected: u64,
+    /// (cycle, counter) of the last SYNC.
+    sync: Option<(u64, u8)>,
+    /// A SYNC that arrived while a command was awaited: (cycle, seen at).
+    pending: Option<(u64, u64)>,
+    /// Refused frames.
+    pub errors: RxErrors,
+}
+
+impl CanDriveEnd {
+    /// Opens the drive's end on `iface`.
+    pub fn open(iface: &str, fd: bool) -> Result<Self, LinkError> {
+        let v = variant(fd);
+        let id = if fd { FD_COMMAND_ID } else { COMMAND_ID };
+        Ok(Self {
+            sock: open_socket(iface, fd, &[id, SYNC_ID])?,
+            v,
+            tx: TxCounters::default(),
+            dec: CommandDecoder::new(v),
+            expected: 0,
+            sync: None,
+            pending: None,
+            errors: RxErrors::default(),
+        })
+    }
+
+    /// The cycle index of a SYNC counter: the first SYNC is its own counter, later ones
+    /// advance by the counter's difference modulo 256.
+    fn on_sync(&mut self, counter: u8) -> u64 {
+        let k = match self.sync {
+            None => u64::from(counter),
+            Some((k, c)) => k + u64::from(counter.wrapping_sub(c)),
+        };
+        self.sync = Some((k, counter));
+        k
+    }
+}
+
+impl PlantEnd for CanDriveEnd {
+    fn send_sample(&mut self, sample: &SampleMsg) -> Result<(), LinkError> {
+        self.expected = sample.seq;
+        for f in encode_sample(self.v, sample, &mut self.tx)
+            .iter()
+            .filter(|f| f.id != SYNC_ID)
+        {
+            write(&self.sock, f)?;
+        }
+        Ok(())
+    }
+
+    fn recv_command(&mut self, deadline_ns: u64) -> Result<Option<CommandMsg>, LinkError> {
+        loop {
+            let Some(any) = read_until(&self.sock, deadline_ns)? else {
+                return Ok(None);
+            };
+            match from_socketcan(&any) {
+                Some(Ok(f)) if f.id == SYNC_ID && f.len == 1 => {
+                    // The next cycle started: no command will come for this one.
+                    let k = self.on_sync(f.data[0]);
+                    self.pending = Some((k, monotonic_ns()));
+                    return Ok(None);
+                }
+                Some(Ok(f)) => match self.dec.push(&f, self.expected) {
+                    Ok(Some(c)) => return Ok(Some(c)),
+                    Ok(None) => {}
+                    Err(e) => self.errors.count(&e),
+                },
+                Some(Err(())) => self.errors.error_frames += 1,
+                None => {}
+            }
+        }
+    }
+
+    fn is_cycle_slave(&self) -> bool {
+        true
+    }
+
+    fn wait_cycle(&mut self, deadline_ns: u64) -> Result<Option<(u64, u64)>, LinkError> {
+        if let Some(p) = self.pending.take() {
+            return Ok(Some(p));
+        }
+        loop {
+            let Some(any) = read_until(&self.sock, deadline_ns)? else {
+                return Ok(None);
+            };
+            if let Some(Ok(f)) = from_socketcan(&any) {
+                if f.id == SYNC_ID && f.len == 1 {
+                    let k = self.on_sync(f.data[0]);
+                    return Ok(Some((k, monotonic_ns())));
+                }
+            }
+        }
+    }
+}
+
 /// The controller's end on a CAN bus.
 #[derive(Debug)]
 pub struct CanControllerEnd {
@@ -274,6 +378,18 @@ impl ControllerEnd for CanControllerEnd {
     fn send_command(&mut self, command: &CommandMsg) -> Result<(), LinkError> {
         let f = encode_command(self.v, command, &mut self.tx);
         write(&self.sock, &f)
+    }
+}
+
+impl CanControllerEnd {
+    /// Sends SYNC for cycle `k`: the controller is the cycle master when the bus has no plant
+    /// emulator (the bench).
+    pub fn send_sync(&mut self, k: u64) -> Result<(), LinkError> {
+        let f = Frame::new(SYNC_ID, &[(k & 0xff) as u8], false);
+        write(&self.sock, &f)?;
+        // The socket does not receive its own frames: open the cycle in the assembler here.
+        let _ = self.asm.push(&f);
+        Ok(())
     }
 }
 
@@ -385,6 +501,13 @@ pub struct CanMonitor {
     /// Kernel receive time of the last SYNC and of the last command, realtime ns.
     pub last_sync_rx_ns: u64,
     pub last_command_rx_ns: u64,
+    /// SYNC -> command of the same cycle, from the kernel's receive times (the loop's round
+    /// trip as the bus sees it).
+    pub bus_round_trip: crate::stats::LatencyHistogram,
+    /// Samples decoded from the bus since the last [`CanMonitor::take_samples`] (for a run
+    /// with no plant emulator, where the bus is the only record of the feedback).
+    decoded: Vec<SampleMsg>,
+    keep_samples: bool,
 }
 
 impl CanMonitor {
@@ -429,7 +552,20 @@ impl CanMonitor {
             log: log.map(std::io::BufWriter::new),
             last_sync_rx_ns: 0,
             last_command_rx_ns: 0,
+            bus_round_trip: crate::stats::LatencyHistogram::new(),
+            decoded: Vec::with_capacity(4096),
+            keep_samples: false,
         })
+    }
+
+    /// Keep the decoded samples for [`CanMonitor::take_samples`].
+    pub fn keep_samples(&mut self, on: bool) {
+        self.keep_samples = on;
+    }
+
+    /// The samples decoded since the last call, in order.
+    pub fn take_samples(&mut self) -> Vec<SampleMsg> {
+        std::mem::take(&mut self.decoded)
     }
 
     /// Reads every frame waiting; returns how many.
@@ -477,13 +613,21 @@ impl CanMonitor {
         }
         if f.id == COMMAND_ID || f.id == FD_COMMAND_ID {
             self.last_command_rx_ns = rx_ns;
-            let _ = self.dec.push(f, self.cycle);
+            if let Ok(Some(_)) = self.dec.push(f, self.cycle) {
+                if self.last_sync_rx_ns != 0 {
+                    self.bus_round_trip
+                        .record(rx_ns.saturating_sub(self.last_sync_rx_ns));
+                }
+            }
         } else {
             if f.id == SYNC_ID {
                 self.last_sync_rx_ns = rx_ns;
             }
             if let Ok(Some(s)) = self.asm.push(f) {
                 self.cycle = s.seq;
+                if self.keep_samples {
+                    self.decoded.push(s);
+                }
             } else if let Some(k) = self.asm.cycle() {
                 self.cycle = k;
             }

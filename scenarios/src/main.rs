@@ -111,6 +111,16 @@ enum Command {
         /// `round-trip.hlog` in each run's folder.
         #[arg(long)]
         hlog: bool,
+        /// The bench: no plant emulator; the controller sends SYNC and drives the real drive
+        /// on `--link can:IFACE` (needs --max-demand and --confirm-torque).
+        #[arg(long)]
+        no_plant: bool,
+        /// With --no-plant: the largest |demand| sent, drive units (volts for a voltage drive).
+        #[arg(long, value_name = "U")]
+        max_demand: Option<f64>,
+        /// With --no-plant: confirms that torque may be sent to the real drive.
+        #[arg(long)]
+        confirm_torque: bool,
         /// Where to write the JSON report [default: out/<scenario name>/run-report.json].
         #[arg(long, value_name = "OUT")]
         json: Option<PathBuf>,
@@ -124,6 +134,26 @@ enum Command {
         /// Print only the verdict line.
         #[arg(long, short)]
         quiet: bool,
+    },
+    /// A drive emulator on a CAN bus: the plant of a scenario answering SYNC from the bus,
+    /// as a real drive would, to rehearse `hil run --no-plant` on vcan.
+    DriveEmulator {
+        /// The scenario whose plant to emulate.
+        scenario: PathBuf,
+        /// The bus: `can:IFACE`.
+        #[arg(long, value_name = "LINK")]
+        link: String,
+        /// The CAN FD frame set.
+        #[arg(long)]
+        can_fd: bool,
+        /// The run whose plant to emulate (its law does not matter; its plant and seed do).
+        #[arg(long = "controller", value_name = "NAME", value_parser = parse_law)]
+        controller: Option<LawKind>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Stop after this long, s [default: the scenario's duration].
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
     },
     /// (internal) The plant-emulator process of a run.
     #[command(hide = true)]
@@ -266,6 +296,9 @@ fn run(cli: Cli) -> Result<bool> {
             no_noise_canary,
             no_bridge,
             hlog,
+            no_plant,
+            max_demand,
+            confirm_torque,
             json,
             trace,
             out,
@@ -294,9 +327,36 @@ fn run(cli: Cli) -> Result<bool> {
                 noise_canary: !no_noise_canary,
                 with_bridge: !no_bridge,
                 hlog,
+                no_plant,
+                max_demand,
+                confirm_torque,
                 out_dir: out,
             };
             rt_run(&opts, json, trace, quiet)
+        }
+        Command::DriveEmulator {
+            scenario,
+            link,
+            can_fd,
+            controller,
+            seed,
+            duration,
+        } => {
+            let link = scenarios::proc::LinkSpec::parse(&link, can_fd)?;
+            anyhow::ensure!(
+                matches!(link, scenarios::proc::LinkSpec::Can { .. }),
+                "a drive emulator lives on a CAN bus: --link can:IFACE"
+            );
+            let stop = stop_flag()?;
+            let cfg = scenarios::proc::drive_emulator_config(
+                &scenario, link, controller, seed, duration,
+            )?;
+            let c = scenarios::proc::plant::run(&cfg, &stop).context("drive emulator")?;
+            println!(
+                "drive emulator: {} deadline misses, {} missed SYNC cycles, {} safe-state entries",
+                c.deadline_misses, c.overruns, c.safe_state_entries
+            );
+            Ok(true)
         }
         Command::Plant { config } => {
             let started = std::time::Instant::now();

@@ -157,3 +157,75 @@ fn a_real_time_run_over_vcan_loses_and_corrupts_no_frame() {
         "{first}"
     );
 }
+
+#[test]
+#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
+fn the_bench_procedure_against_a_drive_emulator_on_vcan() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = format!("can:{}", iface());
+    // The drive: the bench-sine plant answering SYNC, as a real drive would.
+    let mut drive = std::process::Command::new(common::hil_bin())
+        .args([
+            "drive-emulator",
+            "scenarios/bench-sine.json",
+            "--link",
+            &link,
+            "--duration",
+            "2.5",
+        ])
+        .current_dir(common::root())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let report = dir.path().join("r.json");
+    let o = hil(&[
+        "run",
+        "scenarios/bench-sine.json",
+        "--link",
+        &link,
+        "--no-plant",
+        "--max-demand",
+        "28",
+        "--confirm-torque",
+        "--controller",
+        "pid",
+        "--duration",
+        "2",
+        "--json",
+        s(&report),
+        "--out",
+        s(&dir.path().join("runs")),
+    ]);
+    let _ = drive.kill();
+    let d = drive.wait_with_output().unwrap();
+    assert!(
+        matches!(o.status.code(), Some(0 | 1)),
+        "{}\n--- drive\n{}",
+        describe(&o),
+        String::from_utf8_lossy(&d.stderr)
+    );
+    let r = json(&report);
+    let run = &r["runs"][0];
+    let t = &run["timing"];
+    assert_eq!(run["complete"], true, "{run}");
+    assert!(t["periods"].as_u64().is_some_and(|p| p > 1900), "{t}");
+    for k in ["crc_errors", "counter_errors"] {
+        assert_eq!(t[k], 0, "{k}: {t}");
+    }
+    assert!(
+        t["round_trip_us"]["count"]
+            .as_u64()
+            .is_some_and(|c| c > 1900),
+        "{t}"
+    );
+    // The processes: a bridge and a controller, no plant.
+    let names: Vec<&str> = run["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["bridge", "controller"]);
+}

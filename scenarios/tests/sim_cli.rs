@@ -251,3 +251,49 @@ fn check_accepts_every_shipped_scenario() {
     let o = hil(&args);
     assert!(o.status.success(), "{}", describe(&o));
 }
+
+#[test]
+fn the_bench_mode_refuses_to_send_torque_without_its_safeguards() {
+    for (args, why) in [
+        (
+            vec!["--no-plant", "--max-demand", "2", "--confirm-torque"],
+            "needs --link can:IFACE",
+        ),
+        (
+            vec!["--no-plant", "--link", "can:can0", "--confirm-torque"],
+            "needs a demand limit",
+        ),
+        (
+            vec!["--no-plant", "--link", "can:can0", "--max-demand", "2"],
+            "refusing without --confirm-torque",
+        ),
+    ] {
+        let mut a = vec!["run", "scenarios/bench-sine.json"];
+        a.extend(args);
+        let o = hil(&a);
+        assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(why), "{err}");
+    }
+}
+
+#[test]
+fn sim_over_the_can_wire_needs_the_protocol_s_sensors() {
+    let o = hil(&["sim", "scenarios/paper-sine.json", "--wire", "can", "-q"]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("sensors.encoder.enabled"));
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.json");
+    let o = hil(&[
+        "sim",
+        "scenarios/bench-sine.json",
+        "--wire",
+        "can-fd",
+        "--controller",
+        "pid",
+        "--json",
+        out.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+}

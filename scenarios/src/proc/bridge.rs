@@ -31,14 +31,22 @@ use crate::trace::TraceWriter;
 const WINDOW: usize = 8192;
 /// A period whose messages are still incomplete this many periods later is written as is.
 const GIVE_UP_AFTER: u64 = 256;
+/// A miss up to this long after a gap of machine noise is explained by it: after a host stall
+/// the loop catches up (overruns, stale samples skipped) and its first periods miss too.
+const RECOVERY_NS: u64 = 5_000_000;
 /// How often the bridge drains its subscriptions.
 const POLL_NS: u64 = 2_000_000;
 
-/// How the machine noise explains the misses and overruns of the run.
+/// How the machine noise explains the misses and overruns of the run: a miss or overrun is
+/// explained when a gap the canary saw overlaps its period (with 100 us of margin) or ended
+/// at most `recovery_window_ms` before it (the loop catching up after a stall).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NoiseAttribution {
     /// What the canary saw; `null` when it did not run.
     pub canary: Option<serde_json::Value>,
+    /// See the type's doc.
+    #[serde(default)]
+    pub recovery_window_ms: f64,
     pub misses_explained: u64,
     pub misses_unexplained: u64,
     pub overruns_explained: u64,
@@ -209,7 +217,7 @@ impl Assembler {
     }
 
     fn record(&mut self, t: &TruthMsg, tel: Option<&TelemetryMsg>) -> Result<()> {
-        if !self.lockstep {
+        if !self.lockstep && t.planned_ns != 0 {
             self.h_wake.record(t.wake_ns.saturating_sub(t.planned_ns));
             if t.flags & TruthMsg::FLAG_MISS != 0 {
                 self.miss_windows.push((t.planned_ns, t.deadline_ns));
@@ -347,6 +355,9 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         complete: false,
         aborted: false,
     };
+    if let Some(b) = bus.as_mut() {
+        b.keep_samples(cfg.no_plant);
+    }
     let mut seen = [SeqTracker::default(); 4];
     let mut stop_at: Option<u64> = None;
     let mut last_flush = monotonic_ns();
@@ -354,6 +365,12 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         let mut got_any = false;
         if let Some(b) = bus.as_mut() {
             got_any |= b.drain()? > 0;
+            if cfg.no_plant {
+                // No plant emulator: the drive's feedback on the bus is the only record.
+                for smp in b.take_samples() {
+                    a.on_truth(truth_from_bus(&smp, n));
+                }
+            }
         }
         while let Some(s) = monitor.next_sample()? {
             seen[0].observe(s.seq);
@@ -421,7 +438,9 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
             Some(r) => {
                 let e = windows
                     .iter()
-                    .filter(|(s, e)| explains(&r.gap_list, *s, *e, margin_ns))
+                    .filter(|(s, e)| {
+                        explains(&r.gap_list, s.saturating_sub(RECOVERY_NS), *e, margin_ns)
+                    })
                     .count() as u64;
                 (e, windows.len() as u64 - e)
             }
@@ -449,6 +468,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         max_consecutive_misses: a.max_consecutive,
         machine_noise: NoiseAttribution {
             canary: noise.as_ref().map(serde_json::to_value).transpose()?,
+            recovery_window_ms: RECOVERY_NS as f64 * 1e-6,
             misses_explained: me,
             misses_unexplained: mu,
             overruns_explained: oe,
@@ -466,6 +486,10 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
     };
     let mut timing = timing;
     if let Some(b) = bus.as_mut() {
+        if cfg.no_plant {
+            // The plant's timestamps are missing: the bus's SYNC -> command is the round trip.
+            timing.round_trip_us = b.bus_round_trip.summary();
+        }
         let r = b.report();
         timing.bus_load_pct = Some(r.bus_load_pct);
         timing.crc_errors = Some(r.crc_errors);
@@ -495,4 +519,36 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;
     Ok(report)
+}
+
+/// A period's record made from the drive's feedback on the bus, for a run with no plant
+/// emulator: the "true" state is what the drive's sensors say (the report says so).
+fn truth_from_bus(s: &bridge::wire::SampleMsg, n: u64) -> TruthMsg {
+    let mut t = TruthMsg {
+        seq: s.seq,
+        plant_time_ns: s.plant_time_ns,
+        command_seq: s.seq,
+        flags: if s.seq + 1 >= n {
+            TruthMsg::FLAG_LAST
+        } else {
+            0
+        },
+        ..TruthMsg::default()
+    };
+    for (out, a) in t.axes.iter_mut().zip(s.axes.iter()) {
+        if a.present == 1 {
+            *out = bridge::wire::AxisTruth {
+                angle_rad: a.angle_rad,
+                rate_rad_s: a.rate_rad_s,
+                current_a: 0.0,
+                measured_angle_rad: a.angle_rad,
+                measured_rate_rad_s: a.rate_rad_s,
+                encoder_counts: a.encoder_counts,
+                gyro_lsb: a.gyro_lsb,
+                status: a.status,
+                present: 1,
+            };
+        }
+    }
+    t
 }

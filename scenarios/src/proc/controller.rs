@@ -8,6 +8,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{bail, Result};
+
 use bridge::ipc::{IpcNode, IpcPublisher};
 use bridge::link::{ControllerEnd, SeqEvent, SeqTracker};
 use bridge::rt::monotonic_ns;
@@ -50,14 +51,18 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<ControllerCounters> {
                 &plan.present_axes(),
                 plan.plant.period_ns,
             )?;
-            run_loop(
-                cfg,
-                plan.sample_count(),
-                ctrl,
-                stop,
-                &mut link,
-                &mut telemetry,
-            )
+            if cfg.no_plant {
+                run_cycle_master(cfg, &plan, ctrl, stop, &mut link, &mut telemetry)
+            } else {
+                run_loop(
+                    cfg,
+                    plan.sample_count(),
+                    ctrl,
+                    stop,
+                    &mut link,
+                    &mut telemetry,
+                )
+            }
         }
     }
 }
@@ -145,5 +150,95 @@ fn run_loop<L: ControllerEnd>(
         gaps: seq.gaps,
         duplicates: seq.duplicates,
         stale,
+    })
+}
+
+/// The bench: no plant emulator on the bus, so the controller is the cycle master. Each
+/// period on its absolute timer it sends SYNC k, takes the drive's feedback of cycle k until
+/// the deadline, and answers with the command, every demand clamped to `max_demand`. Missing
+/// feedback is a counted miss (no command is sent for that cycle); after `safe_after_misses`
+/// in a row, and at the end of the run or on Ctrl-C, it sends a zero demand and stops.
+fn run_cycle_master(
+    cfg: &RunConfig,
+    plan: &crate::runner::RunPlan,
+    mut ctrl: ControllerNode,
+    stop: &AtomicBool,
+    link: &mut bridge::socketcan_link::CanControllerEnd,
+    telemetry: &mut IpcPublisher<TelemetryMsg>,
+) -> Result<ControllerCounters> {
+    let Some(max_demand) = cfg.max_demand.filter(|m| m.is_finite() && *m >= 0.0) else {
+        bail!("a run with no plant needs a demand limit (--max-demand)");
+    };
+    let (granted, _dma) = bridge::rt::apply(&cfg.rt_controller);
+    super::write_atomic(
+        &cfg.file("controller-rt.json"),
+        serde_json::to_string_pretty(&granted)?.as_bytes(),
+    )?;
+    super::mark_ready(cfg, "controller")?;
+    let period_ns = plan.plant.period_ns;
+    let n = plan.sample_count();
+    let t0 = (monotonic_ns() / 1_000_000 + 20) * 1_000_000;
+    let mut seq = SeqTracker::default();
+    let (mut steps, mut misses, mut consecutive) = (0u64, 0u64, 0u64);
+    let zero = |k: u64| bridge::wire::CommandMsg {
+        seq: k,
+        ..Default::default()
+    };
+    let mut k = 0;
+    while k < n {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let planned = t0 + k * period_ns;
+        bridge::rt::sleep_until_ns(planned);
+        link.send_sync(k)?;
+        let deadline = planned + cfg.deadline_us * 1_000;
+        let mut got = None;
+        while let Some(s) = link.recv_sample(deadline)? {
+            if s.seq == k {
+                got = Some(s);
+                break;
+            }
+        }
+        let Some(sample) = got else {
+            misses += 1;
+            consecutive += 1;
+            if consecutive >= cfg.safe_after_misses {
+                link.send_command(&zero(k))?;
+                bail!(
+                    "no feedback from the drive for {consecutive} cycles: sent a zero demand and stopped ({misses} cycles missed in all)"
+                );
+            }
+            k += 1;
+            continue;
+        };
+        consecutive = 0;
+        let received_ns = monotonic_ns();
+        seq.observe(sample.seq);
+        let (mut cmd, out) = ctrl.step(&sample);
+        for a in &mut cmd.axes {
+            a.u = a.u.clamp(-max_demand, max_demand);
+        }
+        cmd.received_ns = received_ns;
+        cmd.compute_ns = monotonic_ns() - received_ns;
+        cmd.sent_ns = monotonic_ns();
+        link.send_command(&cmd)?;
+        let mut record = telemetry_of(sample.seq, &out);
+        record.received_ns = cmd.received_ns;
+        record.sent_ns = cmd.sent_ns;
+        record.compute_ns = cmd.compute_ns;
+        record.rx_gaps = seq.gaps;
+        telemetry.send(&record)?;
+        steps += 1;
+        k += 1;
+    }
+    // Leave the drive with no demand: one more cycle whose command is zero.
+    link.send_sync(k)?;
+    link.send_command(&zero(k))?;
+    Ok(ControllerCounters {
+        steps,
+        gaps: misses,
+        duplicates: 0,
+        stale: 0,
     })
 }

@@ -100,6 +100,16 @@ pub struct RunConfig {
     pub run_dir: PathBuf,
     /// How long a lockstep process waits for its peer before it gives up, s.
     pub peer_timeout_s: f64,
+    /// The plant answers SYNC from the bus instead of sending it: a drive emulator
+    /// (`hil drive-emulator`), to rehearse the bench on vcan.
+    #[serde(default)]
+    pub plant_is_drive: bool,
+    /// No plant emulator: the controller sends SYNC and drives a real drive (the bench).
+    #[serde(default)]
+    pub no_plant: bool,
+    /// The largest |demand| the controller sends, drive units (the bench's torque limit).
+    #[serde(default)]
+    pub max_demand: Option<f64>,
 }
 
 impl RunConfig {
@@ -274,4 +284,49 @@ pub fn write_cpu_use(
         &cfg.file(&format!("{name}-cpu.json")),
         serde_json::to_string_pretty(&c)?.as_bytes(),
     )
+}
+
+/// The configuration of `hil drive-emulator`: the plant of one run of `scenario`, answering
+/// SYNC on the bus (its records go to its own folder under `out/<scenario>/`).
+pub fn drive_emulator_config(
+    scenario: &Path,
+    link: LinkSpec,
+    controller: Option<::controller::LawKind>,
+    seed: u64,
+    duration_s: Option<f64>,
+) -> anyhow::Result<RunConfig> {
+    let s = crate::load(scenario)?.scenario;
+    let run_id = format!(
+        "drive-{}-{}",
+        std::process::id(),
+        ::bridge::rt::monotonic_ns() % 1_000_000_000
+    );
+    let run_dir = PathBuf::from("out").join(&s.name).join(&run_id);
+    std::fs::create_dir_all(&run_dir)?;
+    Ok(RunConfig {
+        run_id,
+        link,
+        scenario: scenario.to_path_buf(),
+        plan_index: 0,
+        controllers: controller
+            .map(|c| vec![c.name().to_string()])
+            .unwrap_or_default(),
+        seed,
+        duration_s,
+        lockstep: false,
+        deadline_us: 800,
+        safe_after_misses: 20,
+        busy_poll: false,
+        rt_plant: RtRequest::default(),
+        rt_controller: RtRequest::default(),
+        rt_bridge: RtRequest::default(),
+        noise_canary: false,
+        with_bridge: false,
+        hlog: false,
+        run_dir,
+        peer_timeout_s: 10.0,
+        plant_is_drive: true,
+        no_plant: false,
+        max_demand: None,
+    })
 }

@@ -44,6 +44,12 @@ pub struct RunOptions {
     pub noise_canary: bool,
     /// Write an HdrHistogram interval log of the round trip in each run's folder.
     pub hlog: bool,
+    /// The bench: no plant emulator; the controller is the cycle master on a real bus.
+    pub no_plant: bool,
+    /// The bench's demand limit, drive units.
+    pub max_demand: Option<f64>,
+    /// The user's explicit confirmation that torque may be sent to a real drive.
+    pub confirm_torque: bool,
     /// Start the bridge; without it there is no trace, no tracking metric and only the
     /// plant's own timing (to measure what the bridge costs the loop).
     pub with_bridge: bool,
@@ -209,11 +215,18 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
         None
     };
     let mut ctrl = Proc::spawn("controller", &cfg_path)?;
+    if cfg.no_plant {
+        // The controller starts the cycles itself: it needs the bridge listening first.
+        if let Some(b) = bridge.as_mut() {
+            wait_ready(cfg, &mut [b], stop)?;
+        }
+    }
     let ready = match bridge.as_mut() {
         Some(b) => wait_ready(cfg, &mut [b, &mut ctrl], stop),
         None => wait_ready(cfg, &mut [&mut ctrl], stop),
     };
     let mut plant = match ready {
+        Ok(()) if cfg.no_plant => None,
         Ok(()) => Some(Proc::spawn("plant", &cfg_path)?),
         Err(e) => {
             // A harness process that cannot start is an error, not a verdict: stop the rest.
@@ -232,7 +245,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     procs.push(&mut ctrl);
     if let Some(p) = plant.as_mut() {
         procs.push(p);
-    } else {
+    } else if !cfg.no_plant {
         died_at = Some(Instant::now());
     }
     loop {
@@ -363,6 +376,23 @@ fn rt_requests(o: &RunOptions) -> (RtRequest, RtRequest, RtRequest) {
 
 /// Runs `hil run`; returns the report and where it was written.
 pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
+    if o.no_plant {
+        if !matches!(o.link, super::LinkSpec::Can { .. }) {
+            bail!("--no-plant runs against a real drive bus: it needs --link can:IFACE");
+        }
+        if o.lockstep {
+            bail!("--no-plant cannot be --lockstep: a real drive keeps its own time");
+        }
+        if !o.max_demand.is_some_and(|m| m.is_finite() && m >= 0.0) {
+            bail!("--no-plant needs a demand limit: --max-demand U (drive units, e.g. volts)");
+        }
+        if !o.confirm_torque {
+            bail!(
+                "--no-plant sends torque to a real drive: refusing without --confirm-torque \
+                 (read the README's CAN bench procedure first)"
+            );
+        }
+    }
     let loaded = crate::load(&o.scenario)?;
     let mut s = loaded.scenario;
     if let Some(d) = o.duration_s {
@@ -413,6 +443,9 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             noise_canary: o.noise_canary && !o.lockstep,
             with_bridge: o.with_bridge,
             hlog: o.hlog,
+            plant_is_drive: false,
+            no_plant: o.no_plant,
+            max_demand: o.max_demand,
             run_dir: out_dir.join(format!("run-{run_id}")),
             peer_timeout_s: 10.0,
         };

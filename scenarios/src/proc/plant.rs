@@ -61,6 +61,10 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
             let mut link = node.plant_end()?;
             run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
         }
+        LinkSpec::Can { iface, fd } if cfg.plant_is_drive => {
+            let mut link = bridge::socketcan_link::CanDriveEnd::open(iface, *fd)?;
+            run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
+        }
         LinkSpec::Can { iface, fd } => {
             let mut link =
                 bridge::socketcan_link::CanPlantEnd::open(iface, *fd, &plan.present_axes())?;
@@ -98,15 +102,41 @@ fn run_loop<L: PlantEnd>(
     let mut h_rt = bridge::stats::LatencyHistogram::new();
     let mut h_wake = bridge::stats::LatencyHistogram::new();
     let mut periods = 0u64;
-    for k in 0..n {
+    let slave = link.is_cycle_slave();
+    // As a drive (cycle slave), the bus numbers the cycles: `bus_k` is the cycle the next
+    // period answers; the plant's own k stays its physics index.
+    let mut bus_k: Option<u64> = None;
+    let mut k: u64 = 0;
+    while k < n {
         periods += 1;
         allocs.period(k);
-        let last = k + 1 == n;
         let aborting = stop.load(Ordering::Relaxed);
-        let planned_ns = if cfg.lockstep { 0 } else { t0 + k * period_ns };
-        if !cfg.lockstep {
+        let mut planned_ns = if cfg.lockstep { 0 } else { t0 + k * period_ns };
+        if slave {
+            let Some((ks, seen_ns)) = link.wait_cycle(monotonic_ns() + peer_timeout_ns)? else {
+                bail!(
+                    "no SYNC on the bus for {} s: is the controller (the cycle master) running?",
+                    cfg.peer_timeout_s
+                );
+            };
+            // SYNCs missed: physics time never skips, go through them holding the command.
+            if let Some(expected) = bus_k {
+                for _ in expected..ks.min(expected + (n - k)) {
+                    if k + 1 >= n {
+                        break;
+                    }
+                    let _ = plant.sample();
+                    plant.apply_u(if safe { [0.0; 3] } else { held.u() });
+                    c.overruns += 1;
+                    k += 1;
+                }
+            }
+            bus_k = Some(ks + 1);
+            planned_ns = seen_ns;
+        } else if !cfg.lockstep {
             sleep_until_ns(planned_ns);
         }
+        let last = k + 1 == n;
         let wake_ns = monotonic_ns();
         if !cfg.lockstep {
             h_wake.record(wake_ns.saturating_sub(planned_ns));
@@ -114,6 +144,9 @@ fn run_loop<L: PlantEnd>(
         let overrun = !cfg.lockstep && wake_ns >= planned_ns + period_ns;
 
         let (mut sample, truth) = plant.sample();
+        if let Some(next) = bus_k {
+            sample.seq = next - 1; // the bus's cycle, so the command's echo matches
+        }
         if safe {
             sample.flags |= SampleMsg::FLAG_SAFE_STATE;
         }
@@ -138,11 +171,11 @@ fn run_loop<L: PlantEnd>(
         let mut got: Option<(CommandMsg, u64)> = None;
         while let Some(cmd) = allocs.link(|| link.recv_command(deadline_ns))? {
             let rx_ns = monotonic_ns();
-            if cmd.seq == k {
+            if cmd.seq == sample.seq {
                 got = Some((cmd, rx_ns));
                 break;
             }
-            if cmd.seq < k {
+            if cmd.seq < sample.seq {
                 c.late_commands += 1; // answered an older sample after its deadline
             }
         }
@@ -221,6 +254,7 @@ fn run_loop<L: PlantEnd>(
         if aborting {
             break;
         }
+        k += 1;
     }
     allocs.finish(cfg, "plant")?;
     let timing = PlantTiming {
