@@ -46,6 +46,15 @@ pub fn open_socket(iface: &str, fd: bool, ids: &[u32]) -> Result<CanFdSocket, Li
     let _ = fd;
     let setup = || -> io::Result<()> {
         sock.set_nonblocking(true)?;
+        // Deep queues both ways: a process descheduled for tens of ms (host stalls on these
+        // VMs) must find every frame of those periods waiting, and never drop one it sends.
+        use nix::sys::socket::{setsockopt, sockopt};
+        if setsockopt(&sock.as_fd(), sockopt::RcvBufForce, &(4 << 20)).is_err() {
+            let _ = setsockopt(&sock.as_fd(), sockopt::RcvBuf, &(4 << 20));
+        }
+        if setsockopt(&sock.as_fd(), sockopt::SndBufForce, &(1 << 20)).is_err() {
+            let _ = setsockopt(&sock.as_fd(), sockopt::SndBuf, &(1 << 20));
+        }
         if !ids.is_empty() {
             let filters: Vec<CanFilter> = ids.iter().map(|&id| CanFilter::new(id, 0x7FF)).collect();
             sock.set_filters(&filters)?;

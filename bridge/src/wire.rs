@@ -197,6 +197,8 @@ pub struct TelemetryMsg {
     pub rx_gaps: u64,
     pub rx_duplicates: u64,
     pub rx_stale: u64,
+    /// As the cycle master (the bench, no plant): cycles whose feedback missed its deadline.
+    pub cycle_misses: u64,
     pub axes: [AxisTelemetry; AXES],
 }
 

@@ -487,8 +487,10 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
     let mut timing = timing;
     if let Some(b) = bus.as_mut() {
         if cfg.no_plant {
-            // The plant's timestamps are missing: the bus's SYNC -> command is the round trip.
+            // The plant's timestamps are missing: the bus's SYNC -> command is the round trip,
+            // and the controller (the cycle master) counts the cycles the drive missed.
             timing.round_trip_us = b.bus_round_trip.summary();
+            timing.deadline_misses = c.cycle_misses;
         }
         let r = b.report();
         timing.bus_load_pct = Some(r.bus_load_pct);

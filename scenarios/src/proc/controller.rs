@@ -202,6 +202,19 @@ fn run_cycle_master(
         }
         let Some(sample) = got else {
             misses += 1;
+            if steps == 0 {
+                // The drive has not answered yet: give it the peer timeout to come up (no
+                // demand is sent before its first feedback, so this is safe).
+                if (k + 1) * period_ns > (cfg.peer_timeout_s * 1e9) as u64 {
+                    link.send_command(&zero(k))?;
+                    bail!(
+                        "no feedback from the drive within {} s of the first SYNC",
+                        cfg.peer_timeout_s
+                    );
+                }
+                k += 1;
+                continue;
+            }
             consecutive += 1;
             if consecutive >= cfg.safe_after_misses {
                 link.send_command(&zero(k))?;
@@ -227,7 +240,7 @@ fn run_cycle_master(
         record.received_ns = cmd.received_ns;
         record.sent_ns = cmd.sent_ns;
         record.compute_ns = cmd.compute_ns;
-        record.rx_gaps = seq.gaps;
+        record.cycle_misses = misses;
         telemetry.send(&record)?;
         steps += 1;
         k += 1;

@@ -317,7 +317,14 @@ pub fn drive_emulator_config(
         deadline_us: 800,
         safe_after_misses: 20,
         busy_poll: false,
-        rt_plant: RtRequest::default(),
+        // The emulated drive answers within its deadline like hardware would: real-time
+        // priority and locked memory (refusals are reported and it carries on).
+        rt_plant: RtRequest {
+            priority: Some(80),
+            cpu: None,
+            mlock: true,
+            dma_latency: true,
+        },
         rt_controller: RtRequest::default(),
         rt_bridge: RtRequest::default(),
         noise_canary: false,

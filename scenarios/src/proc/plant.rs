@@ -93,6 +93,7 @@ fn run_loop<L: PlantEnd>(
     let mut c = PlantCounters::default();
     let mut held = CommandMsg::default();
     let mut safe = false;
+    let mut armed = false;
     // Start on a whole millisecond a little ahead, so every process is settled.
     let t0 = (monotonic_ns() / 1_000_000 + 20) * 1_000_000;
     let deadline_offset_ns = cfg.deadline_us * 1_000;
@@ -183,6 +184,7 @@ fn run_loop<L: PlantEnd>(
         let command_rx_ns = match got {
             Some((cmd, rx)) => {
                 h_rt.record(rx - sample_sent_ns);
+                armed = true;
                 held = cmd;
                 c.consecutive_misses = 0;
                 rx
@@ -205,7 +207,9 @@ fn run_loop<L: PlantEnd>(
                 0
             }
         };
-        if !safe && c.consecutive_misses >= cfg.safe_after_misses {
+        // The watchdog arms with the first command: before it the plant holds zero demand
+        // anyway, and a drive emulator must not trip while its controller starts up.
+        if !safe && armed && c.consecutive_misses >= cfg.safe_after_misses {
             safe = true;
             c.safe_state_entries += 1;
             eprintln!(
