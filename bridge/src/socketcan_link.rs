@@ -488,6 +488,10 @@ pub struct BusReport {
     pub bus_load_pct: f64,
     /// Seconds between the first and the last frame.
     pub span_s: f64,
+    /// The adapter's hardware receive timestamps were used for intervals (else the kernel's
+    /// SO_TIMESTAMPNS receive times).
+    #[serde(default)]
+    pub hw_timestamps: bool,
 }
 
 /// The bridge's passive listener on the bus: every frame, with the kernel's receive time
@@ -496,6 +500,8 @@ pub struct BusReport {
 #[derive(Debug)]
 pub struct CanMonitor {
     sock: CanFdSocket,
+    hw_timestamps: bool,
+    last_sync_hw: Option<std::time::Duration>,
     iface: String,
     asm: SampleAssembler,
     dec: CommandDecoder,
@@ -545,9 +551,25 @@ impl CanMonitor {
             transport: T,
             detail: format!("{iface}: {e}"),
         })?;
+        // Hardware receive timestamps when the adapter has them (not vcan): the intervals
+        // between frames are then measured in the adapter's own clock.
+        let hw_timestamps = sock.has_hw_timestamps() && {
+            use socketcan::timestamp::{
+                SOF_TIMESTAMPING_OPT_CMSG, SOF_TIMESTAMPING_RAW_HARDWARE,
+                SOF_TIMESTAMPING_RX_HARDWARE,
+            };
+            sock.set_timestamping(
+                SOF_TIMESTAMPING_RX_HARDWARE
+                    | SOF_TIMESTAMPING_RAW_HARDWARE
+                    | SOF_TIMESTAMPING_OPT_CMSG,
+            )
+            .is_ok()
+        };
         let v = variant(fd);
         Ok(Self {
             sock,
+            hw_timestamps,
+            last_sync_hw: None,
             iface: iface.to_string(),
             asm: SampleAssembler::new(v, *present, period_ns),
             dec: CommandDecoder::new(v),
@@ -581,7 +603,7 @@ impl CanMonitor {
     pub fn drain(&mut self) -> Result<usize, LinkError> {
         let mut n = 0;
         loop {
-            let (any, ts) = match self.sock.read_frame_with_timestamp() {
+            let (any, stamps) = match self.sock.read_frame_with_timestamps() {
                 Ok(x) => x,
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(n),
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
@@ -593,21 +615,23 @@ impl CanMonitor {
                 }
             };
             n += 1;
-            let rx_ns = ts
-                .duration_since(std::time::UNIX_EPOCH)
+            let rx_ns = stamps
+                .socket
+                .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
                 .map(|d| d.as_nanos() as u64)
                 .unwrap_or(0);
+            let hw = if self.hw_timestamps { stamps.hw } else { None };
             self.first_ns.get_or_insert(rx_ns);
             self.last_ns = rx_ns;
             match from_socketcan(&any) {
-                Some(Ok(f)) => self.on_frame(&f, rx_ns),
+                Some(Ok(f)) => self.on_frame(&f, rx_ns, hw),
                 Some(Err(())) => self.report.error_frames += 1,
                 None => {}
             }
         }
     }
 
-    fn on_frame(&mut self, f: &Frame, rx_ns: u64) {
+    fn on_frame(&mut self, f: &Frame, rx_ns: u64, hw: Option<std::time::Duration>) {
         use crate::can::busload::{classic_frame_bits, fd_frame_bits};
         self.report.frames += 1;
         let len = u32::from(f.len);
@@ -623,14 +647,20 @@ impl CanMonitor {
         if f.id == COMMAND_ID || f.id == FD_COMMAND_ID {
             self.last_command_rx_ns = rx_ns;
             if let Ok(Some(_)) = self.dec.push(f, self.cycle) {
-                if self.last_sync_rx_ns != 0 {
-                    self.bus_round_trip
-                        .record(rx_ns.saturating_sub(self.last_sync_rx_ns));
+                match (hw, self.last_sync_hw) {
+                    (Some(h), Some(sync)) => self
+                        .bus_round_trip
+                        .record(h.saturating_sub(sync).as_nanos() as u64),
+                    _ if self.last_sync_rx_ns != 0 => self
+                        .bus_round_trip
+                        .record(rx_ns.saturating_sub(self.last_sync_rx_ns)),
+                    _ => {}
                 }
             }
         } else {
             if f.id == SYNC_ID {
                 self.last_sync_rx_ns = rx_ns;
+                self.last_sync_hw = hw;
             }
             if let Ok(Some(s)) = self.asm.push(f) {
                 self.cycle = s.seq;
@@ -664,6 +694,7 @@ impl CanMonitor {
                 0.0
             },
             span_s: span_ns as f64 * 1e-9,
+            hw_timestamps: self.hw_timestamps,
             ..self.report
         }
     }
