@@ -99,6 +99,31 @@ pub struct Scenario {
     /// Pass criteria; `hil sim` exits 1 when one fails.
     #[serde(default)]
     pub gates: Vec<Gate>,
+    /// Pass criteria on the loop's timing, for `hil run` (a lockstep or `hil sim` run has no
+    /// timing to judge).
+    #[serde(default)]
+    pub timing_gates: TimingGates,
+}
+
+/// Pass criteria on the real-time loop of each run.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TimingGates {
+    /// The longest run of consecutive deadline misses allowed (the plant's watchdog trips at
+    /// `--safe-after-misses`, 20 by default).
+    #[serde(default)]
+    pub max_consecutive_misses: Option<u64>,
+    /// Deadline misses allowed in the whole run.
+    #[serde(default)]
+    pub max_deadline_misses: Option<u64>,
+    /// Upper bound of the round trip's 99th percentile, us.
+    #[serde(default)]
+    pub max_round_trip_p99_us: Option<f64>,
+    /// The run is expected to put the plant in its safe state (a broken controller): then
+    /// a run that does not fails, and one that does passes. By default a safe-state entry
+    /// fails the run.
+    #[serde(default)]
+    pub expect_safe_state: bool,
 }
 
 fn default_period_ns() -> u64 {

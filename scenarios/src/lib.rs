@@ -5,6 +5,7 @@ pub mod alloc_count;
 pub mod bench_link;
 pub mod can_tools;
 pub mod doc;
+pub mod junit;
 pub mod load;
 pub mod locate;
 pub mod metrics;

@@ -49,6 +49,9 @@ enum Command {
         /// Write the trace (one CSV row per period and run) to this file.
         #[arg(long, value_name = "OUT.csv")]
         trace: Option<PathBuf>,
+        /// Write a JUnit report (one test case per gate) to this file.
+        #[arg(long, value_name = "OUT.xml")]
+        junit: Option<PathBuf>,
         /// Carry samples and commands as this link would: `direct` (the wire types, as
         /// iceoryx2 does), `can` or `can-fd` (through the CAN frame protocol and its scaling,
         /// so the run equals `hil run --link can:IFACE --lockstep`).
@@ -124,6 +127,9 @@ enum Command {
         /// Where to write the JSON report [default: out/<scenario name>/run-report.json].
         #[arg(long, value_name = "OUT")]
         json: Option<PathBuf>,
+        /// Write a JUnit report (one test case per gate and per other failure) to this file.
+        #[arg(long, value_name = "OUT.xml")]
+        junit: Option<PathBuf>,
         /// Write the trace (the same columns as `hil sim --trace`) to this file.
         #[arg(long, value_name = "OUT.csv")]
         trace: Option<PathBuf>,
@@ -270,6 +276,7 @@ fn run(cli: Cli) -> Result<bool> {
             seeds,
             json,
             trace,
+            junit,
             wire,
             quiet,
         } => {
@@ -278,7 +285,16 @@ fn run(cli: Cli) -> Result<bool> {
                 "can-fd" => Wire::Can(bridge::can::Variant::Fd),
                 _ => Wire::Direct,
             };
-            sim(&scenario, controllers, seeds, json, trace, wire, quiet)
+            sim(
+                &scenario,
+                controllers,
+                seeds,
+                json,
+                trace,
+                junit,
+                wire,
+                quiet,
+            )
         }
         Command::Run {
             scenario,
@@ -300,6 +316,7 @@ fn run(cli: Cli) -> Result<bool> {
             max_demand,
             confirm_torque,
             json,
+            junit,
             trace,
             out,
             quiet,
@@ -332,7 +349,7 @@ fn run(cli: Cli) -> Result<bool> {
                 confirm_torque,
                 out_dir: out,
             };
-            rt_run(&opts, json, trace, quiet)
+            rt_run(&opts, json, trace, junit, quiet)
         }
         Command::DriveEmulator {
             scenario,
@@ -474,6 +491,7 @@ fn sim(
     seeds: Vec<u64>,
     json: Option<PathBuf>,
     trace: Option<PathBuf>,
+    junit: Option<PathBuf>,
     wire: Wire,
     quiet: bool,
 ) -> Result<bool> {
@@ -545,6 +563,9 @@ fn sim(
     };
     let json_path =
         json.unwrap_or_else(|| PathBuf::from("out").join(&s.name).join("sim-report.json"));
+    if let Some(j) = &junit {
+        scenarios::junit::write(j, &s.name, &report.gates, &[])?;
+    }
     let text = serde_json::to_string_pretty(&report).context("cannot serialise the report")?;
     write_file(&json_path, format!("{text}\n").as_bytes())?;
 
@@ -578,6 +599,7 @@ fn rt_run(
     opts: &RunOptions,
     json: Option<PathBuf>,
     trace: Option<PathBuf>,
+    junit: Option<PathBuf>,
     quiet: bool,
 ) -> Result<bool> {
     let stop = stop_flag()?;
@@ -586,6 +608,15 @@ fn rt_run(
     let json_path = json.unwrap_or_else(|| PathBuf::from("out").join(name).join("run-report.json"));
     let text = serde_json::to_string_pretty(&report).context("cannot serialise the report")?;
     write_file(&json_path, format!("{text}\n").as_bytes())?;
+    if let Some(j) = &junit {
+        let other: Vec<String> = report
+            .failures
+            .iter()
+            .filter(|f| !f.starts_with("gate failed: "))
+            .cloned()
+            .collect();
+        scenarios::junit::write(j, name, &report.gates, &other)?;
+    }
     if let (Some(_), false) = (&trace, opts.with_bridge) {
         bail!("--trace needs the bridge (it records the trace): drop --no-bridge");
     }

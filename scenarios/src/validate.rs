@@ -163,6 +163,10 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
             }
         }
     }
+    let tg = &s.timing_gates;
+    if let Some(p99) = tg.max_round_trip_p99_us {
+        finite_positive(root.key("timing_gates").key("max_round_trip_p99_us"), p99)?;
+    }
     Ok(())
 }
 

@@ -193,6 +193,8 @@ fn start_run(dir: &Path, duration: &str) -> (std::process::Child, PathBuf) {
     let child = Command::new(env!("CARGO_BIN_EXE_hil"))
         .args([
             "run",
+            "--junit",
+            s(&dir.join("j.xml")),
             "scenarios/three-axis-scan.json",
             "--controller",
             "pid",
@@ -272,6 +274,16 @@ fn killing_the_controller_sends_the_plant_to_its_safe_state_and_the_report_says_
             .any(|f| f.as_str().unwrap().contains("safe state")),
         "{}",
         r["failures"]
+    );
+    // The JUnit report says the same.
+    let xml = std::fs::read_to_string(dir.path().join("j.xml")).unwrap();
+    assert!(
+        xml.contains("the controller process died: killed by SIGKILL"),
+        "{xml}"
+    );
+    assert!(
+        xml.contains("the plant never enters its safe state (pid, seed 0)"),
+        "{xml}"
     );
     // The others were stopped, and the bridge still wrote the trace up to the end.
     assert!(run["interrupted"] == true || run["complete"] == false);

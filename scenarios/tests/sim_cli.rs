@@ -222,6 +222,25 @@ fn a_failing_gate_exits_1_and_says_which() {
     );
     let r = read_json(&out);
     assert_eq!(r["verdict"], "fail");
+    // The same verdict as JUnit: one case per gate, the failed one with its value.
+    let junit = dir.path().join("j.xml");
+    let o = hil(&[
+        "sim",
+        sc.to_str().unwrap(),
+        "--json",
+        out.to_str().unwrap(),
+        "--junit",
+        junit.to_str().unwrap(),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", describe(&o));
+    let xml = std::fs::read_to_string(&junit).unwrap();
+    assert!(xml.contains("failures=\"1\""), "{xml}");
+    assert!(
+        xml.contains("A pos_mae_deg &lt;= 0.000000001 (pid, seed 0)")
+            && xml.contains("expected &lt;= 0.000000001"),
+        "{xml}"
+    );
     let gates = r["gates"].as_array().unwrap();
     let pid_gate = gates.iter().find(|g| g["gate_index"] == 0).unwrap();
     assert_eq!(pid_gate["passed"], false);

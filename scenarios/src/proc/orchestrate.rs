@@ -453,11 +453,8 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
         runs.push(run_one(&cfg, s.duration_s, stop)?);
     }
     let run_reports: Vec<RunReport> = runs.iter().map(|r| r.run.clone()).collect();
-    let gates = evaluate_gates(&s.gates, &run_reports);
+    let mut gates = evaluate_gates(&s.gates, &run_reports);
     let mut failures = Vec::new();
-    for g in gates.iter().filter(|g| !g.passed) {
-        failures.push(format!("gate failed: {}", g.name));
-    }
     for r in &runs {
         for p in r.processes.iter().filter(|p| !p.success && !p.stopped) {
             failures.push(format!(
@@ -466,12 +463,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             ));
         }
         if let Some(t) = &r.timing {
-            if t.safe_state_entries > 0 {
-                failures.push(format!(
-                    "{}: the plant entered its safe state ({} times)",
-                    r.run.label, t.safe_state_entries
-                ));
-            }
+            timing_gates(&s.timing_gates, r, t, &mut gates);
             if t.lost_samples > 0 || t.duplicate_samples > 0 {
                 failures.push(format!(
                     "{}: {} samples lost and {} duplicated on the link",
@@ -499,6 +491,12 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             ));
         }
     }
+    let gate_failures: Vec<String> = gates
+        .iter()
+        .filter(|g| !g.passed)
+        .map(|g| format!("gate failed: {}", g.name))
+        .collect();
+    failures.splice(0..0, gate_failures);
     Ok(RtReport {
         mode: if o.lockstep { "lockstep" } else { "run" },
         link: o.link.name(),
@@ -510,4 +508,75 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
         runs,
         gates,
     })
+}
+
+/// The scenario's timing gates, and the safe-state rule, on one run; appended to `gates`.
+fn timing_gates(
+    g: &crate::doc::TimingGates,
+    r: &RtRunReport,
+    t: &Timing,
+    out: &mut Vec<GateResult>,
+) {
+    let run = &r.run;
+    let mut push =
+        |what: String, value: Option<f64>, min: Option<f64>, max: Option<f64>, passed: bool| {
+            out.push(GateResult {
+                name: format!("{what} ({}, seed {})", run.label, run.seed),
+                gate_index: None,
+                run_label: run.label.clone(),
+                seed: run.seed,
+                value,
+                max,
+                min,
+                passed,
+            });
+        };
+    let entries = t.safe_state_entries as f64;
+    if g.expect_safe_state {
+        push(
+            "the plant enters its safe state (expected)".into(),
+            Some(entries),
+            Some(1.0),
+            None,
+            entries >= 1.0,
+        );
+    } else {
+        push(
+            "the plant never enters its safe state".into(),
+            Some(entries),
+            None,
+            Some(0.0),
+            entries == 0.0,
+        );
+    }
+    if let Some(m) = g.max_consecutive_misses {
+        let v = t.max_consecutive_misses as f64;
+        push(
+            format!("consecutive deadline misses <= {m}"),
+            Some(v),
+            None,
+            Some(m as f64),
+            v <= m as f64,
+        );
+    }
+    if let Some(m) = g.max_deadline_misses {
+        let v = t.deadline_misses as f64;
+        push(
+            format!("deadline misses <= {m}"),
+            Some(v),
+            None,
+            Some(m as f64),
+            v <= m as f64,
+        );
+    }
+    if let Some(m) = g.max_round_trip_p99_us {
+        let v = t.round_trip_us.p99;
+        push(
+            format!("round trip p99 <= {m} us"),
+            v,
+            None,
+            Some(m),
+            v.is_some_and(|v| v <= m),
+        );
+    }
 }
