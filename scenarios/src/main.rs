@@ -287,13 +287,15 @@ fn run(cli: Cli) -> Result<bool> {
             };
             sim(
                 &scenario,
-                controllers,
-                seeds,
-                json,
-                trace,
-                junit,
-                wire,
-                quiet,
+                SimOptions {
+                    controllers,
+                    seeds,
+                    json,
+                    trace,
+                    junit,
+                    wire,
+                    quiet,
+                },
             )
         }
         Command::Run {
@@ -485,8 +487,8 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-fn sim(
-    file: &Path,
+/// What `hil sim` was asked, besides the scenario.
+struct SimOptions {
     controllers: Vec<LawKind>,
     seeds: Vec<u64>,
     json: Option<PathBuf>,
@@ -494,7 +496,18 @@ fn sim(
     junit: Option<PathBuf>,
     wire: Wire,
     quiet: bool,
-) -> Result<bool> {
+}
+
+fn sim(file: &Path, o: SimOptions) -> Result<bool> {
+    let SimOptions {
+        controllers,
+        seeds,
+        json,
+        trace,
+        junit,
+        wire,
+        quiet,
+    } = o;
     let loaded = scenarios::load(file)?;
     let s = &loaded.scenario;
     let filter = RunFilter {
