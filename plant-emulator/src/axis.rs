@@ -34,7 +34,7 @@ use crate::params::{
 };
 use crate::rng::{Purpose, Stream};
 use crate::sensors::Sensors;
-use crate::{status, Axis, AxisSample, PlantError};
+use crate::{status, Axis, AxisSample, PlantError, AXIS_COUNT};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 /// Standard gravity g, m/s^2.
@@ -440,19 +440,19 @@ enum DriveModel {
     },
 }
 
-/// One component of Td, N m.
+/// A step or a pulse of Td: `torque` on `[start, end)` (`end = inf` for a step).
 #[derive(Debug, Clone, Copy)]
-enum TdComponent {
-    /// `torque` for `t >= start`.
-    Step { start_s: f64, torque_nm: f64 },
-    /// `amplitude sin(2 pi f t + phi)`.
-    Sine { amplitude_nm: f64, osc: Oscillator },
-    /// `torque` on `[start, end)`.
-    Pulse {
-        start_s: f64,
-        end_s: f64,
-        torque_nm: f64,
-    },
+struct TdWindow {
+    start_s: f64,
+    end_s: f64,
+    torque_nm: f64,
+}
+
+/// A sine of Td: `amplitude sin(2 pi f t + phi)`.
+#[derive(Debug, Clone, Copy)]
+struct TdSine {
+    amplitude_nm: f64,
+    osc: Oscillator,
 }
 
 /// Carrier motion: `w_b = W sin(2 pi f t)`, `w_b' = W 2 pi f cos(2 pi f t)`,
@@ -477,6 +477,64 @@ struct PhysExo {
     wdot_base_rad_s2: f64,
     /// a_b, m/s^2.
     a_base_m_s2: f64,
+}
+
+/// The drive variants of [`PhysicalModel::substep`]: `L i' = V - R i - Ke w_rel`,
+/// `i = (V - Ke w_rel) / R` (L = 0), and the current loop.
+const DRIVE_INDUCTIVE: u8 = 0;
+const DRIVE_RESISTIVE: u8 = 1;
+const DRIVE_CURRENT: u8 = 2;
+
+/// The Td sine variants of [`PhysicalModel::substep`]: none, one (carried in
+/// [`PeriodInputs::sine`]), several (the model's oscillators).
+const SINES_NONE: u8 = 0;
+const SINES_ONE: u8 = 1;
+const SINES_MANY: u8 = 2;
+
+/// One RK4 stage of a physical axis, monomorphised for its model's variants.
+type StageFn = fn(&mut PhysicalModel, &mut State, &mut PeriodInputs, u64, &Grid, Option<f64>);
+
+/// What a physical axis holds over one period, and the sub-step start it expands Tg around.
+#[derive(Debug, Clone, Copy)]
+struct PeriodInputs {
+    /// u_k.
+    u: f64,
+    /// The drive input: `Phi(u_k)` (voltage) or `i_ref = clamp(Gi Phi(u_k))` (current loop).
+    v: f64,
+    /// `1/L` (inductive voltage drive) or `2 pi f_bw` (current loop).
+    drive_k: f64,
+    /// `|Gi Phi(u_k)| >= i_max` (current loop).
+    ref_at_limit: bool,
+    /// The sum of the steps and pulses of Td if it is constant over the period.
+    td_windows: Option<f64>,
+    /// theta at the sub-step start, rad.
+    th0: f64,
+    /// `th0 + phase`, rad.
+    th0p: f64,
+    /// `sin(th0 + phase)`.
+    s0: f64,
+    /// `cos(th0 + phase)`.
+    c0: f64,
+    /// The base motion and its oscillator over the period (zero without base motion).
+    base: Base,
+    /// `W 2 pi f`, rad/s^2.
+    base_wdot_amplitude: f64,
+    /// The Td sine and its oscillator over the period when there is exactly one.
+    sine: TdSine,
+    /// The axis is at a hard stop after the last sub-step.
+    at_stop: bool,
+    /// The friction is in its stick state after the last sub-step.
+    stuck: bool,
+    /// The x0 of the current sub-step.
+    x0: [f64; 3],
+    /// The input of the next stage.
+    x: [f64; 3],
+    /// The slopes k1..k3 of the current sub-step.
+    k: [[f64; 3]; 3],
+    /// The inputs at `t`, `t + h/2`, `t + h` of the current sub-step.
+    e: [PhysExo; 3],
+    /// The four stages of a sub-step of this model, then the whole sub-step.
+    stages: [StageFn; 5],
 }
 
 /// The physical axis of spec section 10:
@@ -509,7 +567,10 @@ struct PhysicalModel {
     tg_phase_rad: f64,
     /// m lc, kg m (for `m lc a_b`).
     m_lc_kg_m: f64,
-    td: Vec<TdComponent>,
+    /// The steps and pulses of Td, in scenario order.
+    td_windows: Vec<TdWindow>,
+    /// The sines of Td, in scenario order.
+    td_sines: Vec<TdSine>,
     base: Option<Base>,
     /// The friction is in its stick state.
     stuck: bool,
@@ -609,16 +670,21 @@ impl PhysicalModel {
             }
         };
 
-        let mut td = Vec::with_capacity(p.disturbances.len());
+        let mut td_windows = Vec::new();
+        let mut td_sines = Vec::new();
         for (i, d) in p.disturbances.iter().enumerate() {
             let f = |kind: &str, name: &str| {
                 format!("dynamics.physical.disturbances[{i}].{kind}.{name}")
             };
-            td.push(match *d {
+            match *d {
                 TorqueDisturbance::Step { start_s, torque_nm } => {
                     c.finite(f("step", "start_s"), start_s)?;
                     c.finite(f("step", "torque_nm"), torque_nm)?;
-                    TdComponent::Step { start_s, torque_nm }
+                    td_windows.push(TdWindow {
+                        start_s,
+                        end_s: f64::INFINITY,
+                        torque_nm,
+                    });
                 }
                 TorqueDisturbance::Sine {
                     amplitude_nm,
@@ -628,10 +694,10 @@ impl PhysicalModel {
                     c.finite(f("sine", "amplitude_nm"), amplitude_nm)?;
                     c.non_negative(f("sine", "freq_hz"), freq_hz)?;
                     c.finite(f("sine", "phase_rad"), phase_rad)?;
-                    TdComponent::Sine {
+                    td_sines.push(TdSine {
                         amplitude_nm,
                         osc: Oscillator::new(2.0 * PI * freq_hz, phase_rad),
-                    }
+                    });
                 }
                 TorqueDisturbance::Pulse {
                     start_s,
@@ -641,13 +707,13 @@ impl PhysicalModel {
                     c.finite(f("pulse", "start_s"), start_s)?;
                     c.non_negative(f("pulse", "duration_s"), duration_s)?;
                     c.finite(f("pulse", "torque_nm"), torque_nm)?;
-                    TdComponent::Pulse {
+                    td_windows.push(TdWindow {
                         start_s,
                         end_s: start_s + duration_s,
                         torque_nm,
-                    }
+                    });
                 }
-            });
+            }
         }
 
         let base = match p.base_motion {
@@ -691,7 +757,8 @@ impl PhysicalModel {
             tg_gain_nm,
             tg_phase_rad,
             m_lc_kg_m,
-            td,
+            td_windows,
+            td_sines,
             base,
             stuck: false,
         };
@@ -700,10 +767,8 @@ impl PhysicalModel {
     }
 
     fn set_half_step(&mut self, half_h_s: f64) {
-        for d in &mut self.td {
-            if let TdComponent::Sine { osc, .. } = d {
-                osc.set_half_step(half_h_s);
-            }
+        for d in &mut self.td_sines {
+            d.osc.set_half_step(half_h_s);
         }
         if let Some(b) = &mut self.base {
             b.osc.set_half_step(half_h_s);
@@ -712,58 +777,57 @@ impl PhysicalModel {
 
     /// Puts every oscillator at `t`.
     fn seed(&mut self, t_s: f64) {
-        for d in &mut self.td {
-            if let TdComponent::Sine { osc, .. } = d {
-                osc.seed(t_s);
-            }
+        for d in &mut self.td_sines {
+            d.osc.seed(t_s);
         }
         if let Some(b) = &mut self.base {
             b.osc.seed(t_s);
         }
     }
 
-    /// Moves every oscillator by `h/2`.
+    /// The sum of the steps and pulses of Td at `t`, from `side`.
     #[inline(always)]
-    fn advance(&mut self) {
-        for d in &mut self.td {
-            if let TdComponent::Sine { osc, .. } = d {
-                osc.advance();
-            }
+    fn td_windows_nm(&self, t_s: f64, side: Side, tol_s: f64) -> f64 {
+        let mut td_nm = 0.0;
+        for w in &self.td_windows {
+            td_nm += if in_window(t_s, w.start_s, w.end_s, side, tol_s) {
+                w.torque_nm
+            } else {
+                0.0
+            };
         }
-        if let Some(b) = &mut self.base {
-            b.osc.advance();
+        td_nm
+    }
+
+    /// The sum of the sines of Td (the oscillators must be at the stage time).
+    #[inline(always)]
+    fn td_sines_nm(&self) -> f64 {
+        let mut td_nm = 0.0;
+        for d in &self.td_sines {
+            td_nm += d.amplitude_nm * d.osc.sin;
+        }
+        td_nm
+    }
+
+    /// The sum of the steps and pulses of Td if it is the same at every stage time of the
+    /// period `[t_first, t_last]` (no window edge within a sub-step of it), else `None`.
+    fn td_windows_constant_nm(&self, t_first_s: f64, t_last_s: f64, g: &Grid) -> Option<f64> {
+        let away = |e: f64| e < t_first_s - g.h_s || e > t_last_s + g.h_s;
+        if self
+            .td_windows
+            .iter()
+            .all(|w| away(w.start_s) && (w.end_s == f64::INFINITY || away(w.end_s)))
+        {
+            Some(self.td_windows_nm(t_first_s, Side::Right, g.tol_s))
+        } else {
+            None
         }
     }
 
-    /// The inputs at `t` (the oscillators must be at `t`; steps and pulses from `side`):
-    /// `Td = sum of components`, `w_b = W sin(2 pi f t)`, `w_b' = 2 pi f W cos(2 pi f t)`,
-    /// `a_b = a sin(2 pi f t)`.
+    /// The inputs at a stage time with the given Td (the oscillators must be at that time):
+    /// `w_b = W sin(2 pi f t)`, `w_b' = 2 pi f W cos(2 pi f t)`, `a_b = a sin(2 pi f t)`.
     #[inline(always)]
-    fn exo(&self, t_s: f64, side: Side, tol_s: f64) -> PhysExo {
-        let mut td_nm = 0.0;
-        for d in &self.td {
-            td_nm += match *d {
-                TdComponent::Step { start_s, torque_nm } => {
-                    if in_window(t_s, start_s, f64::INFINITY, side, tol_s) {
-                        torque_nm
-                    } else {
-                        0.0
-                    }
-                }
-                TdComponent::Sine { amplitude_nm, osc } => amplitude_nm * osc.sin,
-                TdComponent::Pulse {
-                    start_s,
-                    end_s,
-                    torque_nm,
-                } => {
-                    if in_window(t_s, start_s, end_s, side, tol_s) {
-                        torque_nm
-                    } else {
-                        0.0
-                    }
-                }
-            };
-        }
+    fn exo_with_td(&self, td_nm: f64) -> PhysExo {
         let mut e = PhysExo {
             td_nm,
             ..PhysExo::default()
@@ -776,30 +840,11 @@ impl PhysicalModel {
         e
     }
 
-    /// The armature current used by the torque and its derivative, for the drive input
-    /// `v` (`V = Phi(u)` for a voltage drive, `i_ref` for a current loop):
-    /// voltage, L > 0: `i = clamp(i_state)`, `i' = (V - R i - Ke w_rel) / L`;
-    /// voltage, L = 0: `i = clamp((V - Ke w_rel) / R)`, `i' = 0`;
-    /// current loop: `i = clamp(i_state)`, `i' = 2 pi f_bw (i_ref - i_state)`.
+    /// The inputs at `t` (the oscillators must be at `t`; steps and pulses from `side`):
+    /// `Td = (sum of steps and pulses) + (sum of sines)`, and the base motion.
     #[inline(always)]
-    fn current(&self, i_state_a: f64, w_rel_rad_s: f64, v: f64) -> (f64, f64) {
-        let lim = self.i_max_a;
-        match self.drive {
-            DriveModel::VoltageInductive { inv_l_per_h } => {
-                let i = i_state_a.clamp(-lim, lim);
-                (
-                    i,
-                    (v - self.r_ohm * i - self.ke_v_s_per_rad * w_rel_rad_s) * inv_l_per_h,
-                )
-            }
-            DriveModel::VoltageResistive => (
-                ((v - self.ke_v_s_per_rad * w_rel_rad_s) / self.r_ohm).clamp(-lim, lim),
-                0.0,
-            ),
-            DriveModel::Current { pole_per_s, .. } => {
-                (i_state_a.clamp(-lim, lim), pole_per_s * (v - i_state_a))
-            }
-        }
+    fn exo(&self, t_s: f64, side: Side, tol_s: f64) -> PhysExo {
+        self.exo_with_td(self.td_windows_nm(t_s, side, tol_s) + self.td_sines_nm())
     }
 
     /// The torque the friction must supply to hold the relative rate constant:
@@ -831,100 +876,350 @@ impl PhysicalModel {
         }
     }
 
+    /// The armature current and its derivative for the drive `D` (a `DRIVE_*` constant;
+    /// the same as [`PhysicalModel::current`] with the drive resolved once per period).
+    #[inline(always)]
+    fn current_k<const D: u8>(&self, p: &PeriodInputs, i_state_a: f64, w_rel: f64) -> (f64, f64) {
+        let lim = self.i_max_a;
+        match D {
+            DRIVE_INDUCTIVE => {
+                let i = i_state_a.clamp(-lim, lim);
+                (
+                    i,
+                    (p.v - self.r_ohm * i - self.ke_v_s_per_rad * w_rel) * p.drive_k,
+                )
+            }
+            DRIVE_RESISTIVE => (
+                ((p.v - self.ke_v_s_per_rad * w_rel) / self.r_ohm).clamp(-lim, lim),
+                0.0,
+            ),
+            _ => (i_state_a.clamp(-lim, lim), p.drive_k * (p.v - i_state_a)),
+        }
+    }
+
     /// `x' = f(t, x)` for `x = (theta, omega, i)`:
     /// `theta' = omega`, `omega' = (Kt i - Tg - Td + m lc a_b - Tf) / J`, `i'` per the drive.
     /// `Tg = K sin(theta + phase)` is expanded around the sub-step start `theta0`, with
-    /// `(s0, c0) = sin_cos(theta0 + phase)`.
+    /// `(s0, c0) = sin_cos(theta0 + phase)` and `th0p = theta0 + phase`; `FIRST` is the stage
+    /// at the sub-step start (`theta = theta0`, so `sin(theta + phase) = s0`).
+    /// `TG`: an imbalance (`K != 0`); `BASE`: base motion (without it `w_b = w_b' = a_b = 0`
+    /// and their terms are skipped); `D`: the drive.
     #[inline(always)]
-    fn deriv(&self, x: [f64; 3], e: &PhysExo, v: f64, theta0: f64, s0: f64, c0: f64) -> [f64; 3] {
-        let w_rel = x[1] - e.w_base_rad_s;
-        let (i, di) = self.current(x[2], w_rel, v);
-        let tg = if self.tg_gain_nm != 0.0 {
-            self.tg_gain_nm * sin_offset(theta0 + self.tg_phase_rad, s0, c0, x[0] - theta0)
-        } else {
-            0.0
-        };
-        let t_drive = self.kt_nm_per_a * i - tg - e.td_nm + self.m_lc_kg_m * e.a_base_m_s2;
-        let tf = self.friction_nm(w_rel, t_drive - self.j_kg_m2 * e.wdot_base_rad_s2);
+    fn deriv<const FIRST: bool, const TG: bool, const BASE: bool, const D: u8>(
+        &self,
+        x: [f64; 3],
+        e: &PhysExo,
+        p: &PeriodInputs,
+    ) -> [f64; 3] {
+        let w_rel = if BASE { x[1] - e.w_base_rad_s } else { x[1] };
+        let (i, di) = self.current_k::<D>(p, x[2], w_rel);
+        let mut t_drive = self.kt_nm_per_a * i;
+        if TG {
+            // At `d = 0` the expansion is `s0 * 1 + c0 * 0 = s0` (a stuck axis; the first stage).
+            let d = x[0] - p.th0;
+            let sin = if FIRST || d == 0.0 {
+                p.s0
+            } else {
+                sin_offset(p.th0p, p.s0, p.c0, d)
+            };
+            t_drive -= self.tg_gain_nm * sin;
+        }
+        t_drive -= e.td_nm;
+        let mut net = t_drive;
+        if BASE {
+            t_drive += self.m_lc_kg_m * e.a_base_m_s2;
+            net = t_drive - self.j_kg_m2 * e.wdot_base_rad_s2;
+        }
+        let tf = self.friction_nm(w_rel, net);
         [x[1], (t_drive - tf) * self.inv_j, di]
     }
 
-    /// One period of N RK4 sub-steps with `Phi(u_k)` held. After each sub-step:
-    /// clamp `|i| <= i_max`; hard stop; stick: if `|w_rel| <= w_z` (or `w_rel` changed sign
-    /// during the sub-step) and `|net| <= Ts`, snap `omega = w_b` (w_rel = 0 exactly) and mark
-    /// the axis stuck. Returns the status bits.
-    fn step(&mut self, st: &mut State, n0: u64, u: f64, g: &Grid, limit_rad: Option<f64>) -> u32 {
-        let phi = self.sat.apply(u);
-        let mut ref_at_limit = false;
-        let v = match self.drive {
-            DriveModel::Current { gain_a_per_u, .. } => {
-                let i_ref = gain_a_per_u * phi;
-                ref_at_limit = i_ref.abs() >= self.i_max_a;
-                i_ref.clamp(-self.i_max_a, self.i_max_a)
-            }
-            _ => phi,
+    /// The inputs at one stage time (the oscillators at it), Td windows from `side`.
+    #[inline(always)]
+    fn stage_exo_at<const BASE: bool, const SINES: u8>(
+        &self,
+        p: &PeriodInputs,
+        n: u64,
+        side: Side,
+        g: &Grid,
+    ) -> PhysExo {
+        let windows = match p.td_windows {
+            Some(w) => w,
+            None => self.td_windows_nm(g.time_s(n), side, g.tol_s),
         };
-        let (h, hh) = (g.h_s, g.half_h_s);
-        let h6 = h / 6.0;
-        let lim = self.i_max_a;
-        let band = self.friction.stick_band_rad_s;
-        let ts_nm = self.friction.static_nm;
-        let resistive = matches!(self.drive, DriveModel::VoltageResistive);
+        // The sum of the sines starts at 0.0 (as in `td_sines_nm`); `windows` is never -0.
+        let td_nm = match SINES {
+            SINES_NONE => windows,
+            SINES_ONE => windows + p.sine.amplitude_nm * p.sine.osc.sin,
+            _ => windows + self.td_sines_nm(),
+        };
+        let mut e = PhysExo {
+            td_nm,
+            ..PhysExo::default()
+        };
+        if BASE {
+            let b = &p.base;
+            e.w_base_rad_s = b.rate_amplitude_rad_s * b.osc.sin;
+            e.wdot_base_rad_s2 = p.base_wdot_amplitude * b.osc.cos;
+            e.a_base_m_s2 = b.accel_amplitude_m_s2 * b.osc.sin;
+        }
+        e
+    }
 
-        self.seed(g.time_s(n0));
-        let mut at_stop = false;
-        let (mut s0, mut c0) = (st.theta_rad + self.tg_phase_rad).sin_cos();
-
-        for j in 0..u64::from(g.substeps) {
-            let n = n0 + 2 * j;
-            let e_start = self.exo(g.time_s(n), Side::Right, g.tol_s);
-            self.advance();
-            let e_mid = self.exo(g.time_s(n + 1), Side::Right, g.tol_s);
-            self.advance();
-            let e_end = self.exo(g.time_s(n + 2), Side::Left, g.tol_s);
-
-            let x0 = [st.theta_rad, st.omega_rad_s, st.current_a];
-            let th0 = x0[0];
-            let k1 = self.deriv(x0, &e_start, v, th0, s0, c0);
-            let x1 = [x0[0] + hh * k1[0], x0[1] + hh * k1[1], x0[2] + hh * k1[2]];
-            let k2 = self.deriv(x1, &e_mid, v, th0, s0, c0);
-            let x2 = [x0[0] + hh * k2[0], x0[1] + hh * k2[1], x0[2] + hh * k2[2]];
-            let k3 = self.deriv(x2, &e_mid, v, th0, s0, c0);
-            let x3 = [x0[0] + h * k3[0], x0[1] + h * k3[1], x0[2] + h * k3[2]];
-            let k4 = self.deriv(x3, &e_end, v, th0, s0, c0);
-            let w_rel_start = x0[1] - e_start.w_base_rad_s;
-
-            st.theta_rad = x0[0] + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]);
-            st.omega_rad_s = x0[1] + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]);
-            st.current_a =
-                (x0[2] + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])).clamp(-lim, lim);
-            at_stop = hard_stop(st, limit_rad);
-
-            // Stick check at the end of the sub-step. sin_cos(theta + phase) is carried from the
-            // sub-step start by the rotation of sin_cos_offset (exact sin_cos once a period).
-            (s0, c0) = sin_cos_offset(th0 + self.tg_phase_rad, s0, c0, st.theta_rad - th0);
-            let w_rel = st.omega_rad_s - e_end.w_base_rad_s;
-            if resistive {
-                st.current_a = self.current(0.0, w_rel, v).0;
-            }
-            let net = self.net_torque_nm(st.current_a, self.tg_gain_nm * s0, &e_end);
-            self.stuck = (w_rel.abs() <= band || w_rel * w_rel_start < 0.0) && net.abs() <= ts_nm;
-            if self.stuck {
-                st.omega_rad_s = e_end.w_base_rad_s;
-                if resistive {
-                    st.current_a = self.current(0.0, 0.0, v).0;
+    /// Moves the oscillators of Td and of the base by `h/2`.
+    #[inline(always)]
+    fn advance_k<const BASE: bool, const SINES: u8>(&mut self, p: &mut PeriodInputs) {
+        match SINES {
+            SINES_NONE => {}
+            SINES_ONE => p.sine.osc.advance(),
+            _ => {
+                for d in &mut self.td_sines {
+                    d.osc.advance();
                 }
             }
         }
+        if BASE {
+            p.base.osc.advance();
+        }
+    }
 
+    /// The start of a period: `Phi(u_k)` and the drive input held over it, the oscillators
+    /// seeded at `t_k`, the Td windows if they are constant over the period, and the variant
+    /// of the sub-step for this axis's model.
+    fn begin_period(&mut self, st: &State, n0: u64, u: f64, g: &Grid) -> PeriodInputs {
+        let phi = self.sat.apply(u);
+        let mut ref_at_limit = false;
+        let (v, drive_k) = match self.drive {
+            DriveModel::Current {
+                gain_a_per_u,
+                pole_per_s,
+            } => {
+                let i_ref = gain_a_per_u * phi;
+                ref_at_limit = i_ref.abs() >= self.i_max_a;
+                (i_ref.clamp(-self.i_max_a, self.i_max_a), pole_per_s)
+            }
+            DriveModel::VoltageInductive { inv_l_per_h } => (phi, inv_l_per_h),
+            DriveModel::VoltageResistive => (phi, 0.0),
+        };
+        self.seed(g.time_s(n0));
+        let td_windows =
+            self.td_windows_constant_nm(g.time_s(n0), g.time_s(n0 + 2 * u64::from(g.substeps)), g);
+        let (s0, c0) = (st.theta_rad + self.tg_phase_rad).sin_cos();
+        let idle = Oscillator::new(0.0, 0.0);
+        let base = self.base.unwrap_or(Base {
+            rate_amplitude_rad_s: 0.0,
+            accel_amplitude_m_s2: 0.0,
+            osc: idle,
+        });
+        let sine = match self.td_sines.as_slice() {
+            [s] => *s,
+            _ => TdSine {
+                amplitude_nm: 0.0,
+                osc: idle,
+            },
+        };
+        PeriodInputs {
+            u,
+            v,
+            drive_k,
+            ref_at_limit,
+            td_windows,
+            th0: st.theta_rad,
+            th0p: st.theta_rad + self.tg_phase_rad,
+            s0,
+            c0,
+            base,
+            base_wdot_amplitude: base.rate_amplitude_rad_s * base.osc.omega_rad_s,
+            sine,
+            at_stop: false,
+            stuck: self.stuck,
+            x0: [0.0; 3],
+            x: [0.0; 3],
+            k: [[0.0; 3]; 3],
+            e: [PhysExo::default(); 3],
+            stages: self.pick_stages(),
+        }
+    }
+
+    /// The sub-step monomorphised for this model's imbalance, base motion, Td sines and drive.
+    fn pick_stages(&self) -> [StageFn; 5] {
+        fn d<const TG: bool, const BASE: bool, const SINES: u8>(m: &PhysicalModel) -> [StageFn; 5] {
+            match m.drive {
+                DriveModel::VoltageInductive { .. } => [
+                    PhysicalModel::stage::<0, TG, BASE, SINES, DRIVE_INDUCTIVE>,
+                    PhysicalModel::stage::<1, TG, BASE, SINES, DRIVE_INDUCTIVE>,
+                    PhysicalModel::stage::<2, TG, BASE, SINES, DRIVE_INDUCTIVE>,
+                    PhysicalModel::stage::<3, TG, BASE, SINES, DRIVE_INDUCTIVE>,
+                    PhysicalModel::substep::<TG, BASE, SINES, DRIVE_INDUCTIVE>,
+                ],
+                DriveModel::VoltageResistive => [
+                    PhysicalModel::stage::<0, TG, BASE, SINES, DRIVE_RESISTIVE>,
+                    PhysicalModel::stage::<1, TG, BASE, SINES, DRIVE_RESISTIVE>,
+                    PhysicalModel::stage::<2, TG, BASE, SINES, DRIVE_RESISTIVE>,
+                    PhysicalModel::stage::<3, TG, BASE, SINES, DRIVE_RESISTIVE>,
+                    PhysicalModel::substep::<TG, BASE, SINES, DRIVE_RESISTIVE>,
+                ],
+                DriveModel::Current { .. } => [
+                    PhysicalModel::stage::<0, TG, BASE, SINES, DRIVE_CURRENT>,
+                    PhysicalModel::stage::<1, TG, BASE, SINES, DRIVE_CURRENT>,
+                    PhysicalModel::stage::<2, TG, BASE, SINES, DRIVE_CURRENT>,
+                    PhysicalModel::stage::<3, TG, BASE, SINES, DRIVE_CURRENT>,
+                    PhysicalModel::substep::<TG, BASE, SINES, DRIVE_CURRENT>,
+                ],
+            }
+        }
+        fn s<const TG: bool, const BASE: bool>(m: &PhysicalModel) -> [StageFn; 5] {
+            match m.td_sines.len() {
+                0 => d::<TG, BASE, SINES_NONE>(m),
+                1 => d::<TG, BASE, SINES_ONE>(m),
+                _ => d::<TG, BASE, SINES_MANY>(m),
+            }
+        }
+        match (self.tg_gain_nm != 0.0, self.base.is_some()) {
+            (true, true) => s::<true, true>(self),
+            (true, false) => s::<true, false>(self),
+            (false, true) => s::<false, true>(self),
+            (false, false) => s::<false, false>(self),
+        }
+    }
+
+    /// Stage `S` (0..=3) of the RK4 sub-step from the half step `n`; stage 3 ends the
+    /// sub-step: clamp `|i| <= i_max`; hard stop; stick: if `|w_rel| <= w_z` (or `w_rel`
+    /// changed sign during the sub-step) and `|net| <= Ts`, snap `omega = w_b` (w_rel = 0
+    /// exactly) and mark the axis stuck. The stage inputs and slopes are carried in `p`.
+    /// The other const parameters are those of [`PhysicalModel::deriv`] and
+    /// [`Self::advance_k`]. The stages are separate calls so that the stages of several axes
+    /// can be interleaved (see [`run_lanes`]).
+    #[inline(always)]
+    fn stage<const S: u8, const TG: bool, const BASE: bool, const SINES: u8, const D: u8>(
+        &mut self,
+        st: &mut State,
+        p: &mut PeriodInputs,
+        n: u64,
+        g: &Grid,
+        limit_rad: Option<f64>,
+    ) {
+        let (h, hh) = (g.h_s, g.half_h_s);
+        match S {
+            0 => {
+                p.e[0] = self.stage_exo_at::<BASE, SINES>(p, n, Side::Right, g);
+                self.advance_k::<BASE, SINES>(p);
+                p.e[1] = self.stage_exo_at::<BASE, SINES>(p, n + 1, Side::Right, g);
+                self.advance_k::<BASE, SINES>(p);
+                p.e[2] = self.stage_exo_at::<BASE, SINES>(p, n + 2, Side::Left, g);
+                let x0 = [st.theta_rad, st.omega_rad_s, st.current_a];
+                p.x0 = x0;
+                p.th0 = x0[0];
+                p.th0p = x0[0] + self.tg_phase_rad;
+                let k1 = self.deriv::<true, TG, BASE, D>(x0, &p.e[0], p);
+                p.k[0] = k1;
+                p.x = [x0[0] + hh * k1[0], x0[1] + hh * k1[1], x0[2] + hh * k1[2]];
+            }
+            1 => {
+                let x0 = p.x0;
+                let k2 = self.deriv::<false, TG, BASE, D>(p.x, &p.e[1], p);
+                p.k[1] = k2;
+                p.x = [x0[0] + hh * k2[0], x0[1] + hh * k2[1], x0[2] + hh * k2[2]];
+            }
+            2 => {
+                let x0 = p.x0;
+                let k3 = self.deriv::<false, TG, BASE, D>(p.x, &p.e[1], p);
+                p.k[2] = k3;
+                p.x = [x0[0] + h * k3[0], x0[1] + h * k3[1], x0[2] + h * k3[2]];
+            }
+            _ => {
+                let k4 = self.deriv::<false, TG, BASE, D>(p.x, &p.e[2], p);
+                self.end_substep::<TG, BASE, D>(st, p, k4, h / 6.0, limit_rad);
+            }
+        }
+    }
+
+    /// A whole sub-step: the four stages of [`Self::stage`] in one call (one axis alone).
+    fn substep<const TG: bool, const BASE: bool, const SINES: u8, const D: u8>(
+        &mut self,
+        st: &mut State,
+        p: &mut PeriodInputs,
+        n: u64,
+        g: &Grid,
+        limit_rad: Option<f64>,
+    ) {
+        self.stage::<0, TG, BASE, SINES, D>(st, p, n, g, limit_rad);
+        self.stage::<1, TG, BASE, SINES, D>(st, p, n, g, limit_rad);
+        self.stage::<2, TG, BASE, SINES, D>(st, p, n, g, limit_rad);
+        self.stage::<3, TG, BASE, SINES, D>(st, p, n, g, limit_rad);
+    }
+
+    /// The RK4 update from the slopes `p.k` and `k4`, then the current clamp, the hard stop
+    /// and the stick check of [`Self::stage`].
+    #[inline(always)]
+    fn end_substep<const TG: bool, const BASE: bool, const D: u8>(
+        &mut self,
+        st: &mut State,
+        p: &mut PeriodInputs,
+        k4: [f64; 3],
+        h6: f64,
+        limit_rad: Option<f64>,
+    ) {
+        let lim = self.i_max_a;
+        let (x0, [k1, k2, k3]) = (p.x0, p.k);
+        let [e_start, _, e_end] = p.e;
+        let th0 = x0[0];
+        let w_rel_start = if BASE {
+            x0[1] - e_start.w_base_rad_s
+        } else {
+            x0[1]
+        };
+
+        st.theta_rad = x0[0] + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]);
+        st.omega_rad_s = x0[1] + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]);
+        st.current_a = (x0[2] + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])).clamp(-lim, lim);
+        p.at_stop = hard_stop(st, limit_rad);
+
+        // Stick check at the end of the sub-step. sin_cos(theta + phase) is carried from the
+        // sub-step start by the rotation of sin_cos_offset (exact sin_cos once a period).
+        let mut tg = 0.0;
+        if TG {
+            // theta unchanged (a stuck axis): the rotation by 0 is the identity.
+            let d = st.theta_rad - th0;
+            if d != 0.0 {
+                (p.s0, p.c0) = sin_cos_offset(p.th0p, p.s0, p.c0, d);
+            }
+            tg = self.tg_gain_nm * p.s0;
+        }
+        let w_rel = if BASE {
+            st.omega_rad_s - e_end.w_base_rad_s
+        } else {
+            st.omega_rad_s
+        };
+        if D == DRIVE_RESISTIVE {
+            st.current_a = self.current_k::<D>(p, 0.0, w_rel).0;
+        }
+        // net = Kt i - Tg - Td + m lc a_b - J w_b'.
+        let mut net = self.kt_nm_per_a * st.current_a - tg - e_end.td_nm;
+        if BASE {
+            net = net + self.m_lc_kg_m * e_end.a_base_m_s2 - self.j_kg_m2 * e_end.wdot_base_rad_s2;
+        }
+        p.stuck = (w_rel.abs() <= self.friction.stick_band_rad_s || w_rel * w_rel_start < 0.0)
+            && net.abs() <= self.friction.static_nm;
+        if p.stuck {
+            st.omega_rad_s = if BASE { e_end.w_base_rad_s } else { 0.0 };
+            if D == DRIVE_RESISTIVE {
+                st.current_a = self.current_k::<D>(p, 0.0, 0.0).0;
+            }
+        }
+    }
+
+    /// The status bits at the end of a period (and the stick state kept for the next one).
+    fn end_period(&mut self, st: &State, p: &PeriodInputs) -> u32 {
+        self.stuck = p.stuck;
         let mut bits = 0;
-        if at_stop {
+        if p.at_stop {
             bits |= status::AT_STOP;
         }
         if self.stuck {
             bits |= status::STUCK;
         }
-        if u.abs() >= self.sat.phi_max || ref_at_limit || st.current_a.abs() >= lim {
+        if p.u.abs() >= self.sat.phi_max || p.ref_at_limit || st.current_a.abs() >= self.i_max_a {
             bits |= status::SATURATED;
         }
         bits
@@ -1068,18 +1363,87 @@ impl AxisSim {
             status: self.status,
         }
     }
+}
 
-    /// Period k: holds `u` over `[t_k, t_k + Ts)` and takes `substeps` RK4 steps of
-    /// `h = Ts / substeps`, the sub-step j starting at `t = (k N + j) h`.
-    pub(crate) fn step(&mut self, k: u64, u: f64, substeps: u32) {
-        let substeps = substeps.max(1);
-        self.ensure_grid(substeps);
-        let n0 = 2 * k * u64::from(substeps);
-        let g = self.grid;
-        self.status = match &mut self.model {
-            Model::Reference(m) => m.step(&mut self.state, n0, u, &g, self.travel_limit_rad),
-            Model::Physical(m) => m.step(&mut self.state, n0, u, &g, self.travel_limit_rad),
+/// A physical axis over one period: its model, state, held inputs and limits.
+struct Lane<'a> {
+    m: &'a mut PhysicalModel,
+    st: &'a mut State,
+    status: &'a mut u32,
+    p: PeriodInputs,
+    g: Grid,
+    limit_rad: Option<f64>,
+}
+
+/// The sub-steps of one period for the physical axes `lanes`, interleaved stage by stage:
+/// RK4 stage s of sub-step j for every axis, then stage s + 1. The axes are independent, so
+/// this is the same arithmetic as one axis after the other, but the processor overlaps the
+/// axes' dependency chains (each stage is a serial chain: Tg expansion, friction with its
+/// `exp`, the slope). One axis alone takes whole sub-steps (no call per stage).
+#[inline(always)]
+fn run_lanes<const NL: usize>(mut lanes: [Lane<'_>; NL], n0: u64) {
+    let substeps = lanes[0].g.substeps;
+    for j in 0..u64::from(substeps) {
+        let n = n0 + 2 * j;
+        if NL == 1 {
+            let l = &mut lanes[0];
+            (l.p.stages[4])(l.m, l.st, &mut l.p, n, &l.g, l.limit_rad);
+            continue;
+        }
+        for s in 0..4 {
+            for l in lanes.iter_mut() {
+                (l.p.stages[s])(l.m, l.st, &mut l.p, n, &l.g, l.limit_rad);
+            }
+        }
+    }
+    for l in lanes {
+        *l.status = l.m.end_period(l.st, &l.p);
+    }
+}
+
+/// Period k for every present axis: holds `u` (per axis) over `[t_k, t_k + Ts)` and takes
+/// `substeps` RK4 steps of `h = Ts / substeps`, the sub-step j starting at `t = (k N + j) h`.
+pub(crate) fn step_axes(
+    axes: &mut [Option<AxisSim>; AXIS_COUNT],
+    k: u64,
+    u: [f64; AXIS_COUNT],
+    substeps: u32,
+) {
+    let substeps = substeps.max(1);
+    let n0 = 2 * k * u64::from(substeps);
+    let mut lanes: [Option<Lane<'_>>; AXIS_COUNT] = [None, None, None];
+    let mut count = 0;
+    for (ax, &ui) in axes.iter_mut().zip(u.iter()) {
+        let Some(a) = ax.as_mut() else {
+            continue;
         };
+        a.ensure_grid(substeps);
+        let g = a.grid;
+        match &mut a.model {
+            Model::Reference(m) => {
+                a.status = m.step(&mut a.state, n0, ui, &g, a.travel_limit_rad);
+            }
+            Model::Physical(m) => {
+                let p = m.begin_period(&a.state, n0, ui, &g);
+                lanes[count] = Some(Lane {
+                    m,
+                    st: &mut a.state,
+                    status: &mut a.status,
+                    p,
+                    g,
+                    limit_rad: a.travel_limit_rad,
+                });
+                count += 1;
+            }
+        }
+    }
+    let mut it = lanes.into_iter().flatten();
+    let mut next = || it.next().expect("lane");
+    match count {
+        0 => {}
+        1 => run_lanes([next()], n0),
+        2 => run_lanes([next(), next()], n0),
+        _ => run_lanes([next(), next(), next()], n0),
     }
 }
 

@@ -197,12 +197,7 @@ impl Plant {
     /// Holds `u_k` (drive units per axis; ignored for absent axes) over `[t_k, t_k + Ts)`,
     /// integrates with RK4 at the inner step and advances k.
     pub fn step(&mut self, u: [f64; AXIS_COUNT]) {
-        let k = self.k;
-        for (ax, &ui) in self.axes.iter_mut().zip(u.iter()) {
-            if let Some(a) = ax.as_mut() {
-                a.step(k, ui, self.substeps);
-            }
-        }
+        axis::step_axes(&mut self.axes, self.k, u, self.substeps);
         self.k += 1;
     }
 }
