@@ -377,30 +377,11 @@ fn run(cli: Cli) -> Result<bool> {
             );
             Ok(true)
         }
-        Command::Plant { config } => {
-            let started = std::time::Instant::now();
-            let cfg = RunConfig::load(&config)?;
-            let stop = stop_flag()?;
-            scenarios::proc::plant::run(&cfg, &stop).context("plant")?;
-            scenarios::proc::write_cpu_use(&cfg, "plant", started)?;
-            Ok(true)
-        }
+        Command::Plant { config } => process("plant", &config, scenarios::proc::plant::run),
         Command::Controller { config } => {
-            let started = std::time::Instant::now();
-            let cfg = RunConfig::load(&config)?;
-            let stop = stop_flag()?;
-            scenarios::proc::controller::run(&cfg, &stop).context("controller")?;
-            scenarios::proc::write_cpu_use(&cfg, "controller", started)?;
-            Ok(true)
+            process("controller", &config, scenarios::proc::controller::run)
         }
-        Command::Bridge { config } => {
-            let started = std::time::Instant::now();
-            let cfg = RunConfig::load(&config)?;
-            let stop = stop_flag()?;
-            scenarios::proc::bridge::run(&cfg, &stop).context("bridge")?;
-            scenarios::proc::write_cpu_use(&cfg, "bridge", started)?;
-            Ok(true)
-        }
+        Command::Bridge { config } => process("bridge", &config, scenarios::proc::bridge::run),
         Command::Check { scenarios } => {
             for f in &scenarios {
                 let s = scenarios::load(f)?;
@@ -485,6 +466,21 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
+}
+
+/// Runs one process of a real-time run (`hil plant|controller|bridge --config run.json`) and
+/// records its CPU use.
+fn process<T>(
+    name: &'static str,
+    config: &Path,
+    run: impl FnOnce(&RunConfig, &std::sync::atomic::AtomicBool) -> Result<T>,
+) -> Result<bool> {
+    let started = std::time::Instant::now();
+    let cfg = RunConfig::load(config)?;
+    let stop = stop_flag()?;
+    run(&cfg, &stop).context(name)?;
+    scenarios::proc::write_cpu_use(&cfg, name, started)?;
+    Ok(true)
 }
 
 /// What `hil sim` was asked, besides the scenario.
