@@ -122,6 +122,70 @@ fn sync_message() -> Message {
     }
 }
 
+/// The command message: CRC, alive counter, echo, then one signed demand of `width` bits per
+/// axis, `lsb` drive units each (the two variants differ only in these numbers).
+fn command_message(
+    id: u32,
+    size: u8,
+    width: u32,
+    lsb: f64,
+    lim: f64,
+    fd: bool,
+    comment: &str,
+) -> Message {
+    let mut signals = vec![
+        raw(
+            "Cmd_CRC",
+            0,
+            8,
+            255,
+            &format!(
+                "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..{}",
+                size - 1
+            ),
+        ),
+        raw(
+            "Cmd_Counter",
+            8,
+            4,
+            14,
+            "E2E alive counter 0..14, +1 per frame",
+        ),
+        raw(
+            "Cmd_Echo",
+            12,
+            4,
+            15,
+            "k mod 16 of the SYNC this command answers",
+        ),
+    ];
+    for (i, ax) in AXIS_NAMES.iter().enumerate() {
+        signals.push(Signal {
+            name: format!("Cmd_{ax}_Demand"),
+            start: 16 + width * i as u32,
+            size: width,
+            signed: true,
+            factor: lsb,
+            min: -lim,
+            max: lim,
+            unit: "V",
+            comment: format!(
+                "Drive demand u of axis {ax}, drive units (volts for a voltage drive), saturating"
+            ),
+        });
+    }
+    Message {
+        id,
+        name: "Cmd".into(),
+        size,
+        sender: "CONTROLLER",
+        receiver: "PLANT",
+        fd,
+        comment: comment.into(),
+        signals,
+    }
+}
+
 fn messages(v: Variant) -> Vec<Message> {
     let mut out = vec![sync_message()];
     match v {
@@ -160,56 +224,15 @@ fn messages(v: Variant) -> Vec<Message> {
                     signals,
                 });
             }
-            let mut signals = vec![
-                raw(
-                    "Cmd_CRC",
-                    0,
-                    8,
-                    255,
-                    "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..7",
-                ),
-                raw(
-                    "Cmd_Counter",
-                    8,
-                    4,
-                    14,
-                    "E2E alive counter 0..14, +1 per frame",
-                ),
-                raw(
-                    "Cmd_Echo",
-                    12,
-                    4,
-                    15,
-                    "k mod 16 of the SYNC this command answers",
-                ),
-            ];
-            let lim = f64::from(DEMAND_RAW_MAX) * DEMAND_LSB;
-            for (i, ax) in AXIS_NAMES.iter().enumerate() {
-                signals.push(Signal {
-                    name: format!("Cmd_{ax}_Demand"),
-                    start: 16 + 16 * i as u32,
-                    size: 16,
-                    signed: true,
-                    factor: DEMAND_LSB,
-                    min: -lim,
-                    max: lim,
-                    unit: "V",
-                    comment: format!(
-                        "Drive demand u of axis {ax}, drive units (volts for a voltage drive), \
-                         saturating"
-                    ),
-                });
-            }
-            out.push(Message {
-                id: COMMAND_ID,
-                name: "Cmd".into(),
-                size: 8,
-                sender: "CONTROLLER",
-                receiver: "PLANT",
-                fd: false,
-                comment: "Command of all axes (RPDO1 of node 1), answering SYNC k.".into(),
-                signals,
-            });
+            out.push(command_message(
+                COMMAND_ID,
+                8,
+                16,
+                DEMAND_LSB,
+                f64::from(DEMAND_RAW_MAX) * DEMAND_LSB,
+                false,
+                "Command of all axes (RPDO1 of node 1), answering SYNC k.",
+            ));
         }
         Variant::Fd => {
             let mut signals = vec![
@@ -254,58 +277,16 @@ fn messages(v: Variant) -> Vec<Message> {
                     .into(),
                 signals,
             });
-            let mut signals = vec![
-                raw(
-                    "Cmd_CRC",
-                    0,
-                    8,
-                    255,
-                    "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..15",
-                ),
-                raw(
-                    "Cmd_Counter",
-                    8,
-                    4,
-                    14,
-                    "E2E alive counter 0..14, +1 per frame",
-                ),
-                raw(
-                    "Cmd_Echo",
-                    12,
-                    4,
-                    15,
-                    "k mod 16 of the SYNC this command answers",
-                ),
-            ];
-            let lim = f64::from(FD_DEMAND_RAW_MAX) * FD_DEMAND_LSB;
-            for (i, ax) in AXIS_NAMES.iter().enumerate() {
-                signals.push(Signal {
-                    name: format!("Cmd_{ax}_Demand"),
-                    start: 16 + 32 * i as u32,
-                    size: 32,
-                    signed: true,
-                    factor: FD_DEMAND_LSB,
-                    min: -lim,
-                    max: lim,
-                    unit: "V",
-                    comment: format!(
-                        "Drive demand u of axis {ax}, drive units (volts for a voltage drive), \
-                         saturating"
-                    ),
-                });
-            }
-            out.push(Message {
-                id: FD_COMMAND_ID,
-                name: "Cmd".into(),
-                size: FD_COMMAND_LEN,
-                sender: "CONTROLLER",
-                receiver: "PLANT",
-                fd: true,
-                comment: "Command of all axes (CAN FD, BRS), answering SYNC k; bytes 14..15 are \
-                          padding (0)."
-                    .into(),
-                signals,
-            });
+            out.push(command_message(
+                FD_COMMAND_ID,
+                FD_COMMAND_LEN,
+                32,
+                FD_DEMAND_LSB,
+                f64::from(FD_DEMAND_RAW_MAX) * FD_DEMAND_LSB,
+                true,
+                "Command of all axes (CAN FD, BRS), answering SYNC k; bytes 14..15 are \
+                 padding (0).",
+            ));
         }
     }
     out
