@@ -151,6 +151,23 @@ fn read_until(sock: &CanFdSocket, deadline_ns: u64) -> Result<Option<CanAnyFrame
     }
 }
 
+/// The next data frame (classic or FD) received until `deadline_ns`, counting error frames
+/// and skipping remote frames; `None` on timeout.
+fn next_data_frame(
+    sock: &CanFdSocket,
+    deadline_ns: u64,
+    errors: &mut RxErrors,
+) -> Result<Option<Frame>, LinkError> {
+    while let Some(any) = read_until(sock, deadline_ns)? {
+        match from_socketcan(&any) {
+            Some(Ok(f)) => return Ok(Some(f)),
+            Some(Err(())) => errors.error_frames += 1,
+            None => {}
+        }
+    }
+    Ok(None)
+}
+
 /// Frames the receiving end refused, by cause.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RxErrors {
@@ -209,20 +226,14 @@ impl PlantEnd for CanPlantEnd {
     }
 
     fn recv_command(&mut self, deadline_ns: u64) -> Result<Option<CommandMsg>, LinkError> {
-        loop {
-            let Some(any) = read_until(&self.sock, deadline_ns)? else {
-                return Ok(None);
-            };
-            match from_socketcan(&any) {
-                Some(Ok(f)) => match self.dec.push(&f, self.expected) {
-                    Ok(Some(c)) => return Ok(Some(c)),
-                    Ok(None) => {}
-                    Err(e) => self.errors.count(&e),
-                },
-                Some(Err(())) => self.errors.error_frames += 1,
-                None => {}
+        while let Some(f) = next_data_frame(&self.sock, deadline_ns, &mut self.errors)? {
+            match self.dec.push(&f, self.expected) {
+                Ok(Some(c)) => return Ok(Some(c)),
+                Ok(None) => {}
+                Err(e) => self.errors.count(&e),
             }
         }
+        Ok(None)
     }
 }
 
@@ -286,26 +297,20 @@ impl PlantEnd for CanDriveEnd {
     }
 
     fn recv_command(&mut self, deadline_ns: u64) -> Result<Option<CommandMsg>, LinkError> {
-        loop {
-            let Some(any) = read_until(&self.sock, deadline_ns)? else {
+        while let Some(f) = next_data_frame(&self.sock, deadline_ns, &mut self.errors)? {
+            if f.id == SYNC_ID && f.len == 1 {
+                // The next cycle started: no command will come for this one.
+                let k = self.on_sync(f.data[0]);
+                self.pending = Some((k, monotonic_ns()));
                 return Ok(None);
-            };
-            match from_socketcan(&any) {
-                Some(Ok(f)) if f.id == SYNC_ID && f.len == 1 => {
-                    // The next cycle started: no command will come for this one.
-                    let k = self.on_sync(f.data[0]);
-                    self.pending = Some((k, monotonic_ns()));
-                    return Ok(None);
-                }
-                Some(Ok(f)) => match self.dec.push(&f, self.expected) {
-                    Ok(Some(c)) => return Ok(Some(c)),
-                    Ok(None) => {}
-                    Err(e) => self.errors.count(&e),
-                },
-                Some(Err(())) => self.errors.error_frames += 1,
-                None => {}
+            }
+            match self.dec.push(&f, self.expected) {
+                Ok(Some(c)) => return Ok(Some(c)),
+                Ok(None) => {}
+                Err(e) => self.errors.count(&e),
             }
         }
+        Ok(None)
     }
 
     fn is_cycle_slave(&self) -> bool {
@@ -316,17 +321,13 @@ impl PlantEnd for CanDriveEnd {
         if let Some(p) = self.pending.take() {
             return Ok(Some(p));
         }
-        loop {
-            let Some(any) = read_until(&self.sock, deadline_ns)? else {
-                return Ok(None);
-            };
-            if let Some(Ok(f)) = from_socketcan(&any) {
-                if f.id == SYNC_ID && f.len == 1 {
-                    let k = self.on_sync(f.data[0]);
-                    return Ok(Some((k, monotonic_ns())));
-                }
+        while let Some(f) = next_data_frame(&self.sock, deadline_ns, &mut self.errors)? {
+            if f.id == SYNC_ID && f.len == 1 {
+                let k = self.on_sync(f.data[0]);
+                return Ok(Some((k, monotonic_ns())));
             }
         }
+        Ok(None)
     }
 }
 
@@ -368,20 +369,14 @@ impl CanControllerEnd {
 
 impl ControllerEnd for CanControllerEnd {
     fn recv_sample(&mut self, deadline_ns: u64) -> Result<Option<SampleMsg>, LinkError> {
-        loop {
-            let Some(any) = read_until(&self.sock, deadline_ns)? else {
-                return Ok(None);
-            };
-            match from_socketcan(&any) {
-                Some(Ok(f)) => match self.asm.push(&f) {
-                    Ok(Some(s)) => return Ok(Some(s)),
-                    Ok(None) => {}
-                    Err(e) => self.errors.count(&e),
-                },
-                Some(Err(())) => self.errors.error_frames += 1,
-                None => {}
+        while let Some(f) = next_data_frame(&self.sock, deadline_ns, &mut self.errors)? {
+            match self.asm.push(&f) {
+                Ok(Some(s)) => return Ok(Some(s)),
+                Ok(None) => {}
+                Err(e) => self.errors.count(&e),
             }
         }
+        Ok(None)
     }
 
     fn send_command(&mut self, command: &CommandMsg) -> Result<(), LinkError> {
