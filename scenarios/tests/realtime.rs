@@ -132,10 +132,19 @@ fn a_real_time_run_loses_and_duplicates_nothing_and_reports_its_timing() {
             assert!(t[k][q].as_f64().is_some_and(|v| v >= 0.0), "{k}.{q}: {t}");
         }
         assert!(
-            t[k]["count"].as_u64().is_some_and(|n| n > 1900),
+            t[k]["count"].as_u64().is_some_and(|n| n > 0),
             "{k}.count: {t}"
         );
     }
+    // Every period is accounted for, however noisy the machine: the plant woke for each, and
+    // each either got its command in time (a round trip), missed its deadline, or overran.
+    let n = |k: &str| t[k].as_u64().unwrap();
+    assert_eq!(t["plant_wake_lateness_us"]["count"], 2001, "{t}");
+    assert_eq!(
+        t["round_trip_us"]["count"].as_u64().unwrap() + n("deadline_misses") + n("overruns"),
+        2001,
+        "{t}"
+    );
     for k in ["deadline_misses", "overruns", "safe_state_entries"] {
         assert!(t[k].is_u64(), "{k}: {t}");
     }
