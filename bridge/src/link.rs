@@ -162,12 +162,13 @@ pub mod conformance {
                 present: 1,
             };
         }
+        s.seal();
         s
     }
 
     /// A command whose fields all differ from their defaults.
     pub fn command(seq: u64) -> CommandMsg {
-        CommandMsg {
+        let mut c = CommandMsg {
             seq,
             received_ns: 5,
             sent_ns: 6,
@@ -182,7 +183,10 @@ pub mod conformance {
                 AxisCommand { u: -1.25 },
                 AxisCommand { u: 27.99 },
             ],
-        }
+            ..CommandMsg::default()
+        };
+        c.seal();
+        c
     }
 
     fn soon() -> u64 {

@@ -450,6 +450,7 @@ pub fn delivered_sample(sent: &SampleMsg, period_ns: u64) -> SampleMsg {
             };
         }
     }
+    s.seal();
     s
 }
 
@@ -457,11 +458,13 @@ pub fn delivered_sample(sent: &SampleMsg, period_ns: u64) -> SampleMsg {
 /// the frame scales them; no timestamps, no counters.
 pub fn delivered_command(v: Variant, sent: &CommandMsg) -> CommandMsg {
     let q = crate::can::protocol::quantize_command(v, sent);
-    CommandMsg {
+    let mut c = CommandMsg {
         seq: sent.seq,
         axes: q.axes,
         ..CommandMsg::default()
-    }
+    };
+    c.seal();
+    c
 }
 
 /// What the bridge saw on the bus, for the CAN timing report.

@@ -48,11 +48,64 @@ pub struct SampleMsg {
     pub axes: [AxisFeedback; AXES],
     /// Plant-wide status flags (safe state, ...), see [`SampleMsg::FLAG_SAFE_STATE`].
     pub flags: u32,
-    /// Padding, always 0.
-    pub reserved: u32,
+    /// CRC-32 of every other field ([`SampleMsg::seal`]): the receiver drops a sample whose
+    /// CRC does not match ([`SampleMsg::is_intact`]). Over CAN the frames carry their own E2E
+    /// CRC and the receiving end seals the decoded sample.
+    pub crc: u32,
+}
+
+/// CRC-32 (ISO-HDLC, the Ethernet one) of a message's fields, little-endian, in order.
+struct FieldCrc(crc::Digest<'static, u32>);
+
+static CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+impl FieldCrc {
+    fn new() -> Self {
+        Self(CRC32.digest())
+    }
+    fn u64(&mut self, v: u64) -> &mut Self {
+        self.0.update(&v.to_le_bytes());
+        self
+    }
+    fn u32(&mut self, v: u32) -> &mut Self {
+        self.0.update(&v.to_le_bytes());
+        self
+    }
+    fn f64(&mut self, v: f64) -> &mut Self {
+        self.u64(v.to_bits())
+    }
+    fn finish(self) -> u32 {
+        self.0.finalize()
+    }
 }
 
 impl SampleMsg {
+    /// The CRC-32 of every field but `crc`.
+    pub fn field_crc(&self) -> u32 {
+        let mut c = FieldCrc::new();
+        c.u64(self.seq).u64(self.plant_time_ns).u64(self.sent_ns);
+        for a in &self.axes {
+            c.f64(a.angle_rad)
+                .f64(a.rate_rad_s)
+                .u64(a.encoder_counts as u64)
+                .u64(a.gyro_lsb as u64)
+                .u32(a.status)
+                .u32(a.present);
+        }
+        c.u32(self.flags);
+        c.finish()
+    }
+
+    /// Sets `crc`: call last, after every other field is final.
+    pub fn seal(&mut self) {
+        self.crc = self.field_crc();
+    }
+
+    /// The CRC matches: nothing changed since [`SampleMsg::seal`].
+    pub fn is_intact(&self) -> bool {
+        self.crc == self.field_crc()
+    }
+
     /// The plant is in its safe state (zero torque).
     pub const FLAG_SAFE_STATE: u32 = 1 << 0;
     /// The last sample of the run: the controller answers it and stops.
@@ -89,9 +142,40 @@ pub struct CommandMsg {
     pub rx_stale: u64,
     /// Per axis, in wire order.
     pub axes: [AxisCommand; AXES],
+    /// CRC-32 of every other field ([`CommandMsg::seal`]).
+    pub crc: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
 }
 
 impl CommandMsg {
+    /// The CRC-32 of every field but `crc`.
+    pub fn field_crc(&self) -> u32 {
+        let mut c = FieldCrc::new();
+        c.u64(self.seq)
+            .u64(self.received_ns)
+            .u64(self.sent_ns)
+            .u64(self.compute_ns)
+            .u64(self.rx_gaps)
+            .u64(self.rx_duplicates)
+            .u64(self.rx_stale);
+        for a in &self.axes {
+            c.f64(a.u);
+        }
+        c.u32(self.reserved);
+        c.finish()
+    }
+
+    /// Sets `crc`: call last, after every other field is final.
+    pub fn seal(&mut self) {
+        self.crc = self.field_crc();
+    }
+
+    /// The CRC matches: nothing changed since [`CommandMsg::seal`].
+    pub fn is_intact(&self) -> bool {
+        self.crc == self.field_crc()
+    }
+
     /// The per-axis demands as an array.
     pub fn u(&self) -> [f64; AXES] {
         [self.axes[0].u, self.axes[1].u, self.axes[2].u]
@@ -137,13 +221,21 @@ pub struct TruthMsg {
     pub applied_u: [f64; AXES],
     /// Bits of `TruthMsg::FLAG_*`.
     pub flags: u32,
-    pub reserved: u32,
+    /// Bit i: the scenario's fault i was active over the period (the first 32 faults).
+    pub faults_active: u32,
     /// Cumulative counters at the end of the period.
     pub deadline_misses: u64,
     pub overruns: u64,
     pub late_commands: u64,
     pub consecutive_misses: u64,
     pub safe_state_entries: u64,
+    /// Commands the plant dropped because their CRC did not match, cumulative.
+    pub rejected_commands: u64,
+    /// Times the plant left its safe state (re-armed by on-time commands), cumulative.
+    pub safe_state_exits: u64,
+    /// What the injected link faults did in this period: bits of `LINK_*` in the `faults`
+    /// crate (sample dropped, duplicated, ...).
+    pub link_events: u64,
     pub axes: [AxisTruth; AXES],
 }
 
@@ -199,6 +291,8 @@ pub struct TelemetryMsg {
     pub rx_stale: u64,
     /// As the cycle master (the bench, no plant): cycles whose feedback missed its deadline.
     pub cycle_misses: u64,
+    /// Samples the controller dropped because their CRC did not match, cumulative.
+    pub rx_corrupt: u64,
     pub axes: [AxisTelemetry; AXES],
 }
 
@@ -211,6 +305,36 @@ mod tests {
         // 8 + 8 + 8 + 8 + 4 + 4 bytes per axis.
         assert_eq!(std::mem::size_of::<AxisFeedback>(), 40);
         assert_eq!(std::mem::size_of::<SampleMsg>(), 24 + 3 * 40 + 8);
-        assert_eq!(std::mem::size_of::<CommandMsg>(), 56 + 3 * 8);
+        assert_eq!(std::mem::size_of::<CommandMsg>(), 56 + 3 * 8 + 8);
+    }
+
+    #[test]
+    fn a_sealed_message_is_intact_and_any_bit_flip_is_caught() {
+        let mut s = SampleMsg {
+            seq: 7,
+            plant_time_ns: 7_000_000,
+            ..SampleMsg::default()
+        };
+        s.axes[1].angle_rad = 0.25;
+        s.axes[1].present = 1;
+        s.seal();
+        assert!(s.is_intact());
+        for bit in 0..64 {
+            let mut c = s;
+            c.axes[1].angle_rad = f64::from_bits(c.axes[1].angle_rad.to_bits() ^ (1 << bit));
+            assert!(!c.is_intact(), "bit {bit}");
+            let mut c = s;
+            c.seq ^= 1 << bit;
+            assert!(!c.is_intact(), "seq bit {bit}");
+        }
+        let mut c = CommandMsg {
+            seq: 3,
+            ..CommandMsg::default()
+        };
+        c.axes[0].u = -1.5;
+        c.seal();
+        assert!(c.is_intact());
+        c.axes[0].u = -1.5000000000000002;
+        assert!(!c.is_intact());
     }
 }

@@ -307,6 +307,9 @@ struct ReferenceModel {
     a_per_s: f64,
     /// B, rad/s^2 per unit u.
     b_rad_s2_per_u: f64,
+    /// A and B as configured, before any [`AxisModifiers`].
+    base_a_per_s: f64,
+    base_b_rad_s2_per_u: f64,
     sat: Sat,
     disturbance: Option<PaperDisturbance>,
     /// The stream of the draws `r_k`.
@@ -338,9 +341,15 @@ impl ReferenceModel {
                 })
             }
         };
+        let (a_per_s, b_rad_s2_per_u) = (
+            p.a0_per_s * p.j0_kg_m2 / j_kg_m2,
+            p.b0_rad_s2_per_u * p.j0_kg_m2 / j_kg_m2,
+        );
         Ok(Self {
-            a_per_s: p.a0_per_s * p.j0_kg_m2 / j_kg_m2,
-            b_rad_s2_per_u: p.b0_rad_s2_per_u * p.j0_kg_m2 / j_kg_m2,
+            a_per_s,
+            b_rad_s2_per_u,
+            base_a_per_s: a_per_s,
+            base_b_rad_s2_per_u: b_rad_s2_per_u,
             sat: Sat {
                 phi_max: p.phi_max,
                 shape: p.saturation,
@@ -553,6 +562,9 @@ struct PhysicalModel {
     /// J, kg m^2.
     j_kg_m2: f64,
     inv_j: f64,
+    /// J and the friction as configured, before any [`AxisModifiers`].
+    base_j_kg_m2: f64,
+    base_friction: FrictionParams,
     sat: Sat,
     drive: DriveModel,
     r_ohm: f64,
@@ -743,6 +755,8 @@ impl PhysicalModel {
         let mut model = Self {
             j_kg_m2,
             inv_j: 1.0 / j_kg_m2,
+            base_j_kg_m2: j_kg_m2,
+            base_friction: *f,
             sat: Sat {
                 phi_max: m.phi_max,
                 shape: m.saturation,
@@ -1344,6 +1358,31 @@ impl AxisSim {
         match &mut self.model {
             Model::Reference(m) => m.set_half_step(half_h_s),
             Model::Physical(m) => m.set_half_step(half_h_s),
+        }
+    }
+
+    /// Applies runtime changes of the plant (fault injection), relative to the configured
+    /// values: physical model `J = J_cfg * inertia_scale`, `Tc, Ts, bv = cfg * friction_scale`;
+    /// reference model `A = A_cfg friction_scale / inertia_scale`, `B = B_cfg / inertia_scale`
+    /// (its `A` is the viscous damping over J). `AxisModifiers::default()` restores the
+    /// configuration exactly.
+    pub(crate) fn set_modifiers(&mut self, m: crate::AxisModifiers) {
+        match &mut self.model {
+            Model::Physical(p) => {
+                p.j_kg_m2 = p.base_j_kg_m2 * m.inertia_scale;
+                p.inv_j = 1.0 / p.j_kg_m2;
+                let f = p.base_friction;
+                p.friction = FrictionParams {
+                    coulomb_nm: f.coulomb_nm * m.friction_scale,
+                    static_nm: f.static_nm * m.friction_scale,
+                    viscous_nm_s_per_rad: f.viscous_nm_s_per_rad * m.friction_scale,
+                    ..f
+                };
+            }
+            Model::Reference(r) => {
+                r.a_per_s = r.base_a_per_s * m.friction_scale / m.inertia_scale;
+                r.b_rad_s2_per_u = r.base_b_rad_s2_per_u / m.inertia_scale;
+            }
         }
     }
 

@@ -134,6 +134,26 @@ pub struct PlantSample {
     pub axes: [Option<AxisSample>; AXIS_COUNT],
 }
 
+/// Runtime changes of one axis's plant, for fault injection (a payload inertia step, a
+/// friction increase). Scales of the configured values; the default (1, 1) is the plant as
+/// configured, bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisModifiers {
+    /// `J = J_cfg * inertia_scale` (> 0).
+    pub inertia_scale: f64,
+    /// Coulomb, static and viscous friction (reference model: the damping `A`) times this (>= 0).
+    pub friction_scale: f64,
+}
+
+impl Default for AxisModifiers {
+    fn default() -> Self {
+        Self {
+            inertia_scale: 1.0,
+            friction_scale: 1.0,
+        }
+    }
+}
+
 /// The three-axis plant.
 #[derive(Debug, Clone)]
 pub struct Plant {
@@ -192,6 +212,18 @@ impl Plant {
             *slot = ax.as_mut().map(|a| a.measure());
         }
         out
+    }
+
+    /// Changes an axis's plant from the next period on (see [`AxisModifiers`]); ignored for an
+    /// absent axis and for non-finite or non-positive scales (which would break the physics).
+    pub fn set_modifiers(&mut self, axis: Axis, m: AxisModifiers) {
+        let valid = m.inertia_scale.is_finite()
+            && m.inertia_scale > 0.0
+            && m.friction_scale.is_finite()
+            && m.friction_scale >= 0.0;
+        if let (true, Some(a)) = (valid, self.axes[axis.index()].as_mut()) {
+            a.set_modifiers(m);
+        }
     }
 
     /// Holds `u_k` (drive units per axis; ignored for absent axes) over `[t_k, t_k + Ts)`,

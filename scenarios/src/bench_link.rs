@@ -48,7 +48,7 @@ use crate::alloc_count::allocations;
 /// Bytes of a [`SampleMsg`] on every transport (its `repr(C)` size).
 pub const SAMPLE_BYTES: usize = 152;
 /// Bytes of a [`CommandMsg`] on every transport (its `repr(C)` size).
-pub const COMMAND_BYTES: usize = 80;
+pub const COMMAND_BYTES: usize = 88;
 /// How long a receive waits before the bench gives up.
 pub const TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -225,7 +225,7 @@ pub fn encode_sample(s: &SampleMsg, buf: &mut [u8; SAMPLE_BYTES]) {
         p.u32(a.present);
     }
     p.u32(s.flags);
-    p.u32(s.reserved);
+    p.u32(s.crc);
     debug_assert_eq!(p.pos, SAMPLE_BYTES);
 }
 
@@ -245,7 +245,7 @@ pub fn decode_sample(buf: &[u8; SAMPLE_BYTES]) -> SampleMsg {
         a.present = t.u32();
     }
     let flags = t.u32();
-    let reserved = t.u32();
+    let crc = t.u32();
     debug_assert_eq!(t.pos, SAMPLE_BYTES);
     SampleMsg {
         seq,
@@ -253,7 +253,7 @@ pub fn decode_sample(buf: &[u8; SAMPLE_BYTES]) -> SampleMsg {
         sent_ns,
         axes,
         flags,
-        reserved,
+        crc,
     }
 }
 
@@ -270,6 +270,8 @@ pub fn encode_command(c: &CommandMsg, buf: &mut [u8; COMMAND_BYTES]) {
     for a in &c.axes {
         p.f64(a.u);
     }
+    p.u32(c.crc);
+    p.u32(c.reserved);
     debug_assert_eq!(p.pos, COMMAND_BYTES);
 }
 
@@ -287,6 +289,8 @@ pub fn decode_command(buf: &[u8; COMMAND_BYTES]) -> CommandMsg {
     for a in &mut axes {
         a.u = t.f64();
     }
+    let crc = t.u32();
+    let reserved = t.u32();
     debug_assert_eq!(t.pos, COMMAND_BYTES);
     CommandMsg {
         seq,
@@ -297,6 +301,8 @@ pub fn decode_command(buf: &[u8; COMMAND_BYTES]) -> CommandMsg {
         rx_duplicates,
         rx_stale,
         axes,
+        crc,
+        reserved,
     }
 }
 
@@ -862,7 +868,7 @@ mod tests {
             plant_time_ns: u64::MAX - 3,
             sent_ns: 123_456_789,
             flags: SampleMsg::FLAG_LAST,
-            reserved: 0xdead_beef,
+            crc: 0xdead_beef,
             ..SampleMsg::default()
         };
         for (i, a) in s.axes.iter_mut().enumerate() {
@@ -897,6 +903,8 @@ mod tests {
                 AxisCommand { u: -2.25 },
                 AxisCommand { u: 1e-300 },
             ],
+            crc: 0x1234_5678,
+            reserved: 9,
         };
         let mut buf = [0u8; COMMAND_BYTES];
         encode_command(&c, &mut buf);

@@ -556,7 +556,7 @@ impl SampleAssembler {
         let c = self.cycle.as_mut()?;
         c.done = true;
         self.stats.delivered += 1;
-        Some(SampleMsg {
+        let mut s = SampleMsg {
             seq: c.k,
             plant_time_ns: c.k.wrapping_mul(self.period_ns),
             sent_ns: 0,
@@ -566,8 +566,11 @@ impl SampleAssembler {
             } else {
                 0
             },
-            reserved: 0,
-        })
+            crc: 0,
+        };
+        // The frames' E2E CRCs checked the transfer: seal what they delivered.
+        s.seal();
+        Some(s)
     }
 }
 
@@ -648,6 +651,7 @@ pub fn quantize_command(v: Variant, c: &CommandMsg) -> CommandMsg {
             Variant::Fd => f64::from(fd_demand_raw(a.u)) * FD_DEMAND_LSB,
         };
     }
+    q.seal();
     q
 }
 
@@ -720,11 +724,14 @@ impl CommandDecoder {
             });
         }
         self.stats.delivered += 1;
-        Ok(Some(CommandMsg {
+        let mut c = CommandMsg {
             seq: expected_seq,
             axes: decode_demands(self.variant, p),
             ..CommandMsg::default()
-        }))
+        };
+        // The frame's E2E CRC checked the transfer: seal what it delivered.
+        c.seal();
+        Ok(Some(c))
     }
 }
 

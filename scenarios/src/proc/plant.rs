@@ -246,12 +246,15 @@ fn run_loop<L: PlantEnd>(
             command_seq: held.seq,
             applied_u: u,
             flags,
-            reserved: 0,
+            faults_active: 0,
             deadline_misses: c.deadline_misses,
             overruns: c.overruns,
             late_commands: c.late_commands,
             consecutive_misses: c.consecutive_misses,
             safe_state_entries: c.safe_state_entries,
+            rejected_commands: 0,
+            safe_state_exits: 0,
+            link_events: 0,
             axes: truth_axes(&truth),
         };
         allocs.link(|| truth_pub.send(&record))?;
