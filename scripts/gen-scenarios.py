@@ -156,3 +156,83 @@ write("three-axis-scan.json", {
     "runs": [{"controller": c} for c in LAWS],
     "gates": [],
 })
+
+# Soak scenarios (issue 5): the three-axis plant of three-axis-scan, slower references, and
+# every fault class the iceoryx2 link can carry, one every 3 s within the first 60 s.
+SOAK_AXES = {
+    "A": {"plant": physical_plant(0.255, 0.1275, gi_for(0.255), A_IMB,
+                                  base={"rate_amplitude_dps": 2.0, "freq_hz": 0.5}),
+          "nominal": NOMINAL, "gains": {"preset": "bench"},
+          "reference": {"sine": {"amplitude_deg": 20.0, "freq_hz": 0.1}}},
+    "R": {"plant": physical_plant(0.12, 0.06, gi_for(0.12), "none",
+                                  disturbances=[{"sine": {"amplitude_nm": 0.3, "freq_hz": 1.0}}],
+                                  travel=80.0),
+          "nominal": NOMINAL, "gains": {"preset": "bench"},
+          "reference": {"hold": {"angle_deg": 0.0}}},
+    "P": {"plant": physical_plant(0.05, 0.025, gi_for(0.05), {"pitch": {"m_lc_kg_m": 0.02}},
+                                  travel=45.0),
+          "nominal": NOMINAL, "gains": {"preset": "bench"},
+          "reference": {"sine": {"amplitude_deg": 10.0, "freq_hz": 0.05}}},
+}
+
+
+def fault(start, dur, f, **kw):
+    return {"start_s": start, "duration_s": dur, "fault": f, **kw}
+
+
+SOAK_FAULTS = [
+    fault(3, 1.0, {"link_drop": {"direction": "both", "probability": 0.3}}),
+    fault(6, 1.0, {"link_delay": {"delay_us": 300}}),
+    fault(9, 1.0, {"link_duplicate": {"probability": 0.5}}),
+    fault(12, 1.0, {"link_reorder": {"probability": 0.3}}),
+    fault(15, 1.0, {"link_corrupt": {"direction": "both", "probability": 0.2}}),
+    fault(18, 0.05, {"link_burst_loss": {}}),
+    fault(21, 0.5, {"encoder_stuck": {"axis": "A"}}),
+    fault(24, 0.5, {"encoder_jump": {"axis": "R", "counts": 200}}),
+    fault(27, 1.0, {"gyro_bias_step": {"axis": "P", "bias_dps": 2.0}}),
+    fault(30, 0.2, {"gyro_dropout": {"axis": "R"}}),
+    fault(33, 1.0, {"noise_burst": {"axis": "A", "gyro_noise_dps": 1.0, "encoder_noise_counts": 20}}),
+    fault(36, 1.0, {"torque_loss": {"axis": "A", "fraction": 0.5}}),
+    fault(39, 1.0, {"saturation_drop": {"axis": "R", "u_max": 5.0}}),
+    fault(42, 2.0, {"inertia_step": {"axis": "P", "factor": 1.5}}),
+    fault(45, 2.0, {"friction_increase": {"axis": "R", "factor": 2.0}}),
+    fault(48, 0.2, {"torque_pulse": {"axis": "R", "torque_nm": 0.5}}),
+    fault(51, 0.3, {"controller_hang": {}}),
+    fault(55, 0.5, {"controller_crash": {"restart": True}}, recovery_s=3.0),
+]
+
+write("soak-faults.json", {
+    "name": "soak-faults",
+    "description": "Soak with faults: the three-axis physical plant (as three-axis-scan, slower "
+                   "references) under the bench PID, with every fault class that the iceoryx2 "
+                   "link can carry injected within the first 60 s (link, sensors, actuator and "
+                   "plant, controller hang and crash with restart); after that the loop runs "
+                   "clean for the rest of the soak. It must pass: each fault is recovered from "
+                   "within its recovery time, and the tracking bounds hold outside the faults.",
+    "duration_s": 60.0, "seeds": [0],
+    "axes": SOAK_AXES,
+    "runs": [{"controller": "pid"}],
+    "gates": [],
+    "timing_gates": {"max_consecutive_misses": 10},
+    "faults": SOAK_FAULTS,
+    "soak": {"duration_s": 3600.0, "settle_s": 1.0, "fault_recovery_s": 2.0,
+             "rearm_after_commands": 100,
+             "max_tracking_error_deg": {"A": 1.0, "R": 1.0, "P": 1.0}},
+})
+
+write("soak-broken-controller.json", {
+    "name": "soak-broken-controller",
+    "description": "A broken controller build: the bench PID with its derivative gain ten times "
+                   "too high (Kd B0 Ts > 2: the discrete rate loop is unstable, the drive chatters "
+                   "between its limits), which stops answering at 20 s (hung for the rest of the "
+                   "run). It must fail, with the tracking gate and the hang's recovery named.",
+    "duration_s": 60.0, "seeds": [0],
+    "axes": {n: {**a, "gains": {"preset": "bench", "pid": {"kp": 400.0, "ki": 0.0, "kd": 120.0}}}
+             for n, a in SOAK_AXES.items()},
+    "runs": [{"controller": "pid", "label": "pid, Kd too high"}],
+    "gates": [],
+    "timing_gates": {"max_consecutive_misses": 10},
+    "faults": [fault(20, 1e6, {"controller_hang": {}})],
+    "soak": {"settle_s": 1.0, "fault_recovery_s": 2.0,
+             "max_tracking_error_deg": {"A": 1.0, "R": 1.0, "P": 1.0}},
+})

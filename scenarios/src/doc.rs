@@ -103,6 +103,42 @@ pub struct Scenario {
     /// timing to judge).
     #[serde(default)]
     pub timing_gates: TimingGates,
+    /// Faults injected during the run, timed by plant time (see the `faults` crate).
+    #[serde(default)]
+    pub faults: Vec<faults::FaultEntry>,
+    /// The soak settings of `hil soak`; absent for a scenario that is not a soak.
+    #[serde(default)]
+    pub soak: Option<SoakSpec>,
+}
+
+/// What `hil soak` runs and judges, beside the timing gates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SoakSpec {
+    /// The soak's duration, s (`--duration` overrides it); the scenario's `duration_s` when
+    /// absent.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    /// Per axis, the largest tracking error |theta - theta_d| allowed outside the faults'
+    /// windows (each fault's window runs from its start to its end plus its recovery time),
+    /// deg. An axis without a bound is not judged.
+    #[serde(default)]
+    pub max_tracking_error_deg: BTreeMap<AxisName, f64>,
+    /// Ignore the first seconds of the run in the tracking gate (the initial transient), s.
+    #[serde(default)]
+    pub settle_s: f64,
+    /// Time after each fault's end within which the loop must be back within its tracking
+    /// bounds and out of the safe state, s (a fault's `recovery_s` overrides it).
+    #[serde(default = "default_recovery_s")]
+    pub fault_recovery_s: f64,
+    /// The plant leaves its safe state after this many consecutive on-time commands (a
+    /// controller that came back); latched (never left) when absent.
+    #[serde(default)]
+    pub rearm_after_commands: Option<u64>,
+}
+
+fn default_recovery_s() -> f64 {
+    2.0
 }
 
 /// Pass criteria on the real-time loop of each run.

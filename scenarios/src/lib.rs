@@ -13,6 +13,7 @@ pub mod node;
 pub mod proc;
 pub mod report;
 pub mod runner;
+pub mod soak;
 pub mod table;
 pub mod trace;
 pub mod validate;

@@ -141,6 +141,76 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Soak-test a controller: a real-time run of hours with the scenario's faults injected,
+    /// a progress line, the trace streamed to `trace.mcap`, and a verdict, a report, plots and
+    /// a summary page (exit 0 pass, 1 fail, 2 error).
+    Soak {
+        /// The scenario file (scenarios/soak-*.json).
+        scenario: PathBuf,
+        /// How long: `90` (s), `90s`, `30m`, `2h` [default: the scenario's soak.duration_s,
+        /// else its duration_s].
+        #[arg(long, value_name = "D", value_parser = parse_duration)]
+        duration: Option<f64>,
+        /// The link: `iceoryx2` or `can:IFACE`.
+        #[arg(long, default_value = "iceoryx2", value_name = "LINK")]
+        link: String,
+        /// With `--link can:IFACE`: CAN FD.
+        #[arg(long)]
+        can_fd: bool,
+        /// Only the run of this law (the scenario's first run by default).
+        #[arg(long = "controller", value_name = "NAME", value_parser = parse_law)]
+        controller: Option<LawKind>,
+        /// The seed [default: the scenario's first].
+        #[arg(long, value_name = "N")]
+        seed: Option<u64>,
+        /// The controller build under test: a shared library implementing
+        /// include/hil_controller.h, loaded into the controller process.
+        #[arg(long, value_name = "LIB.so", conflicts_with = "controller_cmd")]
+        controller_lib: Option<PathBuf>,
+        /// The controller build under test: an executable (run with `sh -c`) that speaks the
+        /// link protocol itself; it finds the run's configuration in $HIL_RUN_CONFIG.
+        #[arg(long, value_name = "CMD")]
+        controller_cmd: Option<String>,
+        /// Command deadline after the start of each period, us [default: 500; 800 on CAN].
+        #[arg(long, value_name = "US")]
+        deadline_us: Option<u64>,
+        /// Consecutive deadline misses after which the plant goes to its safe state.
+        #[arg(long, default_value_t = 20, value_name = "N")]
+        safe_after_misses: u64,
+        /// Do not ask for SCHED_FIFO, CPU pinning, mlockall or cpu_dma_latency.
+        #[arg(long)]
+        no_rt: bool,
+        /// Write the JSON report here too (it is always in the run folder as report.json).
+        #[arg(long, value_name = "OUT.json")]
+        json: Option<PathBuf>,
+        /// Write a JUnit report (one test case per gate and per other failure).
+        #[arg(long, value_name = "OUT.xml")]
+        junit: Option<PathBuf>,
+        /// The folder of the run folders [default: out/<scenario name>].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Print only the verdict line.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Rebuild a soak's report, plots and summary from its run folder (its trace.mcap), e.g.
+    /// after a crash or a Ctrl-C; `--csv` exports the trace as CSV.
+    Report {
+        /// A run folder (out/<scenario>/run-*/).
+        run_dir: PathBuf,
+        /// Also write the JSON report here.
+        #[arg(long, value_name = "OUT.json")]
+        json: Option<PathBuf>,
+        /// Write a JUnit report.
+        #[arg(long, value_name = "OUT.xml")]
+        junit: Option<PathBuf>,
+        /// Export the trace as CSV (one row per period) to this file.
+        #[arg(long, value_name = "OUT.csv")]
+        csv: Option<PathBuf>,
+        /// Print only the verdict line.
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// A drive emulator on a CAN bus: the plant of a scenario answering SYNC from the bus,
     /// as a real drive would, to rehearse `hil run --no-plant` on vcan.
     DriveEmulator {
@@ -350,8 +420,91 @@ fn run(cli: Cli) -> Result<bool> {
                 max_demand,
                 confirm_torque,
                 out_dir: out,
+                rearm_after_commands: None,
+                controller_build: None,
+                soak: false,
             };
             rt_run(&opts, json, trace, junit, quiet)
+        }
+        Command::Soak {
+            scenario,
+            duration,
+            link,
+            can_fd,
+            controller,
+            seed,
+            controller_lib,
+            controller_cmd,
+            deadline_us,
+            safe_after_misses,
+            no_rt,
+            json,
+            junit,
+            out,
+            quiet,
+        } => {
+            let link = scenarios::proc::LinkSpec::parse(&link, can_fd)?;
+            let loaded = scenarios::load(&scenario)?;
+            let s = &loaded.scenario;
+            let duration_s = duration
+                .or(s.soak.as_ref().and_then(|k| k.duration_s))
+                .unwrap_or(s.duration_s);
+            let deadline_us = deadline_us.unwrap_or(match &link {
+                scenarios::proc::LinkSpec::Can { fd: false, .. } => 800,
+                _ => 500,
+            });
+            let controller = controller.unwrap_or_else(|| s.runs[0].controller);
+            let seed = seed.unwrap_or(s.seeds[0]);
+            let controller_build = match (controller_lib, controller_cmd) {
+                (Some(p), _) => {
+                    // Fail now, with the library's own error, not inside the controller.
+                    controller_ffi::ExternalLibrary::load(&p)
+                        .with_context(|| format!("--controller-lib {}", p.display()))?;
+                    Some(scenarios::proc::ControllerBuild::Library {
+                        path: std::fs::canonicalize(&p)
+                            .with_context(|| format!("--controller-lib {}", p.display()))?,
+                    })
+                }
+                (None, Some(c)) => Some(scenarios::proc::ControllerBuild::Command { command: c }),
+                (None, None) => None,
+            };
+            let opts = RunOptions {
+                link,
+                scenario: scenario.clone(),
+                controllers: vec![controller],
+                seeds: vec![seed],
+                duration_s: Some(duration_s),
+                lockstep: false,
+                deadline_us,
+                safe_after_misses,
+                busy_poll: false,
+                realtime: !no_rt,
+                priority: 80,
+                noise_canary: false,
+                with_bridge: true,
+                hlog: true,
+                no_plant: false,
+                max_demand: None,
+                confirm_torque: false,
+                out_dir: out,
+                rearm_after_commands: None,
+                controller_build,
+                soak: true,
+            };
+            soak(&opts, json, junit, quiet)
+        }
+        Command::Report {
+            run_dir,
+            json,
+            junit,
+            csv,
+            quiet,
+        } => {
+            if let Some(c) = &csv {
+                export_csv(&run_dir, c)?;
+            }
+            let r = scenarios::soak::report::build(&run_dir)?;
+            print_soak(&r, json.as_deref(), junit.as_deref(), quiet)
         }
         Command::DriveEmulator {
             scenario,
@@ -602,6 +755,149 @@ fn sim(file: &Path, o: SimOptions) -> Result<bool> {
         bail!("no run was executed");
     }
     Ok(passed)
+}
+
+/// `90`, `90s`, `30m`, `2h`, `1.5h` -> seconds.
+fn parse_duration(s: &str) -> Result<f64, String> {
+    let t = s.trim();
+    let (num, mult) = match t.chars().last() {
+        Some('s') => (&t[..t.len() - 1], 1.0),
+        Some('m') => (&t[..t.len() - 1], 60.0),
+        Some('h') => (&t[..t.len() - 1], 3600.0),
+        _ => (t, 1.0),
+    };
+    match num.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v * mult),
+        _ => Err(format!(
+            "`{s}`: expected a duration > 0 such as 90, 90s, 30m or 2h"
+        )),
+    }
+}
+
+fn soak(
+    opts: &RunOptions,
+    json: Option<PathBuf>,
+    junit: Option<PathBuf>,
+    quiet: bool,
+) -> Result<bool> {
+    let stop = stop_flag()?;
+    let rt = scenarios::proc::orchestrate::run(opts, &stop)?;
+    let run = rt
+        .runs
+        .first()
+        .context("the soak ran no run (interrupted before it started?)")?;
+    // The report is built from the run folder alone, as `hil report` would.
+    let r = scenarios::soak::report::build(Path::new(&run.run_dir))?;
+    print_soak(&r, json.as_deref(), junit.as_deref(), quiet)
+}
+
+fn print_soak(
+    r: &scenarios::soak::report::SoakReport,
+    json: Option<&Path>,
+    junit: Option<&Path>,
+    quiet: bool,
+) -> Result<bool> {
+    if let Some(j) = json {
+        let text = serde_json::to_string_pretty(r).context("cannot serialise the report")?;
+        write_file(j, format!("{text}\n").as_bytes())?;
+    }
+    if let Some(j) = junit {
+        let other: Vec<String> = r
+            .failures
+            .iter()
+            .filter(|f| !f.starts_with("gate failed: "))
+            .cloned()
+            .collect();
+        scenarios::junit::write(j, &r.scenario, &r.gates, &other)?;
+    }
+    let mut out = std::io::stdout().lock();
+    if !quiet {
+        let t = &r.timing;
+        writeln!(out, "-- {}: {} periods, timing in us", r.scenario, t.periods)?;
+        for (n, s) in [
+            ("round trip", &t.round_trip_us),
+            ("plant wake lateness", &t.plant_wake_lateness_us),
+            ("controller compute", &t.controller_compute_us),
+        ] {
+            writeln!(out, "{}", bridge::stats::cyclictest_line(n, s))?;
+        }
+        writeln!(
+            out,
+            "deadline misses {} (longest run {}), overruns {}, lost {}, duplicated {}, stale {}, corrupt dropped {}, safe state entered {} / left {}",
+            t.deadline_misses, t.max_consecutive_misses, t.overruns, t.lost_samples,
+            t.duplicate_samples, t.stale_samples, t.corrupt_dropped, t.safe_state_entries,
+            t.safe_state_exits
+        )?;
+        for f in &r.faults {
+            writeln!(
+                out,
+                "fault {:>2} {:<18} t={:>7.3}s +{:.3}s detected={} recovered={}: {}",
+                f.index, f.kind, f.start_s, f.duration_s, f.detected, f.recovered, f.observed
+            )?;
+        }
+        if let Some(m) = r.memory["processes"].as_object() {
+            for (n, v) in m {
+                writeln!(
+                    out,
+                    "memory {n}: {} KiB at start, {} KiB at end (max {} KiB)",
+                    v["start_kib"], v["end_kib"], v["max_kib"]
+                )?;
+            }
+        }
+    }
+    for f in &r.failures {
+        writeln!(out, "FAILED: {f}")?;
+    }
+    writeln!(
+        out,
+        "{}: soak of {:.1} s over {}, controller {}; verdict {}; report {}/report.json, summary {}/summary.html",
+        r.scenario,
+        r.recorded_s,
+        r.link,
+        r.controller,
+        r.verdict.to_uppercase(),
+        r.run_dir,
+        r.run_dir
+    )?;
+    Ok(r.verdict == "pass")
+}
+
+/// `hil report --csv`: the trace as CSV, one row per period, the main columns.
+fn export_csv(run_dir: &Path, out: &Path) -> Result<()> {
+    let f = std::fs::File::create(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut w = std::io::BufWriter::new(f);
+    let mut header = false;
+    scenarios::soak::trace::read(&run_dir.join("trace.mcap"), |r| {
+        if !header {
+            header = true;
+            write!(w, "k,t_s,round_trip_ns,flags,faults_active,deadline_misses")?;
+            for n in r.axes.keys() {
+                write!(w, ",{n}_angle_rad,{n}_measured_angle_rad,{n}_ref_rad,{n}_u,{n}_applied_u")?;
+            }
+            writeln!(w)?;
+        }
+        write!(
+            w,
+            "{},{},{},{},{},{}",
+            r.k,
+            r.t_s,
+            r.round_trip_ns().map_or(String::new(), |x| x.to_string()),
+            r.flags,
+            r.faults_active,
+            r.deadline_misses
+        )?;
+        for a in r.axes.values() {
+            write!(
+                w,
+                ",{},{},{},{},{}",
+                a.angle_rad, a.measured_angle_rad, a.ref_rad, a.u, a.applied_u
+            )?;
+        }
+        writeln!(w)?;
+        Ok(())
+    })?;
+    w.flush().with_context(|| format!("cannot write {}", out.display()))?;
+    Ok(())
 }
 
 fn rt_run(

@@ -6,22 +6,85 @@
 
 use bridge::{AxisFeedback, CommandMsg, SampleMsg, AXES};
 use controller::{Law, LawInput, LawOutput, LawParams, NominalModel, RefSample, Reference};
+use faults::PlantFaults;
 use plant_emulator::{Plant, PlantSample};
 
-/// The plant side.
+/// The plant side, with the plan's plant, sensor and actuator faults around it.
 #[derive(Debug, Clone)]
 pub struct PlantNode {
     plant: Plant,
+    faults: Option<PlantFaults>,
+    /// Bits of the faults active at the last sample.
+    faults_active: u32,
+    fault_entries: Vec<faults::FaultEntry>,
+}
+
+/// The sensors' resolutions per axis (rad per count, rad/s per LSB; 0 = sensor off).
+fn resolutions(plan: &crate::runner::RunPlan) -> ([f64; AXES], [f64; AXES]) {
+    let mut q = ([0.0; AXES], [0.0; AXES]);
+    for (i, a) in plan.plant.axes.iter().enumerate() {
+        if let Some(a) = a {
+            if a.sensors.encoder.enabled {
+                q.0[i] = a.sensors.encoder.resolution_deg.to_radians();
+            }
+            if a.sensors.gyro.enabled {
+                q.1[i] = a.sensors.gyro.resolution_dps.to_radians();
+            }
+        }
+    }
+    q
 }
 
 impl PlantNode {
+    /// A plant with no faults.
     pub fn new(plant: Plant) -> Self {
-        Self { plant }
+        Self {
+            plant,
+            faults: None,
+            faults_active: 0,
+            fault_entries: Vec::new(),
+        }
     }
 
-    /// Measures the plant at `t_k` and packs the wire sample.
+    /// The plan's plant with the plan's faults.
+    pub fn of_plan(plan: &crate::runner::RunPlan) -> Result<Self, plant_emulator::PlantError> {
+        let plant = Plant::new(&plan.plant, plan.seed)?;
+        let (qe, qg) = resolutions(plan);
+        let f = PlantFaults::new(&plan.faults, plan.seed, qe, qg);
+        Ok(Self {
+            plant,
+            faults: (!f.is_empty()).then_some(f),
+            faults_active: 0,
+            fault_entries: plan.faults.clone(),
+        })
+    }
+
+    /// Bit i set when the plan's fault i was active at the last sample.
+    pub fn faults_active(&self) -> u32 {
+        self.faults_active
+    }
+
+    fn t_s(&self) -> f64 {
+        (self.plant.k() * self.plant.period_ns()) as f64 * 1e-9
+    }
+
+    /// Measures the plant at `t_k` (through the sensor faults) and packs the wire sample.
     pub fn sample(&mut self) -> (SampleMsg, PlantSample) {
-        let ps = self.plant.measure();
+        let t_s = self.t_s();
+        if !self.fault_entries.is_empty() {
+            self.faults_active = faults::active_mask(&self.fault_entries, t_s);
+        }
+        if let Some(f) = self.faults.as_mut() {
+            if let Some(m) = f.modifiers(t_s) {
+                for ax in plant_emulator::Axis::ALL {
+                    self.plant.set_modifiers(ax, m[ax.index()]);
+                }
+            }
+        }
+        let mut ps = self.plant.measure();
+        if let Some(f) = self.faults.as_mut() {
+            f.on_sample(t_s, &mut ps);
+        }
         let mut msg = SampleMsg {
             seq: ps.k,
             plant_time_ns: ps.t_ns,
@@ -44,19 +107,31 @@ impl PlantNode {
 
     /// Holds the command's demands over the next period.
     pub fn apply(&mut self, cmd: &CommandMsg) {
-        self.plant.step(cmd.u());
+        self.apply_u(cmd.u());
     }
 
-    /// Holds `u` (per axis) over the next period: a held command, or zeros in the safe state.
+    /// Holds `u` (per axis) over the next period: a held command, or zeros in the safe state;
+    /// through the actuator faults.
     pub fn apply_u(&mut self, u: [f64; AXES]) {
+        let u = match &self.faults {
+            Some(f) => f.on_command(self.t_s(), u),
+            None => u,
+        };
         self.plant.step(u);
     }
 }
 
+/// The law of one axis: a built-in one, or a controller build loaded as a C-ABI library.
+#[derive(Debug)]
+pub enum AxisLaw {
+    Builtin(Law),
+    External(controller_ffi::ExternalAxis),
+}
+
 /// One axis of the controller: its law and its reference.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct AxisLoop {
-    pub law: Law,
+    pub law: AxisLaw,
     pub reference: Reference,
 }
 
@@ -68,7 +143,7 @@ pub struct AxisStep {
 }
 
 /// The controller side.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct ControllerNode {
     axes: [Option<AxisLoop>; AXES],
 }
@@ -79,16 +154,44 @@ impl ControllerNode {
         Self {
             axes: laws.map(|l| {
                 l.map(|(p, n, r)| AxisLoop {
-                    law: Law::new(p, n, period_s),
+                    law: AxisLaw::Builtin(Law::new(p, n, period_s)),
                     reference: r,
                 })
             }),
         }
     }
 
+    /// The controller build in `library` on every controlled axis, with the plan's references.
+    /// Each axis's state gets the PID gains `[kp, ki, kd]` of a `pid` run, and no parameters
+    /// for the other laws.
+    pub fn external(
+        library: &controller_ffi::ExternalLibrary,
+        laws: [Option<(LawParams, NominalModel, Reference)>; AXES],
+        period_s: f64,
+    ) -> Result<Self, controller_ffi::FfiError> {
+        let mut axes: [Option<AxisLoop>; AXES] = [None, None, None];
+        for (i, l) in laws.into_iter().enumerate() {
+            if let Some((p, _, r)) = l {
+                let params = match p {
+                    LawParams::Pid(g) => vec![g.kp, g.ki, g.kd],
+                    LawParams::Smc(_) => Vec::new(),
+                };
+                axes[i] = Some(AxisLoop {
+                    law: AxisLaw::External(library.new_axis(i as u32, period_s, &params)?),
+                    reference: r,
+                });
+            }
+        }
+        Ok(Self { axes })
+    }
+
     /// Runs every axis's law on the sample: `u_k = law(theta_m, theta'_m, theta_d(t_k))`.
-    /// Axes without a law, or absent from the sample, get `u = 0`.
-    pub fn step(&mut self, sample: &SampleMsg) -> (CommandMsg, [Option<AxisStep>; AXES]) {
+    /// Axes without a law, or absent from the sample, get `u = 0`. A controller build that
+    /// fails a step (an error code, a non-finite command) is an error.
+    pub fn step(
+        &mut self,
+        sample: &SampleMsg,
+    ) -> Result<(CommandMsg, [Option<AxisStep>; AXES]), controller_ffi::FfiError> {
         let t_s = sample.plant_time_ns as f64 * 1e-9;
         let mut cmd = CommandMsg {
             seq: sample.seq,
@@ -104,16 +207,20 @@ impl ControllerNode {
         {
             if let (Some(ax), 1) = (ax.as_mut(), fb.present) {
                 let reference = ax.reference.eval(t_s);
-                let output = ax.law.step(&LawInput {
+                let input = LawInput {
                     angle_rad: fb.angle_rad,
                     rate_rad_s: fb.rate_rad_s,
                     reference,
-                });
+                };
+                let output = match &mut ax.law {
+                    AxisLaw::Builtin(law) => law.step(&input),
+                    AxisLaw::External(x) => x.step(sample.seq, t_s, &input)?,
+                };
                 out.u = output.u;
                 *step = Some(AxisStep { reference, output });
             }
         }
-        (cmd, steps)
+        Ok((cmd, steps))
     }
 }
 

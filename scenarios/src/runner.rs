@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use bridge::AXES;
 use controller::{LawKind, LawParams, NominalModel, Reference};
-use plant_emulator::{AxisPlantParams, AxisSample, Plant, PlantConfig, PlantError, PlantModel};
+use plant_emulator::{AxisPlantParams, AxisSample, PlantConfig, PlantError, PlantModel};
 
 use crate::doc::{AxisName, AxisScenario, Scenario};
 use crate::metrics::{axis_metrics, AxisMetrics, MetricSample};
@@ -33,6 +33,8 @@ pub struct RunPlan {
     pub plant: PlantConfig,
     /// Per axis: the law's parameters, its nominal model and the reference.
     pub laws: [Option<(LawParams, NominalModel, Reference)>; AXES],
+    /// The scenario's faults (the `torque_pulse`s are already in `plant`'s disturbances).
+    pub faults: Vec<faults::FaultEntry>,
 }
 
 impl RunPlan {
@@ -99,7 +101,23 @@ pub fn plan(s: &Scenario, filter: &RunFilter) -> Result<Vec<RunPlan>, PlanError>
         let mut laws: [Option<(LawParams, NominalModel, Reference)>; AXES] = [None, None, None];
         for (name, ax) in &s.axes {
             let i = name.index();
-            axes[i] = Some(ax.plant.clone());
+            let mut p = ax.plant.clone();
+            // A torque pulse fault is the physical plant's own pulse disturbance.
+            for (axis, start_s, duration_s, torque_nm) in
+                faults::PlantFaults::torque_pulses(&s.faults)
+            {
+                if let (true, plant_emulator::PlantModel::Physical(ph)) =
+                    (axis.index() == i, &mut p.dynamics)
+                {
+                    ph.disturbances
+                        .push(plant_emulator::TorqueDisturbance::Pulse {
+                            start_s,
+                            duration_s,
+                            torque_nm,
+                        });
+                }
+            }
+            axes[i] = Some(p);
             let reference = run.reference.get(name).unwrap_or(&ax.reference).clone();
             if let Some(nominal) = nominal_of(ax) {
                 laws[i] = Some((law_params_of(ax, run.controller), nominal, reference));
@@ -123,6 +141,7 @@ pub fn plan(s: &Scenario, filter: &RunFilter) -> Result<Vec<RunPlan>, PlanError>
                     axes: axes.clone(),
                 },
                 laws: laws.clone(),
+                faults: s.faults.clone(),
             });
         }
     }
@@ -230,6 +249,9 @@ pub enum RunError {
     /// The scenario does not fit the CAN protocol's fixed scaling, or a frame was refused.
     #[error("CAN protocol: {0}")]
     Can(String),
+    /// The controller build failed a step.
+    #[error("controller: {0}")]
+    Controller(String),
 }
 
 /// Checks that every axis's sensors match the CAN protocol's fixed scaling (the feedback
@@ -264,11 +286,20 @@ pub fn run_lockstep(plan: &RunPlan) -> Result<RunRecord, RunError> {
 
 /// [`run_lockstep`] with the samples and commands carried as `wire` carries them.
 pub fn run_lockstep_over(plan: &RunPlan, wire: Wire) -> Result<RunRecord, RunError> {
+    let ctrl = ControllerNode::new(plan.laws.clone(), plan.plant.period_ns as f64 * 1e-9);
+    run_lockstep_with(plan, wire, ctrl)
+}
+
+/// [`run_lockstep_over`] with a given controller (a controller build loaded as a library).
+pub fn run_lockstep_with(
+    plan: &RunPlan,
+    wire: Wire,
+    mut ctrl: ControllerNode,
+) -> Result<RunRecord, RunError> {
     use bridge::can::protocol::{
         encode_command, encode_sample, CommandDecoder, SampleAssembler, TxCounters,
     };
-    let mut plant = PlantNode::new(Plant::new(&plan.plant, plan.seed)?);
-    let mut ctrl = ControllerNode::new(plan.laws.clone(), plan.plant.period_ns as f64 * 1e-9);
+    let mut plant = PlantNode::of_plan(plan)?;
     let n = plan.sample_count();
     let mut rows = Vec::with_capacity(n as usize);
     let mut can = match wire {
@@ -296,7 +327,9 @@ pub fn run_lockstep_over(plan: &RunPlan, wire: Wire) -> Result<RunRecord, RunErr
             }
             sample = got.ok_or_else(|| RunError::Can(format!("sample {k} did not decode")))?;
         }
-        let (mut cmd, steps) = ctrl.step(&sample);
+        let (mut cmd, steps) = ctrl
+            .step(&sample)
+            .map_err(|e| RunError::Controller(e.to_string()))?;
         if let Some((v, _, _, tx, dec)) = can.as_mut() {
             let f = encode_command(*v, &cmd, tx);
             cmd = dec

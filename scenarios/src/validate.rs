@@ -167,6 +167,52 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
     if let Some(p99) = tg.max_round_trip_p99_us {
         finite_positive(root.key("timing_gates").key("max_round_trip_p99_us"), p99)?;
     }
+    if let Err(e) = faults::validate(&s.faults, s.duration_s) {
+        let mut p = root.key("faults").index(e.index);
+        if !e.field.is_empty() {
+            p = p.dotted(&e.field);
+        }
+        return Err(Invalid::new(p, e.expected, e.value));
+    }
+    for (i, f) in s.faults.iter().enumerate() {
+        let fp = root.key("faults").index(i).key("fault");
+        if let Some(a) = f.fault.axis() {
+            let name = [AxisName::A, AxisName::R, AxisName::P][a.index()];
+            let Some(ax) = s.axes.get(&name) else {
+                return Err(Invalid::new(
+                    fp.key(f.fault.kind()).key("axis"),
+                    axes_list(s),
+                    name.as_str(),
+                ));
+            };
+            if matches!(f.fault, faults::Fault::TorquePulse { .. })
+                && !matches!(ax.plant.dynamics, PlantModel::Physical(_))
+            {
+                return Err(Invalid::new(
+                    fp.key("torque_pulse").key("axis"),
+                    "an axis with the physical plant model (the reference model has no torque input)",
+                    name.as_str(),
+                ));
+            }
+        }
+    }
+    if let Some(sk) = &s.soak {
+        let sp = root.key("soak");
+        if let Some(d) = sk.duration_s {
+            finite_positive(sp.key("duration_s"), d)?;
+        }
+        finite_positive(sp.key("fault_recovery_s"), sk.fault_recovery_s.max(1e-300))?;
+        if !(sk.settle_s.is_finite() && sk.settle_s >= 0.0) {
+            return Err(Invalid::new(sp.key("settle_s"), "a time >= 0 s", sk.settle_s));
+        }
+        for (name, v) in &sk.max_tracking_error_deg {
+            let p = sp.key("max_tracking_error_deg").key(name.as_str());
+            if !s.axes.contains_key(name) {
+                return Err(Invalid::new(p, axes_list(s), name.as_str()));
+            }
+            finite_positive(p, *v)?;
+        }
+    }
     Ok(())
 }
 

@@ -138,6 +138,12 @@ struct Assembler {
     newest_truth: Option<u64>,
     rows: Vec<TraceRow>,
     trace: Option<TraceWriter<BufWriter<File>>>,
+    /// Soak mode: the streamed MCAP trace instead of the CSV and the rows in memory.
+    mcap: Option<crate::soak::trace::TraceWriter>,
+    /// The round trip's p99 of the last whole interval and the worst so far, us.
+    interval_p99_us: Option<f64>,
+    worst_p99_us: Option<f64>,
+    recorded: u64,
     plan_index: usize,
     seed: u64,
     lockstep: bool,
@@ -233,6 +239,11 @@ impl Assembler {
         // One interval of the HdrHistogram log per second of plant time.
         if let Some((log, start_k)) = self.hlog.as_mut() {
             if t.seq + 1 - *start_k >= 1000 {
+                if self.h_interval.count() > 0 {
+                    let p99 = self.h_interval.histogram().value_at_quantile(0.99) as f64 * 1e-3;
+                    self.interval_p99_us = Some(p99);
+                    self.worst_p99_us = Some(self.worst_p99_us.map_or(p99, |w| w.max(p99)));
+                }
                 log.write_interval(
                     &self.h_interval,
                     *start_k * 1_000_000,
@@ -253,6 +264,12 @@ impl Assembler {
         }
         self.max_consecutive = self.max_consecutive.max(t.consecutive_misses);
         self.last_truth = Some(*t);
+        self.recorded += 1;
+        if let Some(m) = self.mcap.as_mut() {
+            // Soak: stream the period; nothing is kept.
+            m.write(&crate::soak::record::PeriodRecord::of(t, tel))?;
+            return Ok(());
+        }
         let mut row = TraceRow {
             k: t.seq,
             t_ns: t.plant_time_ns,
@@ -283,14 +300,28 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         serde_json::to_string_pretty(&granted)?.as_bytes(),
     )?;
     let axes: Vec<crate::doc::AxisName> = scenario.axes.keys().copied().collect();
-    let trace_path = cfg.file("trace.csv");
-    let trace = TraceWriter::new(
-        BufWriter::new(
-            File::create(&trace_path)
-                .with_context(|| format!("cannot create {}", trace_path.display()))?,
-        ),
-        &axes,
-    )?;
+    let (trace, mcap) = if cfg.soak {
+        let m = crate::soak::trace::TraceWriter::create(
+            &cfg.file("trace.mcap"),
+            &[
+                ("scenario", cfg.scenario.display().to_string()),
+                ("run_id", cfg.run_id.clone()),
+                ("seed", cfg.seed.to_string()),
+                ("link", cfg.link.name()),
+            ],
+        )?;
+        (None, Some(m))
+    } else {
+        let trace_path = cfg.file("trace.csv");
+        let t = TraceWriter::new(
+            BufWriter::new(
+                File::create(&trace_path)
+                    .with_context(|| format!("cannot create {}", trace_path.display()))?,
+            ),
+            &axes,
+        )?;
+        (Some(t), None)
+    };
     let mut bus = match &cfg.link {
         super::LinkSpec::Can { iface, fd } => {
             let log = File::create(cfg.file("bus.log"))
@@ -320,8 +351,16 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         slots: vec![Slot::default(); WINDOW],
         next: 0,
         newest_truth: None,
-        rows: Vec::with_capacity(n as usize),
-        trace: Some(trace),
+        rows: if cfg.soak {
+            Vec::new()
+        } else {
+            Vec::with_capacity(n as usize)
+        },
+        trace,
+        mcap,
+        interval_p99_us: None,
+        worst_p99_us: None,
+        recorded: 0,
         plan_index: cfg.plan_index,
         seed: plan.seed,
         lockstep: cfg.lockstep,
@@ -397,6 +436,10 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
             if let Some(w) = a.trace.as_mut() {
                 w.flush()?;
             }
+            if let Some(m) = a.mcap.as_mut() {
+                m.flush()?;
+                write_status(cfg, &a)?;
+            }
             last_flush = now;
         }
         if (a.complete || a.aborted) && stop_at.is_none() {
@@ -417,6 +460,10 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
     a.emit(true)?;
     if let Some(w) = a.trace.take() {
         w.finish()?;
+    }
+    if let Some(m) = a.mcap.take() {
+        m.finish()?;
+        write_status(cfg, &a)?;
     }
     if let Some((mut log, start_k)) = a.hlog.take() {
         let end_k = a.last_truth.map_or(start_k, |t| t.seq + 1);
@@ -452,7 +499,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
     let t = a.last_truth.unwrap_or_default();
     let c = a.last_telemetry.unwrap_or_default();
     let timing = Timing {
-        periods: a.rows.len() as u64,
+        periods: a.recorded,
         round_trip_us: a.h_rt.summary(),
         plant_wake_lateness_us: a.h_wake.summary(),
         controller_compute_us: a.h_compute.summary(),
@@ -514,13 +561,30 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         timing,
         complete: a.complete,
         aborted: a.aborted,
-        trace_rows: record.rows.len() as u64,
+        trace_rows: a.recorded,
     };
     super::write_atomic(
         &cfg.file("bridge-report.json"),
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;
     Ok(report)
+}
+
+/// The soak's `status.json`, for the progress line: cycles, misses, the round trip's p99 of
+/// the last second and the worst so far.
+fn write_status(cfg: &RunConfig, a: &Assembler) -> Result<()> {
+    let t = a.last_truth.unwrap_or_default();
+    let v = serde_json::json!({
+        "cycles": a.recorded,
+        "plant_time_s": t.plant_time_ns as f64 * 1e-9,
+        "deadline_misses": t.deadline_misses,
+        "overruns": t.overruns,
+        "safe_state_entries": t.safe_state_entries,
+        "faults_active": t.faults_active,
+        "p99_us": a.interval_p99_us,
+        "worst_p99_us": a.worst_p99_us,
+    });
+    super::write_atomic(&cfg.file("status.json"), v.to_string().as_bytes())
 }
 
 /// A period's record made from the drive's feedback on the bus, for a run with no plant

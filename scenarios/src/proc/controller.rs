@@ -29,7 +29,14 @@ pub struct ControllerCounters {
 /// Runs the controller until the plant's last sample, an abort, or `stop`.
 pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<ControllerCounters> {
     let (_, plan) = cfg.plan()?;
-    let ctrl = ControllerNode::new(plan.laws.clone(), plan.plant.period_ns as f64 * 1e-9);
+    let period_s = plan.plant.period_ns as f64 * 1e-9;
+    let ctrl = match &cfg.controller_build {
+        Some(super::ControllerBuild::Library { path }) => {
+            let lib = controller_ffi::ExternalLibrary::load(path)?;
+            ControllerNode::external(&lib, plan.laws.clone(), period_s)?
+        }
+        _ => ControllerNode::new(plan.laws.clone(), period_s),
+    };
     let node = IpcNode::open("hil-controller", cfg.ipc())?;
     let mut telemetry = node.telemetry_publisher()?;
     match &cfg.link {
@@ -84,6 +91,7 @@ fn run_loop<L: ControllerEnd>(
 
     let mut seq = SeqTracker::default();
     let mut stale = 0u64;
+    let mut corrupt = 0u64;
     let mut steps = 0u64;
     let peer_timeout_ns = (cfg.peer_timeout_s * 1e9) as u64;
     // Before the first sample the plant is still starting: allow it the peer timeout too.
@@ -106,20 +114,29 @@ fn run_loop<L: ControllerEnd>(
         let received_ns = monotonic_ns();
         last_rx_ns = received_ns;
         allocs.period(steps);
-        // Newest wins: anything older still queued is stale.
+        // Newest intact one wins: anything older still queued is stale; a sample whose CRC
+        // does not match was corrupted on the way and is dropped.
         if !cfg.lockstep {
             while let Some(newer) = link.recv_sample(0)? {
-                if seq.observe(sample.seq) != SeqEvent::Duplicate {
+                if !newer.is_intact() {
+                    corrupt += 1;
+                    continue;
+                }
+                if sample.is_intact() && seq.observe(sample.seq) != SeqEvent::Duplicate {
                     stale += 1;
                 }
                 sample = newer;
             }
         }
+        if !sample.is_intact() {
+            corrupt += 1;
+            continue;
+        }
         if seq.observe(sample.seq) == SeqEvent::Duplicate {
             continue;
         }
         let t_start = monotonic_ns();
-        let (mut cmd, out) = ctrl.step(&sample);
+        let (mut cmd, out) = ctrl.step(&sample)?;
         let t_end = monotonic_ns();
         cmd.received_ns = received_ns;
         cmd.compute_ns = t_end - t_start;
@@ -127,6 +144,7 @@ fn run_loop<L: ControllerEnd>(
         cmd.rx_duplicates = seq.duplicates;
         cmd.rx_stale = stale;
         cmd.sent_ns = monotonic_ns();
+        cmd.seal();
         allocs.link(|| link.send_command(&cmd))?;
         let mut record = telemetry_of(sample.seq, &out);
         record.received_ns = cmd.received_ns;
@@ -135,6 +153,7 @@ fn run_loop<L: ControllerEnd>(
         record.rx_gaps = cmd.rx_gaps;
         record.rx_duplicates = cmd.rx_duplicates;
         record.rx_stale = cmd.rx_stale;
+        record.rx_corrupt = corrupt;
         allocs.link(|| telemetry.send(&record))?;
         steps += 1;
         // The last sample: flagged on iceoryx2; over CAN (no room for the flag) known from
@@ -228,13 +247,14 @@ fn run_cycle_master(
         consecutive = 0;
         let received_ns = monotonic_ns();
         seq.observe(sample.seq);
-        let (mut cmd, out) = ctrl.step(&sample);
+        let (mut cmd, out) = ctrl.step(&sample)?;
         for a in &mut cmd.axes {
             a.u = a.u.clamp(-max_demand, max_demand);
         }
         cmd.received_ns = received_ns;
         cmd.compute_ns = monotonic_ns() - received_ns;
         cmd.sent_ns = monotonic_ns();
+        cmd.seal();
         link.send_command(&cmd)?;
         let mut record = telemetry_of(sample.seq, &out);
         record.received_ns = cmd.received_ns;

@@ -110,6 +110,28 @@ pub struct RunConfig {
     /// The largest |demand| the controller sends, drive units (the bench's torque limit).
     #[serde(default)]
     pub max_demand: Option<f64>,
+    /// The plant leaves its safe state after this many consecutive on-time commands; latched
+    /// when `None`.
+    #[serde(default)]
+    pub rearm_after_commands: Option<u64>,
+    /// The controller: the built-in laws (`None`), a C-ABI library, or an executable.
+    #[serde(default)]
+    pub controller_build: Option<ControllerBuild>,
+    /// Soak mode: the bridge streams the trace (MCAP) and keeps no rows in memory, and writes
+    /// `status.json` every second for the progress line.
+    #[serde(default)]
+    pub soak: bool,
+}
+
+/// A controller build under test, in place of the built-in laws.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerBuild {
+    /// A shared library implementing `include/hil_controller.h`, loaded into the controller
+    /// process; `params` per axis (the scenario's `external_params`, else the PID gains).
+    Library { path: PathBuf },
+    /// An executable started with `sh -c`, which speaks the link protocol itself.
+    Command { command: String },
 }
 
 impl RunConfig {
@@ -335,5 +357,8 @@ pub fn drive_emulator_config(
         plant_is_drive: true,
         no_plant: false,
         max_demand: None,
+        rearm_after_commands: None,
+        controller_build: None,
+        soak: false,
     })
 }

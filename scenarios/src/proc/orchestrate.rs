@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use bridge::rt::{monotonic_ns, RtRequest};
 use controller::LawKind;
-use nix::sys::signal::{kill, Signal};
+use nix::sys::signal::Signal;
 use nix::unistd::Pid;
 use serde::Serialize;
 
@@ -54,12 +54,19 @@ pub struct RunOptions {
     /// plant's own timing (to measure what the bridge costs the loop).
     pub with_bridge: bool,
     pub out_dir: Option<PathBuf>,
+    /// The plant leaves its safe state after this many on-time commands (the scenario's
+    /// `soak.rearm_after_commands` when `None`).
+    pub rearm_after_commands: Option<u64>,
+    /// The controller build under test (built-in laws when `None`).
+    pub controller_build: Option<super::ControllerBuild>,
+    /// Soak mode: streamed trace, progress line, memory sampling.
+    pub soak: bool,
 }
 
 /// How one process of a run ended.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct ProcessExit {
-    pub name: &'static str,
+    pub name: String,
     /// `exit 0`, `exit 2`, `killed by SIGKILL`, ...
     pub status: String,
     pub success: bool,
@@ -126,6 +133,7 @@ struct Proc {
 
 impl Proc {
     fn spawn(name: &'static str, cfg_path: &Path) -> Result<Self> {
+        use std::os::unix::process::CommandExt;
         let exe = std::env::current_exe().context("cannot find the hil executable")?;
         let child = Command::new(exe)
             .arg(name)
@@ -134,6 +142,8 @@ impl Proc {
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
+            // Its own process group: a fault's SIGSTOP/SIGKILL reaches it and its children.
+            .process_group(0)
             .spawn()
             .with_context(|| format!("cannot start the {name} process"))?;
         Ok(Self {
@@ -151,16 +161,56 @@ impl Proc {
         Ok(self.exit)
     }
 
+    /// The controller under test: `hil controller`, or the user's executable (`sh -c`), which
+    /// gets the run's configuration in `HIL_RUN_CONFIG` (see docs/soak.md).
+    fn spawn_controller(cfg: &RunConfig, cfg_path: &Path) -> Result<Self> {
+        use std::os::unix::process::CommandExt;
+        let Some(super::ControllerBuild::Command { command }) = &cfg.controller_build else {
+            return Self::spawn("controller", cfg_path);
+        };
+        let child = Command::new("sh")
+            .arg("-c")
+            .arg(command)
+            .env("HIL_RUN_CONFIG", cfg_path)
+            .env("HIL_RUN_DIR", &cfg.run_dir)
+            .env("HIL_RUN_ID", &cfg.run_id)
+            .env("HIL_LINK", cfg.link.name())
+            .env("HIL_READY_FILE", cfg.file("controller.ready"))
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .process_group(0)
+            .spawn()
+            .with_context(|| format!("cannot start the controller command `{command}`"))?;
+        Ok(Self {
+            name: "controller",
+            child,
+            exit: None,
+            stopped: false,
+        })
+    }
+
     fn signal(&mut self, sig: Signal) {
         if self.exit.is_none() {
             self.stopped = true;
-            let _ = kill(Pid::from_raw(self.child.id() as i32), sig);
+            self.signal_group(sig);
         }
+    }
+
+    /// Signals the process's group (a fault: not a stop by the orchestrator).
+    fn signal_group(&self, sig: Signal) {
+        if self.exit.is_none() {
+            let _ = nix::sys::signal::killpg(Pid::from_raw(self.child.id() as i32), sig);
+        }
+    }
+
+    fn pid(&self) -> u32 {
+        self.child.id()
     }
 
     fn result(&self) -> ProcessExit {
         ProcessExit {
-            name: self.name,
+            name: self.name.to_string(),
             status: self
                 .exit
                 .map(|s| status_text(&s))
@@ -214,7 +264,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     } else {
         None
     };
-    let mut ctrl = Proc::spawn("controller", &cfg_path)?;
+    let mut ctrl = Proc::spawn_controller(cfg, &cfg_path)?;
     if cfg.no_plant {
         // The controller starts the cycles itself: it needs the bridge listening first.
         if let Some(b) = bridge.as_mut() {
@@ -225,7 +275,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
         Some(b) => wait_ready(cfg, &mut [b, &mut ctrl], stop),
         None => wait_ready(cfg, &mut [&mut ctrl], stop),
     };
-    let mut plant = match ready {
+    let plant = match ready {
         Ok(()) if cfg.no_plant => None,
         Ok(()) => Some(Proc::spawn("plant", &cfg_path)?),
         Err(e) => {
@@ -241,18 +291,46 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     let limit = Instant::now() + Duration::from_secs_f64(expected_s * 3.0 + 60.0);
     let mut died_at: Option<Instant> = None;
     let mut forwarded = false;
-    let mut procs: Vec<&mut Proc> = bridge.iter_mut().collect();
-    procs.push(&mut ctrl);
-    if let Some(p) = plant.as_mut() {
+    let mut procs: Vec<Proc> = bridge.into_iter().collect();
+    let ci = procs.len();
+    procs.push(ctrl);
+    let has_plant = plant.is_some();
+    if let Some(p) = plant {
         procs.push(p);
     } else if !cfg.no_plant {
         died_at = Some(Instant::now());
     }
+    let (_, plan) = cfg.plan()?;
+    let mut injector = ProcessFaults::new(&plan.faults, &cfg.link);
+    let mut ended: Vec<ProcessExit> = Vec::new();
+    let mut memory = MemoryWatch::default();
+    let mut progress = cfg.soak.then(|| SoakProgress::new(expected_s));
+    let mut t0_ns: Option<u64> = None;
+    let mut last_mem = Instant::now();
     loop {
+        if t0_ns.is_none() {
+            t0_ns = read_json(&cfg.file("plant-start.json")).and_then(|v| v["t0_ns"].as_u64());
+        }
+        if let Some(t0) = t0_ns {
+            let now_s = (monotonic_ns() as f64 - t0 as f64) * 1e-9;
+            match injector.poll(now_s, &procs[ci]) {
+                Some(Action::Restart) => {
+                    // Re-synchronisation: a fresh controller takes the newest sample.
+                    let _ = std::fs::remove_file(cfg.file("controller.ready"));
+                    let old = std::mem::replace(&mut procs[ci], Proc::spawn_controller(cfg, &cfg_path)?);
+                    let mut r = old.result();
+                    r.stopped = true;
+                    ended.push(r);
+                }
+                Some(Action::Injected) | None => {}
+            }
+        }
         let mut running = 0;
-        for p in procs.iter_mut() {
+        for (i, p) in procs.iter_mut().enumerate() {
             match p.poll()? {
                 None => running += 1,
+                // A death the scenario caused is a fault, not a failure.
+                Some(_) if i == ci && injector.killed_by_fault() => p.stopped = true,
                 Some(s) if !s.success() && !p.stopped && died_at.is_none() => {
                     eprintln!("hil run: the {} process died: {}", p.name, status_text(&s));
                     died_at = Some(Instant::now());
@@ -260,14 +338,33 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
                 Some(_) => {}
             }
         }
-        if running == 0 {
+        // The run ends with the plant (a killed controller may be waiting for its restart).
+        let plant_done = has_plant && procs.last().is_some_and(|p| p.exit.is_some());
+        if running == 0 || (plant_done && injector.killed_by_fault()) {
+            if running > 0 {
+                for p in procs.iter_mut() {
+                    p.signal(Signal::SIGINT);
+                }
+                for p in procs.iter_mut() {
+                    let _ = p.child.wait().map(|s| p.exit = Some(s));
+                }
+            }
             break;
+        }
+        if last_mem.elapsed() >= Duration::from_secs(1) {
+            last_mem = Instant::now();
+            memory.sample(&procs);
+            if let Some(pg) = progress.as_mut() {
+                pg.update(&cfg.file("status.json"));
+            }
         }
         let interrupted = stop.load(Ordering::Relaxed);
         // A death: give the plant's watchdog 200 ms to act, then stop the rest.
         let grace_over = died_at.is_some_and(|t| t.elapsed() > Duration::from_millis(200));
         if (interrupted || grace_over) && !forwarded {
             forwarded = true;
+            // A controller stopped by a hang fault must run again to stop.
+            procs[ci].signal_group(Signal::SIGCONT);
             for p in procs.iter_mut() {
                 p.signal(Signal::SIGINT);
             }
@@ -278,9 +375,25 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
                 p.signal(Signal::SIGKILL);
             }
         }
-        std::thread::sleep(Duration::from_millis(10));
+        std::thread::sleep(Duration::from_millis(5));
     }
-    let processes: Vec<ProcessExit> = procs.iter().map(|p| p.result()).collect();
+    if let Some(pg) = progress.take() {
+        pg.finish(&cfg.file("status.json"));
+    }
+    let mut processes: Vec<ProcessExit> = ended;
+    processes.extend(procs.iter().map(|p| p.result()));
+    write_atomic(
+        &cfg.file("memory.json"),
+        serde_json::to_string_pretty(&memory)?.as_bytes(),
+    )?;
+    write_atomic(
+        &cfg.file("process-faults.json"),
+        serde_json::to_string_pretty(&injector.log)?.as_bytes(),
+    )?;
+    write_atomic(
+        &cfg.file("processes.json"),
+        serde_json::to_string_pretty(&processes)?.as_bytes(),
+    )?;
     drop(procs);
 
     let mut rt = serde_json::Map::new();
@@ -303,7 +416,6 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     }
     let bridge_report: Option<BridgeReport> =
         read_json(&cfg.file("bridge-report.json")).and_then(|v| serde_json::from_value(v).ok());
-    let (_, plan) = cfg.plan()?;
     let (run, timing, complete, aborted) = match bridge_report {
         Some(b) => (
             serde_json::from_value::<RunReport>(b.run).context("bridge-report.json: run")?,
@@ -395,6 +507,18 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
     }
     let loaded = crate::load(&o.scenario)?;
     let mut s = loaded.scenario;
+    if matches!(o.link, super::LinkSpec::Can { .. }) {
+        if let Some((i, _)) = s.faults.iter().enumerate().find(|(_, f)| {
+            matches!(f.fault, faults::Fault::LinkCorrupt { .. })
+        }) {
+            bail!(
+                "{}: faults[{i}] is link_corrupt, which acts on the messages before a CAN \
+                 link encodes them (their E2E CRC would cover the corruption): use it over \
+                 iceoryx2",
+                o.scenario.display()
+            );
+        }
+    }
     if let Some(d) = o.duration_s {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration must be a number of seconds > 0, got {d}");
@@ -448,6 +572,11 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             max_demand: o.max_demand,
             run_dir: out_dir.join(format!("run-{run_id}")),
             peer_timeout_s: 10.0,
+            rearm_after_commands: o
+                .rearm_after_commands
+                .or(s.soak.as_ref().and_then(|k| k.rearm_after_commands)),
+            controller_build: o.controller_build.clone(),
+            soak: o.soak,
         };
         *idx += 1;
         runs.push(run_one(&cfg, s.duration_s, stop)?);
@@ -578,5 +707,236 @@ fn timing_gates(
             Some(m),
             v.is_some_and(|v| v <= m),
         );
+    }
+}
+
+/// What the orchestrator does to the controller process for the scenario's process faults
+/// (and to the bus for the CAN faults), timed by plant time from the plant's `t0`.
+#[derive(Debug)]
+struct ProcessFaults {
+    entries: Vec<(usize, faults::FaultEntry)>,
+    /// 0 pending, 1 active, 2 over.
+    state: Vec<u8>,
+    /// The controller was killed by a fault and not restarted (yet).
+    killed: bool,
+    log: Vec<InjectionLog>,
+    iface: Option<String>,
+}
+
+/// When a process or bus fault was actually injected, for the report.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct InjectionLog {
+    /// Index in the scenario's `faults`.
+    pub index: usize,
+    pub kind: String,
+    /// Plant time of the injection and of its end, s (null when it never happened).
+    pub injected_at_s: Option<f64>,
+    pub ended_at_s: Option<f64>,
+    /// The controller was started again at this plant time, s.
+    pub restarted_at_s: Option<f64>,
+    /// What was done, or why not.
+    pub note: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Action {
+    Injected,
+    Restart,
+}
+
+impl ProcessFaults {
+    fn new(entries: &[faults::FaultEntry], link: &super::LinkSpec) -> Self {
+        let entries: Vec<(usize, faults::FaultEntry)> = entries
+            .iter()
+            .cloned()
+            .enumerate()
+            .filter(|(_, e)| e.fault.is_process() || e.fault.is_can())
+            .collect();
+        let iface = match link {
+            super::LinkSpec::Can { iface, .. } => Some(iface.clone()),
+            super::LinkSpec::Iceoryx2 => None,
+        };
+        Self {
+            state: vec![0; entries.len()],
+            log: entries
+                .iter()
+                .map(|(i, e)| InjectionLog {
+                    index: *i,
+                    kind: e.fault.kind().to_string(),
+                    injected_at_s: None,
+                    ended_at_s: None,
+                    restarted_at_s: None,
+                    note: String::new(),
+                })
+                .collect(),
+            entries,
+            killed: false,
+            iface,
+        }
+    }
+
+    fn killed_by_fault(&self) -> bool {
+        self.killed
+    }
+
+    fn ip_link(&self, up: bool) -> String {
+        let Some(iface) = &self.iface else {
+            return "not injected: the link is iceoryx2, not CAN".into();
+        };
+        let st = Command::new("ip")
+            .args(["link", "set", iface, if up { "up" } else { "down" }])
+            .status();
+        match st {
+            Ok(s) if s.success() => format!("ip link set {iface} {}", if up { "up" } else { "down" }),
+            Ok(s) => format!("ip link set {iface} failed: {}", status_text(&s)),
+            Err(e) => format!("cannot run ip: {e}"),
+        }
+    }
+
+    /// Acts on the faults whose start or end has come.
+    fn poll(&mut self, now_s: f64, ctrl: &Proc) -> Option<Action> {
+        let mut action = None;
+        for j in 0..self.entries.len() {
+            let (start, end) = (self.entries[j].1.start_s, self.entries[j].1.end_s());
+            let fault = self.entries[j].1.fault.clone();
+            if self.state[j] == 0 && now_s >= start {
+                self.state[j] = 1;
+                self.log[j].injected_at_s = Some(now_s);
+                self.log[j].note = match fault {
+                    faults::Fault::ControllerHang {} => {
+                        ctrl.signal_group(Signal::SIGSTOP);
+                        format!("SIGSTOP to the controller (pid {})", ctrl.pid())
+                    }
+                    faults::Fault::ControllerCrash { .. } => {
+                        ctrl.signal_group(Signal::SIGKILL);
+                        self.killed = true;
+                        format!("SIGKILL to the controller (pid {})", ctrl.pid())
+                    }
+                    faults::Fault::CanBusOff {} => self.ip_link(false),
+                    _ => "not injected: CAN error frames need a CAN controller; vcan has none"
+                        .into(),
+                };
+                action = Some(Action::Injected);
+            }
+            if self.state[j] == 1 && now_s >= end {
+                self.state[j] = 2;
+                self.log[j].ended_at_s = Some(now_s);
+                match fault {
+                    faults::Fault::ControllerHang {} => ctrl.signal_group(Signal::SIGCONT),
+                    faults::Fault::ControllerCrash { restart: true } => {
+                        self.killed = false;
+                        self.log[j].restarted_at_s = Some(now_s);
+                        return Some(Action::Restart);
+                    }
+                    faults::Fault::CanBusOff {} => {
+                        let n = self.ip_link(true);
+                        self.log[j].note.push_str(&format!("; {n}"));
+                    }
+                    _ => {}
+                }
+            }
+        }
+        action
+    }
+}
+
+/// Resident set size of each process: its first sample (the start of the run), its last
+/// (the end) and its peak, KiB.
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
+pub struct MemoryWatch {
+    pub processes: std::collections::BTreeMap<String, MemoryUse>,
+}
+
+/// See [`MemoryWatch`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct MemoryUse {
+    pub start_kib: u64,
+    pub end_kib: u64,
+    pub max_kib: u64,
+    pub samples: u64,
+}
+
+/// VmRSS of a process, KiB.
+fn rss_kib(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = text.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+impl MemoryWatch {
+    fn sample(&mut self, procs: &[Proc]) {
+        for p in procs.iter().filter(|p| p.exit.is_none()) {
+            if let Some(kib) = rss_kib(p.pid()) {
+                let m = self.processes.entry(p.name.to_string()).or_default();
+                if m.samples == 0 {
+                    m.start_kib = kib;
+                }
+                m.end_kib = kib;
+                m.max_kib = m.max_kib.max(kib);
+                m.samples += 1;
+            }
+        }
+    }
+}
+
+/// The soak's progress line on stderr, from the bridge's `status.json`.
+#[derive(Debug)]
+struct SoakProgress {
+    bar: indicatif::ProgressBar,
+    tty: bool,
+    last_line: Instant,
+}
+
+impl SoakProgress {
+    fn new(expected_s: f64) -> Self {
+        use std::io::IsTerminal;
+        let bar = indicatif::ProgressBar::new((expected_s * 1000.0) as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} cycles  {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Self {
+            bar,
+            tty: std::io::stderr().is_terminal(),
+            last_line: Instant::now(),
+        }
+    }
+
+    fn message(v: &serde_json::Value) -> String {
+        let f = |k: &str| v[k].as_f64().map_or("-".to_string(), |x| format!("{x:.0}"));
+        format!(
+            "misses {}  overruns {}  p99 {} us  worst p99 {} us  faults active {}",
+            f("deadline_misses"),
+            f("overruns"),
+            f("p99_us"),
+            f("worst_p99_us"),
+            v["faults_active"].as_u64().unwrap_or(0).count_ones()
+        )
+    }
+
+    fn update(&mut self, status: &Path) {
+        let Some(v) = read_json(status) else { return };
+        self.bar.set_position(v["cycles"].as_u64().unwrap_or(0));
+        let msg = Self::message(&v);
+        if self.tty {
+            self.bar.set_message(msg);
+        } else if self.last_line.elapsed() >= Duration::from_secs(30) {
+            // No terminal (CI logs): a plain line every 30 s.
+            self.last_line = Instant::now();
+            eprintln!(
+                "soak: {} cycles  {msg}",
+                v["cycles"].as_u64().unwrap_or(0)
+            );
+        }
+    }
+
+    fn finish(self, status: &Path) {
+        if let Some(v) = read_json(status) {
+            self.bar.set_position(v["cycles"].as_u64().unwrap_or(0));
+            self.bar.set_message(Self::message(&v));
+        }
+        self.bar.abandon();
     }
 }

@@ -22,7 +22,7 @@ use bridge::ipc::{IpcNode, IpcPublisher};
 use bridge::link::PlantEnd;
 use bridge::rt::{monotonic_ns, sleep_until_ns};
 use bridge::wire::{CommandMsg, SampleMsg, TruthMsg};
-use plant_emulator::Plant;
+use faults::FaultyPlantEnd;
 
 use super::{LinkSpec, RunConfig};
 use crate::node::{truth_axes, PlantNode};
@@ -53,24 +53,32 @@ pub struct PlantCounters {
 /// Runs the plant process to the end of the run, or until `stop` is set.
 pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
     let (_, plan) = cfg.plan()?;
-    let plant = PlantNode::new(Plant::new(&plan.plant, plan.seed).context("plant")?);
+    let plant = PlantNode::of_plan(&plan).context("plant")?;
     let node = IpcNode::open("hil-plant", cfg.ipc())?;
     let mut truth = node.truth_publisher()?;
+    // The link faults act on the plant's side of whatever transport closes the loop.
     match &cfg.link {
         LinkSpec::Iceoryx2 => {
-            let mut link = node.plant_end()?;
+            let mut link = FaultyPlantEnd::new(node.plant_end()?, &plan.faults, plan.seed);
             run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
         }
         LinkSpec::Can { iface, fd } if cfg.plant_is_drive => {
-            let mut link = bridge::socketcan_link::CanDriveEnd::open(iface, *fd)?;
+            let drive = bridge::socketcan_link::CanDriveEnd::open(iface, *fd)?;
+            let mut link = FaultyPlantEnd::new(drive, &plan.faults, plan.seed);
             run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
         }
         LinkSpec::Can { iface, fd } => {
-            let mut link =
+            let end =
                 bridge::socketcan_link::CanPlantEnd::open(iface, *fd, &plan.present_axes())?;
+            let mut link = FaultyPlantEnd::new(end, &plan.faults, plan.seed);
             run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
         }
     }
+}
+
+/// Consecutive on-time commands after which the plant leaves its safe state, if it may.
+fn plan_rearm(cfg: &RunConfig) -> Option<u64> {
+    cfg.rearm_after_commands.filter(|n| *n > 0)
 }
 
 fn run_loop<L: PlantEnd>(
@@ -78,7 +86,7 @@ fn run_loop<L: PlantEnd>(
     plan: &crate::runner::RunPlan,
     mut plant: PlantNode,
     stop: &AtomicBool,
-    link: &mut L,
+    link: &mut FaultyPlantEnd<L>,
     truth_pub: &mut IpcPublisher<TruthMsg>,
 ) -> Result<PlantCounters> {
     let period_ns = plan.plant.period_ns;
@@ -96,6 +104,14 @@ fn run_loop<L: PlantEnd>(
     let mut armed = false;
     // Start on a whole millisecond a little ahead, so every process is settled.
     let t0 = (monotonic_ns() / 1_000_000 + 20) * 1_000_000;
+    // The orchestrator times the process faults (and the soak's progress) from t0.
+    super::write_atomic(
+        &cfg.file("plant-start.json"),
+        format!("{{\"t0_ns\": {t0}}}").as_bytes(),
+    )?;
+    let mut on_time = 0u64;
+    let mut rejected = 0u64;
+    let mut exits = 0u64;
     let deadline_offset_ns = cfg.deadline_us * 1_000;
     let peer_timeout_ns = (cfg.peer_timeout_s * 1e9) as u64;
 
@@ -158,6 +174,7 @@ fn run_loop<L: PlantEnd>(
             sample.flags |= SampleMsg::FLAG_ABORT;
         }
         sample.sent_ns = monotonic_ns();
+        sample.seal();
         allocs.link(|| link.send_sample(&sample))?;
         let sample_sent_ns = sample.sent_ns;
 
@@ -172,6 +189,10 @@ fn run_loop<L: PlantEnd>(
         let mut got: Option<(CommandMsg, u64)> = None;
         while let Some(cmd) = allocs.link(|| link.recv_command(deadline_ns))? {
             let rx_ns = monotonic_ns();
+            if !cmd.is_intact() {
+                rejected += 1; // corrupted on the way: never applied
+                continue;
+            }
             if cmd.seq == sample.seq {
                 got = Some((cmd, rx_ns));
                 break;
@@ -187,6 +208,7 @@ fn run_loop<L: PlantEnd>(
                 armed = true;
                 held = cmd;
                 c.consecutive_misses = 0;
+                on_time += 1;
                 rx
             }
             None if cfg.lockstep && !aborting => {
@@ -196,6 +218,7 @@ fn run_loop<L: PlantEnd>(
                 )
             }
             None => {
+                on_time = 0;
                 if overrun {
                     c.overruns += 1;
                     flags |= TruthMsg::FLAG_OVERRUN;
@@ -217,6 +240,17 @@ fn run_loop<L: PlantEnd>(
                 c.consecutive_misses,
                 sample.plant_time_ns as f64 * 1e-9
             );
+        }
+        // Re-armed by a controller that came back: enough on-time commands in a row.
+        if let Some(n) = plan_rearm(cfg) {
+            if safe && on_time >= n {
+                safe = false;
+                exits += 1;
+                eprintln!(
+                    "plant: {on_time} on-time commands at t = {:.3} s: safe state left",
+                    sample.plant_time_ns as f64 * 1e-9
+                );
+            }
         }
         let u = if safe { [0.0; 3] } else { held.u() };
         if safe {
@@ -246,15 +280,15 @@ fn run_loop<L: PlantEnd>(
             command_seq: held.seq,
             applied_u: u,
             flags,
-            faults_active: 0,
+            faults_active: plant.faults_active(),
             deadline_misses: c.deadline_misses,
             overruns: c.overruns,
             late_commands: c.late_commands,
             consecutive_misses: c.consecutive_misses,
             safe_state_entries: c.safe_state_entries,
-            rejected_commands: 0,
-            safe_state_exits: 0,
-            link_events: 0,
+            rejected_commands: rejected,
+            safe_state_exits: exits,
+            link_events: link.take_events(),
             axes: truth_axes(&truth),
         };
         allocs.link(|| truth_pub.send(&record))?;

@@ -1,0 +1,149 @@
+//! One period of a soak run as it is streamed to the trace: the plant's truth and timing,
+//! and the controller's terms, flattened for robotics viewers (Foxglove, PlotJuggler read
+//! the JSON messages of an MCAP file) and complete enough that the whole report can be
+//! rebuilt from the trace alone.
+
+use bridge::wire::{TelemetryMsg, TruthMsg, AXES};
+use serde::{Deserialize, Serialize};
+
+/// One axis of one period.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct AxisRecord {
+    /// True angle and rate (the plant's state), rad, rad/s.
+    pub angle_rad: f64,
+    pub rate_rad_s: f64,
+    pub current_a: f64,
+    /// What the controller saw (after the sensor faults).
+    pub measured_angle_rad: f64,
+    pub measured_rate_rad_s: f64,
+    pub encoder_counts: i64,
+    pub gyro_lsb: i64,
+    /// Status bits of the plant (at stop, stuck, saturated).
+    pub status: u32,
+    /// The demand the plant applied over the period (0 in the safe state).
+    pub applied_u: f64,
+    /// From the controller (0 when its telemetry is missing, `has_ctrl` false).
+    pub ref_rad: f64,
+    pub ref_rad_s: f64,
+    pub u: f64,
+    pub e1_rad: f64,
+    pub e2_rad_s: f64,
+    pub s: f64,
+    pub kbar: f64,
+    pub d_hat: [f64; 3],
+    pub integral: f64,
+}
+
+/// One period.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct PeriodRecord {
+    pub k: u64,
+    pub t_s: f64,
+    /// Monotonic timestamps of the period, ns (see `TruthMsg`).
+    pub planned_ns: u64,
+    pub wake_ns: u64,
+    pub sample_sent_ns: u64,
+    pub deadline_ns: u64,
+    /// 0 when the command missed its deadline.
+    pub command_rx_ns: u64,
+    /// `TruthMsg::FLAG_*` bits.
+    pub flags: u32,
+    /// Bit i: the scenario's fault i was active.
+    pub faults_active: u32,
+    /// What the link faults did (bits of `faults::link_events`).
+    pub link_events: u64,
+    /// The plant's cumulative counters.
+    pub deadline_misses: u64,
+    pub overruns: u64,
+    pub late_commands: u64,
+    pub consecutive_misses: u64,
+    pub safe_state_entries: u64,
+    pub safe_state_exits: u64,
+    pub rejected_commands: u64,
+    /// The controller's telemetry of this period arrived.
+    pub has_ctrl: bool,
+    pub ctrl_received_ns: u64,
+    pub ctrl_sent_ns: u64,
+    pub ctrl_compute_ns: u64,
+    /// The controller's cumulative receive counters.
+    pub rx_gaps: u64,
+    pub rx_duplicates: u64,
+    pub rx_stale: u64,
+    pub rx_corrupt: u64,
+    /// Per axis present: `A`, `R`, `P`.
+    pub axes: std::collections::BTreeMap<String, AxisRecord>,
+}
+
+const NAMES: [&str; AXES] = ["A", "R", "P"];
+
+impl PeriodRecord {
+    /// The record of a period from the plant's truth and the controller's telemetry.
+    pub fn of(t: &TruthMsg, c: Option<&TelemetryMsg>) -> Self {
+        let mut axes = std::collections::BTreeMap::new();
+        for i in 0..AXES {
+            let a = &t.axes[i];
+            if a.present != 1 {
+                continue;
+            }
+            let mut r = AxisRecord {
+                angle_rad: a.angle_rad,
+                rate_rad_s: a.rate_rad_s,
+                current_a: a.current_a,
+                measured_angle_rad: a.measured_angle_rad,
+                measured_rate_rad_s: a.measured_rate_rad_s,
+                encoder_counts: a.encoder_counts,
+                gyro_lsb: a.gyro_lsb,
+                status: a.status,
+                applied_u: t.applied_u[i],
+                ..AxisRecord::default()
+            };
+            if let Some(x) = c.map(|c| &c.axes[i]).filter(|x| x.present == 1) {
+                r.ref_rad = x.ref_rad;
+                r.ref_rad_s = x.ref_rad_s;
+                r.u = x.u;
+                r.e1_rad = x.e1_rad;
+                r.e2_rad_s = x.e2_rad_s;
+                r.s = x.s;
+                r.kbar = x.kbar;
+                r.d_hat = x.d_hat;
+                r.integral = x.integral;
+            }
+            axes.insert(NAMES[i].to_string(), r);
+        }
+        let c0 = TelemetryMsg::default();
+        let cc = c.unwrap_or(&c0);
+        Self {
+            k: t.seq,
+            t_s: t.plant_time_ns as f64 * 1e-9,
+            planned_ns: t.planned_ns,
+            wake_ns: t.wake_ns,
+            sample_sent_ns: t.sample_sent_ns,
+            deadline_ns: t.deadline_ns,
+            command_rx_ns: t.command_rx_ns,
+            flags: t.flags,
+            faults_active: t.faults_active,
+            link_events: t.link_events,
+            deadline_misses: t.deadline_misses,
+            overruns: t.overruns,
+            late_commands: t.late_commands,
+            consecutive_misses: t.consecutive_misses,
+            safe_state_entries: t.safe_state_entries,
+            safe_state_exits: t.safe_state_exits,
+            rejected_commands: t.rejected_commands,
+            has_ctrl: c.is_some(),
+            ctrl_received_ns: cc.received_ns,
+            ctrl_sent_ns: cc.sent_ns,
+            ctrl_compute_ns: cc.compute_ns,
+            rx_gaps: cc.rx_gaps,
+            rx_duplicates: cc.rx_duplicates,
+            rx_stale: cc.rx_stale,
+            rx_corrupt: cc.rx_corrupt,
+            axes,
+        }
+    }
+
+    /// The round trip of the period (sample sent -> command received), ns.
+    pub fn round_trip_ns(&self) -> Option<u64> {
+        (self.command_rx_ns != 0).then(|| self.command_rx_ns.saturating_sub(self.sample_sent_ns))
+    }
+}

@@ -1,0 +1,396 @@
+//! The soak report of a run folder, built from its files alone: `run.json` (what was run),
+//! `trace.mcap` (every period), and the processes' own records (`memory.json`,
+//! `process-faults.json`, `processes.json`, `*-loop.json`, `*-rt.json`). `hil soak` calls it
+//! at the end of the run and `hil report RUN_DIR` calls it again later (after a crash too:
+//! the trace is read up to its last whole chunk).
+//!
+//! Writes `report.json`, `summary.html`, `summary.md` and `plots/*.svg` (and `.png`).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+
+use super::analysis::{Analyzer, AxisFigures, FaultObservation, SoakTiming};
+use super::trace::TraceStatus;
+use crate::proc::RunConfig;
+use crate::report::GateResult;
+
+/// The JSON report of a soak (`report.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct SoakReport {
+    /// `soak`.
+    pub mode: &'static str,
+    pub scenario: String,
+    pub file: String,
+    pub link: String,
+    /// `builtin:<law>`, `library:<path>` or `command:<cmd>`.
+    pub controller: String,
+    pub verdict: &'static str,
+    pub failures: Vec<String>,
+    /// Planned and recorded duration, s.
+    pub duration_s: f64,
+    pub recorded_s: f64,
+    pub seed: u64,
+    pub timing: SoakTiming,
+    pub axes: std::collections::BTreeMap<String, AxisFigures>,
+    /// Every fault injected and what was observed during it.
+    pub faults: Vec<FaultObservation>,
+    pub gates: Vec<GateResult>,
+    /// Resident set size of each process at the start and end of the run, KiB.
+    pub memory: serde_json::Value,
+    pub processes: serde_json::Value,
+    pub loop_allocations: serde_json::Map<String, serde_json::Value>,
+    pub rt: serde_json::Map<String, serde_json::Value>,
+    pub trace: TraceStatus,
+    /// The HdrHistogram interval log of the round trip (one interval per second).
+    pub interval_log: Option<String>,
+    pub plots: Vec<String>,
+    pub run_dir: String,
+}
+
+fn read_json(path: &Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+}
+
+/// Builds the report of the run in `dir` and writes its files there.
+pub fn build(dir: &Path) -> Result<SoakReport> {
+    let cfg = RunConfig::load(&dir.join("run.json"))
+        .with_context(|| format!("{} is not a run folder", dir.display()))?;
+    // The run's own folder, wherever it was moved to.
+    let cfg = RunConfig {
+        run_dir: dir.to_path_buf(),
+        ..cfg
+    };
+    let (s, plan) = cfg.plan()?;
+    let mut a = Analyzer::new(&s, &plan, plan.duration_s);
+    let trace_path = cfg.file("trace.mcap");
+    let status = super::trace::read(&trace_path, |r| {
+        a.push(r);
+        Ok(())
+    })?;
+    let injections: Vec<serde_json::Value> = read_json(&cfg.file("process-faults.json"))
+        .and_then(|v| v.as_array().cloned())
+        .unwrap_or_default();
+    let faults = a.faults(&injections, cfg.safe_after_misses, cfg.deadline_us);
+    let mut gates = a.gates(&s, &plan.label, plan.seed, &faults);
+    let timing = a.timing();
+    let mut failures = Vec::new();
+    let recorded_s = timing.periods as f64 * plan.plant.period_ns as f64 * 1e-9;
+    let complete = timing.periods >= plan.sample_count();
+    gates.push(GateResult {
+        name: "the run went to its end (every period recorded)".into(),
+        gate_index: None,
+        run_label: plan.label.clone(),
+        seed: plan.seed,
+        value: Some(timing.periods as f64),
+        max: None,
+        min: Some(plan.sample_count() as f64),
+        passed: complete,
+    });
+    if status.truncated {
+        failures.push(format!(
+            "the trace ends early ({} periods read): {}",
+            status.records,
+            status.error.clone().unwrap_or_default()
+        ));
+    }
+    let processes = read_json(&cfg.file("processes.json")).unwrap_or_default();
+    for p in processes.as_array().into_iter().flatten() {
+        if p["success"] == false && p["stopped"] == false {
+            failures.push(format!(
+                "the {} process died: {}",
+                p["name"].as_str().unwrap_or("?"),
+                p["status"].as_str().unwrap_or("?")
+            ));
+        }
+    }
+    let mut loop_allocations = serde_json::Map::new();
+    for name in ["plant", "controller"] {
+        if let Some(v) = read_json(&cfg.file(&format!("{name}-loop.json"))) {
+            let n = v["allocations"].as_u64().unwrap_or(0);
+            if n > 0 {
+                failures.push(format!("the {name} allocated {n} times in its real-time loop"));
+            }
+            loop_allocations.insert(name.into(), v);
+        }
+    }
+    let mut rt = serde_json::Map::new();
+    for name in ["plant", "controller", "bridge"] {
+        if let Some(v) = read_json(&cfg.file(&format!("{name}-rt.json"))) {
+            rt.insert(name.into(), v);
+        }
+    }
+    let gate_failures: Vec<String> = gates
+        .iter()
+        .filter(|g| !g.passed)
+        .map(|g| format!("gate failed: {}", g.name))
+        .collect();
+    failures.splice(0..0, gate_failures);
+    let plots = write_plots(dir, &a, &s.faults)?;
+    let controller = match &cfg.controller_build {
+        None => format!("builtin:{}", plan.controller.name()),
+        Some(crate::proc::ControllerBuild::Library { path }) => {
+            format!("library:{}", path.display())
+        }
+        Some(crate::proc::ControllerBuild::Command { command }) => format!("command:{command}"),
+    };
+    let hlog = cfg.file("round-trip.hlog");
+    let report = SoakReport {
+        mode: "soak",
+        scenario: s.name.clone(),
+        file: cfg.scenario.display().to_string(),
+        link: cfg.link.name(),
+        controller,
+        verdict: if failures.is_empty() { "pass" } else { "fail" },
+        failures,
+        duration_s: plan.duration_s,
+        recorded_s,
+        seed: plan.seed,
+        timing,
+        axes: a.axes(),
+        faults,
+        gates,
+        memory: read_json(&cfg.file("memory.json")).unwrap_or_default(),
+        processes,
+        loop_allocations,
+        rt,
+        trace: status,
+        interval_log: hlog.exists().then(|| "round-trip.hlog".to_string()),
+        plots,
+        run_dir: dir.display().to_string(),
+    };
+    crate::proc::write_atomic(
+        &cfg.file("report.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    write_summary(dir, &report)?;
+    Ok(report)
+}
+
+fn write_plots(dir: &Path, a: &Analyzer, faults: &[faults::FaultEntry]) -> Result<Vec<String>> {
+    let pdir = dir.join("plots");
+    std::fs::create_dir_all(&pdir).with_context(|| format!("cannot create {}", pdir.display()))?;
+    let spans: Vec<plots::Span> = faults
+        .iter()
+        .map(|f| plots::Span {
+            start_s: f.start_s,
+            end_s: f.end_s(),
+            label: f.name(),
+        })
+        .collect();
+    let mut out = Vec::new();
+    let png = plots::font_status().is_loaded();
+    for (i, p) in a.plots.iter().enumerate() {
+        let chart = plots::Chart {
+            title: p.title.clone(),
+            x_label: "t, s".into(),
+            y_label: p.y_label.clone(),
+            series: p
+                .series
+                .iter()
+                .map(|(n, d)| plots::Series {
+                    name: n.clone(),
+                    points: d.points(),
+                })
+                .collect(),
+            spans: spans.clone(),
+            hlines: p.hlines.clone(),
+            log_y: p.log_y,
+        };
+        let stem = format!("{:02}-{}", i, slug(&p.title));
+        let svg = PathBuf::from(format!("plots/{stem}.svg"));
+        plots::write_chart(&dir.join(&svg), &chart)?;
+        out.push(svg.display().to_string());
+        if png {
+            let f = PathBuf::from(format!("plots/{stem}.png"));
+            plots::write_chart(&dir.join(&f), &chart)?;
+        }
+    }
+    // The latency histogram, from the HdrHistogram of the whole run.
+    let h = a.round_trip_histogram().histogram();
+    let buckets: Vec<(f64, f64, u64)> = h
+        .iter_log(1_000, 1.25)
+        .filter(|v| v.count_since_last_iteration() > 0)
+        .map(|v| {
+            let hi = v.value_iterated_to() as f64 * 1e-3;
+            (hi / 1.25, hi, v.count_since_last_iteration())
+        })
+        .collect();
+    let hist = plots::Histogram {
+        title: "Round trip (sample sent -> command received)".into(),
+        x_label: "us".into(),
+        buckets,
+        log_y: true,
+    };
+    let svg = "plots/latency-histogram.svg".to_string();
+    plots::write_histogram(&dir.join(&svg), &hist)?;
+    if png {
+        plots::write_histogram(&dir.join("plots/latency-histogram.png"), &hist)?;
+    }
+    out.push(svg);
+    Ok(out)
+}
+
+fn slug(s: &str) -> String {
+    let mut o = String::new();
+    for c in s.chars() {
+        if c.is_ascii_alphanumeric() {
+            o.push(c.to_ascii_lowercase());
+        } else if !o.ends_with('-') {
+            o.push('-');
+        }
+    }
+    o.trim_matches('-').to_string()
+}
+
+fn fmt_opt(v: Option<f64>) -> String {
+    v.map_or("-".into(), |x| format!("{x:.3}"))
+}
+
+fn write_summary(dir: &Path, r: &SoakReport) -> Result<()> {
+    use plots::Block;
+    let t = &r.timing;
+    let lat = |name: &str, l: &bridge::stats::LatencySummary| {
+        vec![
+            name.to_string(),
+            fmt_opt(l.p50),
+            fmt_opt(l.p99),
+            fmt_opt(l.p999),
+            fmt_opt(l.max),
+            l.count.to_string(),
+        ]
+    };
+    let mut blocks = vec![
+        Block::Text(format!(
+            "Scenario `{}` ({}), controller {}, link {}, seed {}: {:.1} s of {:.1} s recorded.",
+            r.scenario, r.file, r.controller, r.link, r.seed, r.recorded_s, r.duration_s
+        )),
+    ];
+    if !r.failures.is_empty() {
+        blocks.push(Block::Heading("Why it failed".into()));
+        blocks.push(Block::Pre(r.failures.join("\n")));
+    }
+    blocks.push(Block::Heading("Gates".into()));
+    blocks.push(Block::Table {
+        header: vec!["gate".into(), "value".into(), "bound".into(), "result".into()],
+        rows: r
+            .gates
+            .iter()
+            .map(|g| {
+                let bound = match (g.min, g.max) {
+                    (Some(a), Some(b)) => format!("[{a}, {b}]"),
+                    (Some(a), None) => format!(">= {a}"),
+                    (None, Some(b)) => format!("<= {b}"),
+                    (None, None) => "-".into(),
+                };
+                vec![
+                    g.name.clone(),
+                    fmt_opt(g.value),
+                    bound,
+                    if g.passed { "pass" } else { "FAIL" }.into(),
+                ]
+            })
+            .collect(),
+    });
+    blocks.push(Block::Heading("Timing".into()));
+    blocks.push(Block::Table {
+        header: ["", "p50 us", "p99 us", "p99.9 us", "max us", "count"]
+            .map(String::from)
+            .to_vec(),
+        rows: vec![
+            lat("round trip", &t.round_trip_us),
+            lat("plant wake lateness", &t.plant_wake_lateness_us),
+            lat("controller compute", &t.controller_compute_us),
+        ],
+    });
+    blocks.push(Block::Text(format!(
+        "{} periods; {} deadline misses (longest run {}), {} overruns, {} samples lost, {} duplicated, {} stale, {} corrupt messages dropped; safe state entered {} times, left {} times.",
+        t.periods, t.deadline_misses, t.max_consecutive_misses, t.overruns, t.lost_samples,
+        t.duplicate_samples, t.stale_samples, t.corrupt_dropped, t.safe_state_entries,
+        t.safe_state_exits
+    )));
+    blocks.push(Block::Heading("Tracking".into()));
+    blocks.push(Block::Table {
+        header: ["axis", "max deg (outside faults)", "rms deg", "max deg (all)", "saturated %"]
+            .map(String::from)
+            .to_vec(),
+        rows: r
+            .axes
+            .iter()
+            .map(|(n, a)| {
+                vec![
+                    n.clone(),
+                    fmt_opt(a.max_tracking_error_deg),
+                    fmt_opt(a.rms_tracking_error_deg),
+                    fmt_opt(a.max_tracking_error_all_deg),
+                    format!("{:.2}", a.saturated_pct),
+                ]
+            })
+            .collect(),
+    });
+    blocks.push(Block::Heading("Faults".into()));
+    blocks.push(Block::Table {
+        header: ["#", "fault", "start s", "duration s", "detected", "observed", "recovered"]
+            .map(String::from)
+            .to_vec(),
+        rows: r
+            .faults
+            .iter()
+            .map(|f| {
+                vec![
+                    f.index.to_string(),
+                    format!(
+                        "{}{}",
+                        f.label,
+                        f.axis.as_ref().map_or(String::new(), |a| format!(" ({a})"))
+                    ),
+                    format!("{}", f.start_s),
+                    format!("{}", f.duration_s),
+                    f.detected.to_string(),
+                    f.observed.clone(),
+                    match (f.recovered, f.recovery_time_s) {
+                        (true, Some(t)) => format!("yes, {t:.3} s"),
+                        (false, Some(t)) => format!("NO ({t:.3} s)"),
+                        _ => "NO (run ended)".into(),
+                    },
+                ]
+            })
+            .collect(),
+    });
+    blocks.push(Block::Heading("Memory (resident set size)".into()));
+    let mem_rows: Vec<Vec<String>> = r.memory["processes"]
+        .as_object()
+        .into_iter()
+        .flatten()
+        .map(|(n, m)| {
+            vec![
+                n.clone(),
+                m["start_kib"].to_string(),
+                m["end_kib"].to_string(),
+                m["max_kib"].to_string(),
+            ]
+        })
+        .collect();
+    blocks.push(Block::Table {
+        header: ["process", "start KiB", "end KiB", "max KiB"]
+            .map(String::from)
+            .to_vec(),
+        rows: mem_rows,
+    });
+    blocks.push(Block::Heading("Plots".into()));
+    for p in &r.plots {
+        blocks.push(Block::Image {
+            path: p.clone(),
+            caption: p.clone(),
+        });
+    }
+    let page = plots::Page {
+        title: format!("Soak: {}", r.scenario),
+        verdict: r.verdict.to_string(),
+        blocks,
+    };
+    plots::write_html(&dir.join("summary.html"), &page)?;
+    plots::write_markdown(&dir.join("summary.md"), &page)?;
+    Ok(())
+}
