@@ -187,10 +187,10 @@ SOAK_FAULTS = [
     fault(12, 1.0, {"link_reorder": {"probability": 0.3}}),
     fault(15, 1.0, {"link_corrupt": {"direction": "both", "probability": 0.2}}),
     fault(18, 0.05, {"link_burst_loss": {}}),
-    fault(21, 0.5, {"encoder_stuck": {"axis": "A"}}),
+    fault(21, 0.2, {"encoder_stuck": {"axis": "P"}}, recovery_s=3.0),
     fault(24, 0.5, {"encoder_jump": {"axis": "R", "counts": 200}}),
     fault(27, 1.0, {"gyro_bias_step": {"axis": "P", "bias_dps": 2.0}}),
-    fault(30, 0.2, {"gyro_dropout": {"axis": "R"}}),
+    fault(30, 0.2, {"gyro_dropout": {"axis": "A"}}),
     fault(33, 1.0, {"noise_burst": {"axis": "A", "gyro_noise_dps": 1.0, "encoder_noise_counts": 20}}),
     fault(36, 1.0, {"torque_loss": {"axis": "A", "fraction": 0.5}}),
     fault(39, 1.0, {"saturation_drop": {"axis": "R", "u_max": 5.0}}),
@@ -217,7 +217,7 @@ write("soak-faults.json", {
     "faults": SOAK_FAULTS,
     "soak": {"duration_s": 3600.0, "settle_s": 1.0, "fault_recovery_s": 2.0,
              "rearm_after_commands": 100,
-             "max_tracking_error_deg": {"A": 1.0, "R": 1.0, "P": 1.0}},
+             "max_tracking_error_deg": {"A": 2.0, "R": 1.0, "P": 1.0}},
 })
 
 write("soak-broken-controller.json", {

@@ -285,10 +285,12 @@ impl Analyzer {
             hlines: vec![],
             log_y: true,
         });
+        // Faults scheduled after the end of a shortened run never happen: not listed.
         let faults = s
             .faults
             .iter()
             .enumerate()
+            .filter(|(_, e)| e.start_s < duration_s)
             .map(|(index, e)| FaultAcc {
                 recovery_s: e.recovery_s.unwrap_or(soak.fault_recovery_s),
                 entry: e.clone(),
@@ -343,7 +345,15 @@ impl Analyzer {
     }
 
     /// Takes one period.
-    pub fn push(&mut self, r: PeriodRecord) {
+    pub fn push(&mut self, mut r: PeriodRecord) {
+        // A period without the controller's telemetry: its cumulative counters stand as last
+        // seen (they are not zero).
+        if let (false, Some(l)) = (r.has_ctrl, self.last.as_ref()) {
+            r.rx_gaps = l.rx_gaps;
+            r.rx_duplicates = l.rx_duplicates;
+            r.rx_stale = l.rx_stale;
+            r.rx_corrupt = l.rx_corrupt;
+        }
         let t = r.t_s;
         let safe = r.flags & TruthMsg::FLAG_SAFE_STATE != 0;
         if let Some(rt) = r.round_trip_ns() {

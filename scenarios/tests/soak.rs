@@ -1,0 +1,342 @@
+//! `hil soak` and `hil report` end to end: real processes over real iceoryx2, real faults
+//! (the link's messages dropped and corrupted, the controller stopped and killed by signals),
+//! real files. The soaks are short here (60 s for the two shipped soak scenarios, as the
+//! issue asks; a few seconds for the rest); docs/soak.md shows an hour.
+//!
+//! The assertions judge what a fault must do whatever the machine's noise (a corruption is
+//! caught, a hang trips the watchdog), never counts that a host stall can change.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use common::{describe, hil_bin, root};
+
+/// One real-time run at a time: two would share the two CPUs and each other's deadlines.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// The one run folder under `out`.
+fn run_dir(out: &Path) -> PathBuf {
+    let dirs: Vec<PathBuf> = std::fs::read_dir(out)
+        .expect("out dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    assert_eq!(dirs.len(), 1, "{dirs:?}");
+    dirs[0].clone()
+}
+
+fn soak(args: &[&str], out: &Path) -> std::process::Output {
+    let mut a = vec!["soak"];
+    a.extend_from_slice(args);
+    let out_s = out.display().to_string();
+    a.extend_from_slice(&["--out", &out_s]);
+    Command::new(hil_bin())
+        .args(&a)
+        .current_dir(root())
+        .output()
+        .expect("spawn hil soak")
+}
+
+#[test]
+fn soak_faults_passes_with_every_fault_listed_and_the_report_rebuilds_from_the_trace() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().expect("tmp");
+    let (rj, junit) = (tmp.path().join("r.json"), tmp.path().join("r.xml"));
+    let o = soak(
+        &[
+            "scenarios/soak-faults.json",
+            "--duration",
+            "60",
+            "--junit",
+            junit.to_str().unwrap(),
+            "--json",
+            rj.to_str().unwrap(),
+        ],
+        &tmp.path().join("out"),
+    );
+    let r = json(&rj);
+    assert_eq!(o.status.code(), Some(0), "{}\n{:#}", describe(&o), r["failures"]);
+    assert_eq!(r["verdict"], "pass");
+    let faults = r["faults"].as_array().expect("faults");
+    let scenario = json(&root().join("scenarios/soak-faults.json"));
+    assert_eq!(faults.len(), scenario["faults"].as_array().unwrap().len());
+    for f in faults {
+        for key in ["kind", "start_s", "duration_s", "detected", "observed"] {
+            assert!(!f[key].is_null(), "{key} missing in {f}");
+        }
+    }
+    let by_kind = |k: &str| {
+        faults
+            .iter()
+            .find(|f| f["kind"] == k)
+            .unwrap_or_else(|| panic!("no {k}"))
+    };
+    // Every class the issue names is there.
+    for k in [
+        "link_drop",
+        "link_delay",
+        "link_duplicate",
+        "link_reorder",
+        "link_corrupt",
+        "link_burst_loss",
+        "encoder_stuck",
+        "encoder_jump",
+        "gyro_bias_step",
+        "gyro_dropout",
+        "noise_burst",
+        "torque_loss",
+        "saturation_drop",
+        "inertia_step",
+        "friction_increase",
+        "torque_pulse",
+        "controller_hang",
+        "controller_crash",
+    ] {
+        by_kind(k);
+    }
+    // Each corruption injected was dropped by a CRC check.
+    let c = by_kind("link_corrupt");
+    let injected = c["injected"]["samples_corrupted"].as_u64().unwrap_or(0)
+        + c["injected"]["commands_corrupted"].as_u64().unwrap_or(0);
+    assert!(injected > 0, "{c}");
+    assert_eq!(c["corrupt_dropped"].as_u64(), Some(injected), "{c}");
+    // The watchdog reached the safe state on the hang and on the crash, and the plant left it
+    // when the controller came back (the crash: a new process re-synchronised).
+    for k in ["controller_hang", "controller_crash"] {
+        let f = by_kind(k);
+        assert_eq!(f["detected"], true, "{f}");
+        assert!(f["watchdog_latency_ms"].as_f64().is_some(), "{f}");
+        assert!(f["safe_state_left_s"].as_f64().is_some(), "{f}");
+    }
+    let crash = by_kind("controller_crash");
+    assert!(crash["injection"]["restarted_at_s"].as_f64().is_some(), "{crash}");
+    let d = by_kind("link_duplicate");
+    assert_eq!(d["detected"], true, "{d}");
+    // Memory was measured at the start and the end.
+    for p in ["plant", "controller", "bridge"] {
+        let m = &r["memory"]["processes"][p];
+        assert!(m["start_kib"].as_u64().unwrap_or(0) > 0, "{p}: {m}");
+        assert!(m["end_kib"].as_u64().unwrap_or(0) > 0, "{p}: {m}");
+    }
+    // One JUnit test case per gate.
+    let xml = std::fs::read_to_string(&junit).expect("junit");
+    assert_eq!(
+        xml.matches("<testcase").count(),
+        r["gates"].as_array().unwrap().len(),
+        "{xml}"
+    );
+    // The run folder has the trace, the interval log, the plots and the summary.
+    let dir = run_dir(&tmp.path().join("out"));
+    for f in [
+        "trace.mcap",
+        "round-trip.hlog",
+        "summary.html",
+        "summary.md",
+        "plots/latency-histogram.svg",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing in {}", dir.display());
+    }
+    // `hil report` rebuilds the same report from the folder alone.
+    let again = tmp.path().join("again.json");
+    let o = Command::new(hil_bin())
+        .args(["report", dir.to_str().unwrap(), "--json", again.to_str().unwrap()])
+        .current_dir(root())
+        .output()
+        .expect("hil report");
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let b = json(&again);
+    for key in ["verdict", "faults", "timing", "axes", "gates"] {
+        assert_eq!(r[key], b[key], "{key} differs after the rebuild");
+    }
+}
+
+#[test]
+fn soak_broken_controller_fails_with_a_clear_verdict() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().expect("tmp");
+    let (rj, junit) = (tmp.path().join("r.json"), tmp.path().join("r.xml"));
+    let o = soak(
+        &[
+            "scenarios/soak-broken-controller.json",
+            "--duration",
+            "60",
+            "--junit",
+            junit.to_str().unwrap(),
+            "--json",
+            rj.to_str().unwrap(),
+        ],
+        &tmp.path().join("out"),
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", describe(&o));
+    let r = json(&rj);
+    assert_eq!(r["verdict"], "fail");
+    let failures: Vec<String> = r["failures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap().to_string())
+        .collect();
+    let text = failures.join("\n");
+    assert!(text.contains("tracking error"), "{text}");
+    assert!(text.contains("controller_hang") && text.contains("recovered"), "{text}");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("verdict FAIL"), "{stdout}");
+    let xml = std::fs::read_to_string(&junit).expect("junit");
+    assert!(xml.contains("<failure"), "{xml}");
+}
+
+#[test]
+fn a_killed_bridge_leaves_a_trace_that_hil_report_reads_up_to_the_crash() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().expect("tmp");
+    let out = tmp.path().join("out");
+    let mut child = Command::new(hil_bin())
+        .args([
+            "soak",
+            "scenarios/soak-faults.json",
+            "--duration",
+            "30",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .current_dir(root())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    // Wait for the run to be well under way, then kill -9 the process writing the trace.
+    let t0 = std::time::Instant::now();
+    let bridge_pid = loop {
+        assert!(t0.elapsed().as_secs() < 60, "the soak did not start");
+        let ready = std::fs::read_dir(&out)
+            .ok()
+            .and_then(|mut d| d.next())
+            .and_then(|e| e.ok())
+            .map(|e| e.path());
+        if let Some(st) = ready.as_ref().and_then(|d| std::fs::read_to_string(d.join("status.json")).ok()) {
+            let v: serde_json::Value = serde_json::from_str(&st).unwrap_or_default();
+            if v["cycles"].as_u64().unwrap_or(0) >= 5000 {
+                let pid = std::fs::read_to_string(ready.unwrap().join("bridge.ready")).expect("pid");
+                break pid.trim().parse::<i32>().expect("pid");
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(bridge_pid),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("kill -9 the bridge");
+    let status = child.wait().expect("wait");
+    assert_eq!(status.code(), Some(1), "a run with a dead bridge fails its verdict");
+    let dir = run_dir(&out);
+    let o = Command::new(hil_bin())
+        .args(["report", dir.to_str().unwrap(), "--quiet"])
+        .current_dir(root())
+        .output()
+        .expect("hil report");
+    assert_eq!(o.status.code(), Some(1), "{}", describe(&o));
+    let r = json(&dir.join("report.json"));
+    // Everything up to the last flushed second is there: at least the 5 s seen before the kill.
+    let records = r["trace"]["records"].as_u64().unwrap();
+    assert!(records >= 4000, "{}", r["trace"]);
+    assert_eq!(r["trace"]["truncated"], true, "{}", r["trace"]);
+    assert!(
+        r["failures"].to_string().contains("bridge"),
+        "{}",
+        r["failures"]
+    );
+}
+
+/// Builds examples/c-pid/pid.c into a shared library with the system's C compiler.
+fn build_c_pid(dir: &Path) -> PathBuf {
+    let lib = dir.join("libpid.so");
+    let o = Command::new(std::env::var("CC").unwrap_or_else(|_| "cc".into()))
+        .args(["-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Werror", "-I"])
+        .arg(root().join("include"))
+        .arg("-o")
+        .arg(&lib)
+        .arg(root().join("examples/c-pid/pid.c"))
+        .output()
+        .expect("a C compiler (cc) is needed to build the example controller");
+    assert!(o.status.success(), "cc failed: {}", describe(&o));
+    lib
+}
+
+#[test]
+fn the_c_pid_library_soaks_in_the_loop_and_passes() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().expect("tmp");
+    let lib = build_c_pid(tmp.path());
+    let rj = tmp.path().join("r.json");
+    let o = soak(
+        &[
+            "scenarios/soak-faults.json",
+            "--duration",
+            "14",
+            "--controller-lib",
+            lib.to_str().unwrap(),
+            "--json",
+            rj.to_str().unwrap(),
+        ],
+        &tmp.path().join("out"),
+    );
+    let r = json(&rj);
+    assert_eq!(o.status.code(), Some(0), "{}\n{:#}", describe(&o), r["failures"]);
+    assert!(
+        r["controller"].as_str().unwrap().starts_with("library:"),
+        "{}",
+        r["controller"]
+    );
+}
+
+#[test]
+fn a_controller_command_runs_as_the_controller_here_hil_itself_as_the_external_executable() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().expect("tmp");
+    let rj = tmp.path().join("r.json");
+    let cmd = format!(
+        "exec '{}' controller --config \"$HIL_RUN_CONFIG\"",
+        hil_bin().display()
+    );
+    let o = soak(
+        &[
+            "scenarios/soak-faults.json",
+            "--duration",
+            "8",
+            "--controller-cmd",
+            &cmd,
+            "--json",
+            rj.to_str().unwrap(),
+        ],
+        &tmp.path().join("out"),
+    );
+    let r = json(&rj);
+    assert_eq!(o.status.code(), Some(0), "{}\n{:#}", describe(&o), r["failures"]);
+    assert!(r["controller"].as_str().unwrap().starts_with("command:"));
+}
+
+#[test]
+fn a_missing_controller_library_is_an_error_naming_the_file() {
+    let o = common::hil(&[
+        "soak",
+        "scenarios/soak-faults.json",
+        "--controller-lib",
+        "/nonexistent/libnothing.so",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("/nonexistent/libnothing.so"), "{err}");
+}
