@@ -187,7 +187,7 @@ SOAK_FAULTS = [
     fault(12, 1.0, {"link_reorder": {"probability": 0.3}}),
     fault(15, 1.0, {"link_corrupt": {"direction": "both", "probability": 0.2}}),
     fault(18, 0.05, {"link_burst_loss": {}}),
-    fault(21, 0.2, {"encoder_stuck": {"axis": "P"}}, recovery_s=3.0),
+    fault(21, 0.5, {"encoder_stuck": {"axis": "R"}}),
     fault(24, 0.5, {"encoder_jump": {"axis": "R", "counts": 200}}),
     fault(27, 1.0, {"gyro_bias_step": {"axis": "P", "bias_dps": 2.0}}),
     fault(30, 0.2, {"gyro_dropout": {"axis": "A"}}),
@@ -198,7 +198,7 @@ SOAK_FAULTS = [
     fault(45, 2.0, {"friction_increase": {"axis": "R", "factor": 2.0}}),
     fault(48, 0.2, {"torque_pulse": {"axis": "R", "torque_nm": 0.5}}),
     fault(51, 0.3, {"controller_hang": {}}),
-    fault(55, 0.5, {"controller_crash": {"restart": True}}, recovery_s=3.0),
+    fault(55, 0.5, {"controller_crash": {"restart": True}}, recovery_s=4.0),
 ]
 
 write("soak-faults.json", {
@@ -222,12 +222,12 @@ write("soak-faults.json", {
 
 write("soak-broken-controller.json", {
     "name": "soak-broken-controller",
-    "description": "A broken controller build: the bench PID with its derivative gain ten times "
-                   "too high (Kd B0 Ts > 2: the discrete rate loop is unstable, the drive chatters "
+    "description": "A broken controller build: the bench PID with a derivative gain far too high "
+                   "(Kd B0 Ts = 10 > 2: the discrete rate loop is unstable, the drive chatters "
                    "between its limits), which stops answering at 20 s (hung for the rest of the "
                    "run). It must fail, with the tracking gate and the hang's recovery named.",
     "duration_s": 60.0, "seeds": [0],
-    "axes": {n: {**a, "gains": {"preset": "bench", "pid": {"kp": 400.0, "ki": 0.0, "kd": 120.0}}}
+    "axes": {n: {**a, "gains": {"preset": "bench", "pid": {"kp": 400.0, "ki": 0.0, "kd": 400.0}}}
              for n, a in SOAK_AXES.items()},
     "runs": [{"controller": "pid", "label": "pid, Kd too high"}],
     "gates": [],

@@ -140,6 +140,9 @@ fn read_until(sock: &CanFdSocket, deadline_ns: u64) -> Result<Option<CanAnyFrame
             Ok(f) => return Ok(Some(f)),
             Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
             Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            // The interface went down (a bus-off, `ip link set down`): reported once per
+            // socket; wait for it to come back like for a quiet bus.
+            Err(e) if e.raw_os_error() == Some(libc::ENETDOWN) => {}
             Err(e) => return Err(err(e)),
         }
         if monotonic_ns() >= deadline_ns {
@@ -484,6 +487,9 @@ pub struct BusReport {
     pub lost_cycles: u64,
     /// Measured bus load at the nominal bit rates, with worst-case bit stuffing, %.
     pub bus_load_pct: f64,
+    /// Times the interface was reported down (bus-off, `ip link set down`).
+    #[serde(default)]
+    pub bus_down_events: u64,
     /// Seconds between the first and the last frame.
     pub span_s: f64,
     /// The adapter's hardware receive timestamps were used for intervals (else the kernel's
@@ -605,6 +611,10 @@ impl CanMonitor {
                 Ok(x) => x,
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(n),
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) if e.raw_os_error() == Some(libc::ENETDOWN) => {
+                    self.report.bus_down_events += 1;
+                    continue;
+                }
                 Err(e) => {
                     return Err(LinkError::Receive {
                         transport: T,

@@ -92,6 +92,7 @@ fn run_loop<L: ControllerEnd>(
     let mut seq = SeqTracker::default();
     let mut stale = 0u64;
     let mut corrupt = 0u64;
+    let mut send_errors = 0u64;
     let mut steps = 0u64;
     let peer_timeout_ns = (cfg.peer_timeout_s * 1e9) as u64;
     // Before the first sample the plant is still starting: allow it the peer timeout too.
@@ -145,7 +146,16 @@ fn run_loop<L: ControllerEnd>(
         cmd.rx_stale = stale;
         cmd.sent_ns = monotonic_ns();
         cmd.seal();
-        allocs.link(|| link.send_command(&cmd))?;
+        if let Err(e) = allocs.link(|| link.send_command(&cmd)) {
+            // In real time a refused send (a CAN bus-off) is a missed command; go on.
+            if cfg.lockstep {
+                return Err(e.into());
+            }
+            send_errors += 1;
+            if send_errors == 1 {
+                eprintln!("controller: cannot send command {}: {e} (counted; the loop goes on)", cmd.seq);
+            }
+        }
         let mut record = telemetry_of(sample.seq, &out);
         record.received_ns = cmd.received_ns;
         record.sent_ns = cmd.sent_ns;

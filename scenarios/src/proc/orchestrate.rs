@@ -306,6 +306,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     let mut memory = MemoryWatch::default();
     let mut progress = cfg.soak.then(|| SoakProgress::new(expected_s));
     let mut t0_ns: Option<u64> = None;
+    let mut plant_done_at: Option<Instant> = None;
     let mut last_mem = Instant::now();
     loop {
         if t0_ns.is_none() {
@@ -338,8 +339,14 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
                 Some(_) => {}
             }
         }
-        // The run ends with the plant (a killed controller may be waiting for its restart).
+        // The run ends with the plant (a killed controller may be waiting for its restart; a
+        // stopped one is continued so that it sees the last sample and ends).
         let plant_done = has_plant && procs.last().is_some_and(|p| p.exit.is_some());
+        if plant_done && plant_done_at.is_none() {
+            plant_done_at = Some(Instant::now());
+            procs[ci].signal_group(Signal::SIGCONT);
+        }
+        let ending = plant_done_at.is_some_and(|t| t.elapsed() > Duration::from_secs(3));
         if running == 0 || (plant_done && injector.killed_by_fault()) {
             if running > 0 {
                 for p in procs.iter_mut() {
@@ -361,7 +368,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
         let interrupted = stop.load(Ordering::Relaxed);
         // A death: give the plant's watchdog 200 ms to act, then stop the rest.
         let grace_over = died_at.is_some_and(|t| t.elapsed() > Duration::from_millis(200));
-        if (interrupted || grace_over) && !forwarded {
+        if (interrupted || grace_over || ending) && !forwarded {
             forwarded = true;
             // A controller stopped by a hang fault must run again to stop.
             procs[ci].signal_group(Signal::SIGCONT);
@@ -369,7 +376,9 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
                 p.signal(Signal::SIGINT);
             }
         }
-        if Instant::now() > limit || died_at.is_some_and(|t| t.elapsed() > Duration::from_secs(10))
+        if Instant::now() > limit
+            || died_at.is_some_and(|t| t.elapsed() > Duration::from_secs(10))
+            || plant_done_at.is_some_and(|t| t.elapsed() > Duration::from_secs(10))
         {
             for p in procs.iter_mut() {
                 p.signal(Signal::SIGKILL);

@@ -38,6 +38,9 @@ pub struct PlantTiming {
     pub overruns: u64,
     pub late_commands: u64,
     pub safe_state_entries: u64,
+    /// Samples the link refused to send (a CAN bus-off).
+    #[serde(default)]
+    pub send_errors: u64,
 }
 
 /// Counters of a plant run.
@@ -110,6 +113,7 @@ fn run_loop<L: PlantEnd>(
         format!("{{\"t0_ns\": {t0}}}").as_bytes(),
     )?;
     let mut on_time = 0u64;
+    let mut send_errors = 0u64;
     let mut rejected = 0u64;
     let mut exits = 0u64;
     let deadline_offset_ns = cfg.deadline_us * 1_000;
@@ -175,7 +179,17 @@ fn run_loop<L: PlantEnd>(
         }
         sample.sent_ns = monotonic_ns();
         sample.seal();
-        allocs.link(|| link.send_sample(&sample))?;
+        if let Err(e) = allocs.link(|| link.send_sample(&sample)) {
+            // In real time a send that fails (a CAN bus-off, a full queue) is a lost sample,
+            // counted; the loop and its watchdog go on.
+            if cfg.lockstep {
+                return Err(e.into());
+            }
+            send_errors += 1;
+            if send_errors == 1 {
+                eprintln!("plant: cannot send sample {k}: {e} (counted; the loop goes on)");
+            }
+        }
         let sample_sent_ns = sample.sent_ns;
 
         // Wait for command k.
@@ -306,6 +320,7 @@ fn run_loop<L: PlantEnd>(
         overruns: c.overruns,
         late_commands: c.late_commands,
         safe_state_entries: c.safe_state_entries,
+        send_errors,
     };
     super::write_atomic(
         &cfg.file("plant-timing.json"),

@@ -105,6 +105,9 @@ struct FaultAcc {
     safe_entered: Option<f64>,
     safe_left: Option<f64>,
     last_bad_s: Option<f64>,
+    /// The last period seen in the window, and whether it was out of bounds.
+    last_t: f64,
+    last_was_bad: bool,
     window_closed: bool,
 }
 
@@ -308,6 +311,8 @@ impl Analyzer {
                 safe_entered: None,
                 safe_left: None,
                 last_bad_s: None,
+                last_t: f64::NEG_INFINITY,
+                last_was_bad: false,
                 window_closed: false,
             })
             .collect();
@@ -471,6 +476,8 @@ impl Analyzer {
             if t >= end && bad {
                 f.last_bad_s = Some(t);
             }
+            f.last_t = t;
+            f.last_was_bad = bad;
         }
         if !in_safe_window {
             self.max_consecutive_outside = self.max_consecutive_outside.max(r.consecutive_misses);
@@ -682,10 +689,13 @@ impl Analyzer {
                         format!("{misses} deadline misses, {lost} samples lost"),
                     ),
                 };
-                let recovery_time_s = f
-                    .window_closed
-                    .then(|| f.last_bad_s.map_or(0.0, |t| (t - e.end_s()).max(0.0)));
-                let recovered = f.window_closed
+                // Judged when the recovery window closed; a run that ended inside it is
+                // judged by its last period: the fault over and the loop within bounds.
+                let ended_ok = f.last_t >= e.end_s() && !f.last_was_bad;
+                let judged = f.window_closed || ended_ok;
+                let recovery_time_s =
+                    judged.then(|| f.last_bad_s.map_or(0.0, |t| (t - e.end_s()).max(0.0)));
+                let recovered = judged
                     && f.last_bad_s
                         .is_none_or(|t| t + self.period_s < e.end_s() + f.recovery_s);
                 FaultObservation {
