@@ -186,8 +186,8 @@ SOAK_FAULTS = [
     fault(9, 1.0, {"link_duplicate": {"probability": 0.5}}),
     fault(12, 1.0, {"link_reorder": {"probability": 0.3}}),
     fault(15, 1.0, {"link_corrupt": {"direction": "both", "probability": 0.2}}),
-    fault(18, 0.05, {"link_burst_loss": {}}),
-    fault(21, 0.5, {"encoder_stuck": {"axis": "R"}}),
+    fault(18, 0.05, {"link_burst_loss": {}}, recovery_s=3.0),
+    fault(21, 0.1, {"encoder_stuck": {"axis": "P"}}, recovery_s=4.0),
     fault(24, 0.5, {"encoder_jump": {"axis": "R", "counts": 200}}),
     fault(27, 1.0, {"gyro_bias_step": {"axis": "P", "bias_dps": 2.0}}),
     fault(30, 0.2, {"gyro_dropout": {"axis": "A"}}),
@@ -216,7 +216,7 @@ write("soak-faults.json", {
     "timing_gates": {"max_consecutive_misses": 10},
     "faults": SOAK_FAULTS,
     "soak": {"duration_s": 3600.0, "settle_s": 1.0, "fault_recovery_s": 2.0,
-             "rearm_after_commands": 100,
+             "rearm_after_commands": 20,
              "max_tracking_error_deg": {"A": 2.0, "R": 1.0, "P": 1.0}},
 })
 

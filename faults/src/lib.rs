@@ -507,8 +507,7 @@ impl PlantFaults {
             };
             match e.fault {
                 Fault::EncoderStuck { .. } => {
-                    let h = *self.held[j]
-                        .get_or_insert((a.encoder_counts, a.measured_angle_rad));
+                    let h = *self.held[j].get_or_insert((a.encoder_counts, a.measured_angle_rad));
                     a.encoder_counts = h.0;
                     a.measured_angle_rad = h.1;
                 }
@@ -867,7 +866,9 @@ mod tests {
         let err = validate(&e, 10.0).unwrap_err();
         assert_eq!(err.index, 1);
         assert_eq!(err.field, "fault.link_drop.probability");
-        assert!(err.to_string().contains("faults[1].fault.link_drop.probability"));
+        assert!(err
+            .to_string()
+            .contains("faults[1].fault.link_drop.probability"));
         let late = vec![entry(12.0, 1.0, Fault::ControllerHang {})];
         assert_eq!(validate(&late, 10.0).unwrap_err().field, "start_s");
     }
@@ -942,7 +943,11 @@ mod tests {
         f.on_sample(1.0, &mut s);
         let mut s2 = sample_with(99, 20);
         f.on_sample(1.5, &mut s2);
-        assert_eq!(s2.axes[0].unwrap().encoder_counts, 10, "stuck at the first reading");
+        assert_eq!(
+            s2.axes[0].unwrap().encoder_counts,
+            10,
+            "stuck at the first reading"
+        );
         let mut s3 = sample_with(99, 20);
         f.on_sample(2.5, &mut s3);
         assert_eq!(s3.axes[0].unwrap().encoder_counts, 99, "released");

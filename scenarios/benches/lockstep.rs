@@ -27,7 +27,7 @@ fn bench_period(c: &mut Criterion, name: &str, p: &RunPlan) {
     c.bench_function(name, |b| {
         b.iter(|| {
             let (sample, _) = plant.sample();
-            let (cmd, steps) = ctrl.step(black_box(&sample));
+            let (cmd, steps) = ctrl.step(black_box(&sample)).expect("built-in laws");
             plant.apply(black_box(&cmd));
             black_box(steps);
         })

@@ -813,7 +813,11 @@ fn print_soak(
     let mut out = std::io::stdout().lock();
     if !quiet {
         let t = &r.timing;
-        writeln!(out, "-- {}: {} periods, timing in us", r.scenario, t.periods)?;
+        writeln!(
+            out,
+            "-- {}: {} periods, timing in us",
+            r.scenario, t.periods
+        )?;
         for (n, s) in [
             ("round trip", &t.round_trip_us),
             ("plant wake lateness", &t.plant_wake_lateness_us),
@@ -864,7 +868,8 @@ fn print_soak(
 
 /// `hil report --csv`: the trace as CSV, one row per period, the main columns.
 fn export_csv(run_dir: &Path, out: &Path) -> Result<()> {
-    let f = std::fs::File::create(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let f =
+        std::fs::File::create(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut w = std::io::BufWriter::new(f);
     let mut header = false;
     scenarios::soak::trace::read(&run_dir.join("trace.mcap"), |r| {
@@ -872,7 +877,10 @@ fn export_csv(run_dir: &Path, out: &Path) -> Result<()> {
             header = true;
             write!(w, "k,t_s,round_trip_ns,flags,faults_active,deadline_misses")?;
             for n in r.axes.keys() {
-                write!(w, ",{n}_angle_rad,{n}_measured_angle_rad,{n}_ref_rad,{n}_u,{n}_applied_u")?;
+                write!(
+                    w,
+                    ",{n}_angle_rad,{n}_measured_angle_rad,{n}_ref_rad,{n}_u,{n}_applied_u"
+                )?;
             }
             writeln!(w)?;
         }
@@ -896,7 +904,8 @@ fn export_csv(run_dir: &Path, out: &Path) -> Result<()> {
         writeln!(w)?;
         Ok(())
     })?;
-    w.flush().with_context(|| format!("cannot write {}", out.display()))?;
+    w.flush()
+        .with_context(|| format!("cannot write {}", out.display()))?;
     Ok(())
 }
 

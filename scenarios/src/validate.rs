@@ -203,7 +203,11 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
         }
         finite_positive(sp.key("fault_recovery_s"), sk.fault_recovery_s.max(1e-300))?;
         if !(sk.settle_s.is_finite() && sk.settle_s >= 0.0) {
-            return Err(Invalid::new(sp.key("settle_s"), "a time >= 0 s", sk.settle_s));
+            return Err(Invalid::new(
+                sp.key("settle_s"),
+                "a time >= 0 s",
+                sk.settle_s,
+            ));
         }
         for (name, v) in &sk.max_tracking_error_deg {
             let p = sp.key("max_tracking_error_deg").key(name.as_str());

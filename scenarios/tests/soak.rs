@@ -66,7 +66,13 @@ fn soak_faults_passes_with_every_fault_listed_and_the_report_rebuilds_from_the_t
         &tmp.path().join("out"),
     );
     let r = json(&rj);
-    assert_eq!(o.status.code(), Some(0), "{}\n{:#}", describe(&o), r["failures"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}\n{:#}",
+        describe(&o),
+        r["failures"]
+    );
     assert_eq!(r["verdict"], "pass");
     let faults = r["faults"].as_array().expect("faults");
     let scenario = json(&root().join("scenarios/soak-faults.json"));
@@ -120,7 +126,10 @@ fn soak_faults_passes_with_every_fault_listed_and_the_report_rebuilds_from_the_t
         assert!(f["safe_state_left_s"].as_f64().is_some(), "{f}");
     }
     let crash = by_kind("controller_crash");
-    assert!(crash["injection"]["restarted_at_s"].as_f64().is_some(), "{crash}");
+    assert!(
+        crash["injection"]["restarted_at_s"].as_f64().is_some(),
+        "{crash}"
+    );
     let d = by_kind("link_duplicate");
     assert_eq!(d["detected"], true, "{d}");
     // Memory was measured at the start and the end.
@@ -150,7 +159,12 @@ fn soak_faults_passes_with_every_fault_listed_and_the_report_rebuilds_from_the_t
     // `hil report` rebuilds the same report from the folder alone.
     let again = tmp.path().join("again.json");
     let o = Command::new(hil_bin())
-        .args(["report", dir.to_str().unwrap(), "--json", again.to_str().unwrap()])
+        .args([
+            "report",
+            dir.to_str().unwrap(),
+            "--json",
+            again.to_str().unwrap(),
+        ])
         .current_dir(root())
         .output()
         .expect("hil report");
@@ -189,7 +203,10 @@ fn soak_broken_controller_fails_with_a_clear_verdict() {
         .collect();
     let text = failures.join("\n");
     assert!(text.contains("tracking error"), "{text}");
-    assert!(text.contains("controller_hang") && text.contains("recovered"), "{text}");
+    assert!(
+        text.contains("controller_hang") && text.contains("recovered"),
+        "{text}"
+    );
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("verdict FAIL"), "{stdout}");
     let xml = std::fs::read_to_string(&junit).expect("junit");
@@ -225,10 +242,14 @@ fn a_killed_bridge_leaves_a_trace_that_hil_report_reads_up_to_the_crash() {
             .and_then(|mut d| d.next())
             .and_then(|e| e.ok())
             .map(|e| e.path());
-        if let Some(st) = ready.as_ref().and_then(|d| std::fs::read_to_string(d.join("status.json")).ok()) {
+        if let Some(st) = ready
+            .as_ref()
+            .and_then(|d| std::fs::read_to_string(d.join("status.json")).ok())
+        {
             let v: serde_json::Value = serde_json::from_str(&st).unwrap_or_default();
             if v["cycles"].as_u64().unwrap_or(0) >= 5000 {
-                let pid = std::fs::read_to_string(ready.unwrap().join("bridge.ready")).expect("pid");
+                let pid =
+                    std::fs::read_to_string(ready.unwrap().join("bridge.ready")).expect("pid");
                 break pid.trim().parse::<i32>().expect("pid");
             }
         }
@@ -240,7 +261,11 @@ fn a_killed_bridge_leaves_a_trace_that_hil_report_reads_up_to_the_crash() {
     )
     .expect("kill -9 the bridge");
     let status = child.wait().expect("wait");
-    assert_eq!(status.code(), Some(1), "a run with a dead bridge fails its verdict");
+    assert_eq!(
+        status.code(),
+        Some(1),
+        "a run with a dead bridge fails its verdict"
+    );
     let dir = run_dir(&out);
     let o = Command::new(hil_bin())
         .args(["report", dir.to_str().unwrap(), "--quiet"])
@@ -264,7 +289,9 @@ fn a_killed_bridge_leaves_a_trace_that_hil_report_reads_up_to_the_crash() {
 fn build_c_pid(dir: &Path) -> PathBuf {
     let lib = dir.join("libpid.so");
     let o = Command::new(std::env::var("CC").unwrap_or_else(|_| "cc".into()))
-        .args(["-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Werror", "-I"])
+        .args([
+            "-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Werror", "-I",
+        ])
         .arg(root().join("include"))
         .arg("-o")
         .arg(&lib)
@@ -294,7 +321,13 @@ fn the_c_pid_library_soaks_in_the_loop_and_passes() {
         &tmp.path().join("out"),
     );
     let r = json(&rj);
-    assert_eq!(o.status.code(), Some(0), "{}\n{:#}", describe(&o), r["failures"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}\n{:#}",
+        describe(&o),
+        r["failures"]
+    );
     assert!(
         r["controller"].as_str().unwrap().starts_with("library:"),
         "{}",
@@ -324,7 +357,13 @@ fn a_controller_command_runs_as_the_controller_here_hil_itself_as_the_external_e
         &tmp.path().join("out"),
     );
     let r = json(&rj);
-    assert_eq!(o.status.code(), Some(0), "{}\n{:#}", describe(&o), r["failures"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}\n{:#}",
+        describe(&o),
+        r["failures"]
+    );
     assert!(r["controller"].as_str().unwrap().starts_with("command:"));
 }
 

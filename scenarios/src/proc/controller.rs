@@ -153,7 +153,10 @@ fn run_loop<L: ControllerEnd>(
             }
             send_errors += 1;
             if send_errors == 1 {
-                eprintln!("controller: cannot send command {}: {e} (counted; the loop goes on)", cmd.seq);
+                eprintln!(
+                    "controller: cannot send command {}: {e} (counted; the loop goes on)",
+                    cmd.seq
+                );
             }
         }
         let mut record = telemetry_of(sample.seq, &out);

@@ -318,7 +318,8 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
                 Some(Action::Restart) => {
                     // Re-synchronisation: a fresh controller takes the newest sample.
                     let _ = std::fs::remove_file(cfg.file("controller.ready"));
-                    let old = std::mem::replace(&mut procs[ci], Proc::spawn_controller(cfg, &cfg_path)?);
+                    let old =
+                        std::mem::replace(&mut procs[ci], Proc::spawn_controller(cfg, &cfg_path)?);
                     let mut r = old.result();
                     r.stopped = true;
                     ended.push(r);
@@ -517,9 +518,12 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
     let loaded = crate::load(&o.scenario)?;
     let mut s = loaded.scenario;
     if matches!(o.link, super::LinkSpec::Can { .. }) {
-        if let Some((i, _)) = s.faults.iter().enumerate().find(|(_, f)| {
-            matches!(f.fault, faults::Fault::LinkCorrupt { .. })
-        }) {
+        if let Some((i, _)) = s
+            .faults
+            .iter()
+            .enumerate()
+            .find(|(_, f)| matches!(f.fault, faults::Fault::LinkCorrupt { .. }))
+        {
             bail!(
                 "{}: faults[{i}] is link_corrupt, which acts on the messages before a CAN \
                  link encodes them (their E2E CRC would cover the corruption): use it over \
@@ -796,7 +800,9 @@ impl ProcessFaults {
             .args(["link", "set", iface, if up { "up" } else { "down" }])
             .status();
         match st {
-            Ok(s) if s.success() => format!("ip link set {iface} {}", if up { "up" } else { "down" }),
+            Ok(s) if s.success() => {
+                format!("ip link set {iface} {}", if up { "up" } else { "down" })
+            }
             Ok(s) => format!("ip link set {iface} failed: {}", status_text(&s)),
             Err(e) => format!("cannot run ip: {e}"),
         }
@@ -822,8 +828,9 @@ impl ProcessFaults {
                         format!("SIGKILL to the controller (pid {})", ctrl.pid())
                     }
                     faults::Fault::CanBusOff {} => self.ip_link(false),
-                    _ => "not injected: CAN error frames need a CAN controller; vcan has none"
-                        .into(),
+                    _ => {
+                        "not injected: CAN error frames need a CAN controller; vcan has none".into()
+                    }
                 };
                 action = Some(Action::Injected);
             }
@@ -934,10 +941,7 @@ impl SoakProgress {
         } else if self.last_line.elapsed() >= Duration::from_secs(30) {
             // No terminal (CI logs): a plain line every 30 s.
             self.last_line = Instant::now();
-            eprintln!(
-                "soak: {} cycles  {msg}",
-                v["cycles"].as_u64().unwrap_or(0)
-            );
+            eprintln!("soak: {} cycles  {msg}", v["cycles"].as_u64().unwrap_or(0));
         }
     }
 

@@ -71,8 +71,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
             run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
         }
         LinkSpec::Can { iface, fd } => {
-            let end =
-                bridge::socketcan_link::CanPlantEnd::open(iface, *fd, &plan.present_axes())?;
+            let end = bridge::socketcan_link::CanPlantEnd::open(iface, *fd, &plan.present_axes())?;
             let mut link = FaultyPlantEnd::new(end, &plan.faults, plan.seed);
             run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
         }

@@ -410,7 +410,13 @@ impl Analyzer {
                 }
             }
         }
-        // Which faults' windows this period is in.
+        // Which faults' windows this period is in. A fault's recovery is judged until a later
+        // fault starts: what that one does is its own.
+        let spans: Vec<(f64, f64)> = self
+            .faults
+            .iter()
+            .map(|f| (f.entry.start_s, f.entry.end_s()))
+            .collect();
         let mut in_window = false;
         let mut in_safe_window = false;
         for f in &mut self.faults {
@@ -473,6 +479,12 @@ impl Analyzer {
             if !safe && f.safe_entered.is_some() && f.safe_left.is_none() {
                 f.safe_left = Some(t);
             }
+            let later_active = spans
+                .iter()
+                .any(|(s0, e0)| *s0 > e.start_s && t >= *s0 && t < *e0 + f.recovery_s);
+            if later_active {
+                continue;
+            }
             if t >= end && bad {
                 f.last_bad_s = Some(t);
             }
@@ -482,8 +494,7 @@ impl Analyzer {
         if !in_safe_window {
             self.max_consecutive_outside = self.max_consecutive_outside.max(r.consecutive_misses);
         }
-        if safe && !in_safe_window && !self.expect_safe_state && self.unexpected_safe_s.is_none()
-        {
+        if safe && !in_safe_window && !self.expect_safe_state && self.unexpected_safe_s.is_none() {
             self.unexpected_safe_s = Some(t);
         }
         // Tracking outside the faults.
@@ -492,8 +503,7 @@ impl Analyzer {
             let a = &mut self.axes[i];
             a.n_all += 1;
             a.max_abs_all = a.max_abs_all.max(e.abs());
-            if r
-                .axes
+            if r.axes
                 .get(NAMES[i])
                 .is_some_and(|x| x.status & plant_emulator::status::SATURATED != 0)
             {
@@ -513,9 +523,13 @@ impl Analyzer {
     pub fn timing(&self) -> SoakTiming {
         let l = self.last.clone().unwrap_or_default();
         SoakTiming {
-            periods: self.axes.iter().map(|a| a.n_all).max().unwrap_or(0).max(
-                self.last.as_ref().map_or(0, |r| r.k + 1),
-            ),
+            periods: self
+                .axes
+                .iter()
+                .map(|a| a.n_all)
+                .max()
+                .unwrap_or(0)
+                .max(self.last.as_ref().map_or(0, |r| r.k + 1)),
             round_trip_us: self.h_rt.summary(),
             plant_wake_lateness_us: self.h_wake.summary(),
             controller_compute_us: self.h_compute.summary(),
@@ -542,14 +556,13 @@ impl Analyzer {
     /// Tracking figures per axis present.
     pub fn axes(&self) -> BTreeMap<String, AxisFigures> {
         let mut out = BTreeMap::new();
-        for i in 0..AXES {
-            let a = &self.axes[i];
+        for (a, name) in self.axes.iter().zip(NAMES) {
             if a.n_all == 0 {
                 continue;
             }
             let n = a.n as f64;
             out.insert(
-                NAMES[i].to_string(),
+                name.to_string(),
                 AxisFigures {
                     max_tracking_error_deg: (a.n > 0).then(|| deg(a.max_abs)),
                     rms_tracking_error_deg: (a.n > 0).then(|| deg((a.sum_sq / n).sqrt())),
@@ -740,20 +753,27 @@ impl Analyzer {
 
     /// The soak's gates: tracking per axis, recovery after each fault, no corruption
     /// missed, the safe state only where expected.
-    pub fn gates(&self, s: &Scenario, label: &str, seed: u64, faults: &[FaultObservation]) -> Vec<GateResult> {
+    pub fn gates(
+        &self,
+        s: &Scenario,
+        label: &str,
+        seed: u64,
+        faults: &[FaultObservation],
+    ) -> Vec<GateResult> {
         let mut out = Vec::new();
-        let mut push = |name: String, value: Option<f64>, min: Option<f64>, max: Option<f64>, passed: bool| {
-            out.push(GateResult {
-                name,
-                gate_index: None,
-                run_label: label.to_string(),
-                seed,
-                value,
-                max,
-                min,
-                passed,
-            });
-        };
+        let mut push =
+            |name: String, value: Option<f64>, min: Option<f64>, max: Option<f64>, passed: bool| {
+                out.push(GateResult {
+                    name,
+                    gate_index: None,
+                    run_label: label.to_string(),
+                    seed,
+                    value,
+                    max,
+                    min,
+                    passed,
+                });
+            };
         let axes = self.axes();
         if let Some(sk) = &s.soak {
             for (name, bound) in &sk.max_tracking_error_deg {
@@ -761,7 +781,10 @@ impl Analyzer {
                     .get(name.as_str())
                     .and_then(|a| a.max_tracking_error_deg);
                 push(
-                    format!("{} tracking error <= {bound} deg outside the faults", name.as_str()),
+                    format!(
+                        "{} tracking error <= {bound} deg outside the faults",
+                        name.as_str()
+                    ),
                     v,
                     None,
                     Some(*bound),
@@ -800,7 +823,10 @@ impl Analyzer {
                 let injected = f.injected.get("samples_corrupted").copied().unwrap_or(0)
                     + f.injected.get("commands_corrupted").copied().unwrap_or(0);
                 push(
-                    format!("faults[{}] every corrupted message dropped by a CRC check", f.index),
+                    format!(
+                        "faults[{}] every corrupted message dropped by a CRC check",
+                        f.index
+                    ),
                     Some(f.corrupt_dropped as f64),
                     Some(injected as f64),
                     None,

@@ -80,8 +80,7 @@ impl PeriodRecord {
     /// The record of a period from the plant's truth and the controller's telemetry.
     pub fn of(t: &TruthMsg, c: Option<&TelemetryMsg>) -> Self {
         let mut axes = std::collections::BTreeMap::new();
-        for i in 0..AXES {
-            let a = &t.axes[i];
+        for (i, (a, name)) in t.axes.iter().zip(NAMES).enumerate() {
             if a.present != 1 {
                 continue;
             }
@@ -108,7 +107,7 @@ impl PeriodRecord {
                 r.d_hat = x.d_hat;
                 r.integral = x.integral;
             }
-            axes.insert(NAMES[i].to_string(), r);
+            axes.insert(name.to_string(), r);
         }
         let c0 = TelemetryMsg::default();
         let cc = c.unwrap_or(&c0);

@@ -110,7 +110,9 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         if let Some(v) = read_json(&cfg.file(&format!("{name}-loop.json"))) {
             let n = v["allocations"].as_u64().unwrap_or(0);
             if n > 0 {
-                failures.push(format!("the {name} allocated {n} times in its real-time loop"));
+                failures.push(format!(
+                    "the {name} allocated {n} times in its real-time loop"
+                ));
             }
             loop_allocations.insert(name.into(), v);
         }
@@ -261,19 +263,22 @@ fn write_summary(dir: &Path, r: &SoakReport) -> Result<()> {
             l.count.to_string(),
         ]
     };
-    let mut blocks = vec![
-        Block::Text(format!(
-            "Scenario `{}` ({}), controller {}, link {}, seed {}: {:.1} s of {:.1} s recorded.",
-            r.scenario, r.file, r.controller, r.link, r.seed, r.recorded_s, r.duration_s
-        )),
-    ];
+    let mut blocks = vec![Block::Text(format!(
+        "Scenario `{}` ({}), controller {}, link {}, seed {}: {:.1} s of {:.1} s recorded.",
+        r.scenario, r.file, r.controller, r.link, r.seed, r.recorded_s, r.duration_s
+    ))];
     if !r.failures.is_empty() {
         blocks.push(Block::Heading("Why it failed".into()));
         blocks.push(Block::Pre(r.failures.join("\n")));
     }
     blocks.push(Block::Heading("Gates".into()));
     blocks.push(Block::Table {
-        header: vec!["gate".into(), "value".into(), "bound".into(), "result".into()],
+        header: vec![
+            "gate".into(),
+            "value".into(),
+            "bound".into(),
+            "result".into(),
+        ],
         rows: r
             .gates
             .iter()
@@ -312,9 +317,15 @@ fn write_summary(dir: &Path, r: &SoakReport) -> Result<()> {
     )));
     blocks.push(Block::Heading("Tracking".into()));
     blocks.push(Block::Table {
-        header: ["axis", "max deg (outside faults)", "rms deg", "max deg (all)", "saturated %"]
-            .map(String::from)
-            .to_vec(),
+        header: [
+            "axis",
+            "max deg (outside faults)",
+            "rms deg",
+            "max deg (all)",
+            "saturated %",
+        ]
+        .map(String::from)
+        .to_vec(),
         rows: r
             .axes
             .iter()
@@ -331,9 +342,17 @@ fn write_summary(dir: &Path, r: &SoakReport) -> Result<()> {
     });
     blocks.push(Block::Heading("Faults".into()));
     blocks.push(Block::Table {
-        header: ["#", "fault", "start s", "duration s", "detected", "observed", "recovered"]
-            .map(String::from)
-            .to_vec(),
+        header: [
+            "#",
+            "fault",
+            "start s",
+            "duration s",
+            "detected",
+            "observed",
+            "recovered",
+        ]
+        .map(String::from)
+        .to_vec(),
         rows: r
             .faults
             .iter()
