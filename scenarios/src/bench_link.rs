@@ -908,7 +908,10 @@ mod tests {
         };
         let mut buf = [0u8; COMMAND_BYTES];
         encode_command(&c, &mut buf);
-        assert_eq!(&buf[COMMAND_BYTES - 8..], &1e-300f64.to_le_bytes());
+        assert_eq!(
+            &buf[COMMAND_BYTES - 16..COMMAND_BYTES - 8],
+            &1e-300f64.to_le_bytes()
+        );
         assert_eq!(decode_command(&buf), c);
     }
 

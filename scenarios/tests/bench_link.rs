@@ -46,7 +46,7 @@ fn bench_link_reports_three_transports() {
     assert_eq!(r["count"], 300);
     assert_eq!(r["period_us"], 0);
     assert_eq!(r["message_bytes"]["sample"], 152);
-    assert_eq!(r["message_bytes"]["command"], 80);
+    assert_eq!(r["message_bytes"]["command"], 88);
     for side in ["initiator", "echo"] {
         for key in ["priority", "affinity", "mlock", "dma_latency"] {
             assert!(

@@ -138,13 +138,14 @@ fn soak_faults_passes_with_every_fault_listed_and_the_report_rebuilds_from_the_t
         assert!(m["start_kib"].as_u64().unwrap_or(0) > 0, "{p}: {m}");
         assert!(m["end_kib"].as_u64().unwrap_or(0) > 0, "{p}: {m}");
     }
-    // One JUnit test case per gate.
+    // One JUnit test case per gate, and one that says the run completed cleanly.
     let xml = std::fs::read_to_string(&junit).expect("junit");
     assert_eq!(
         xml.matches("<testcase").count(),
-        r["gates"].as_array().unwrap().len(),
+        r["gates"].as_array().unwrap().len() + 1,
         "{xml}"
     );
+    assert!(!xml.contains("<failure"), "{xml}");
     // The run folder has the trace, the interval log, the plots and the summary.
     let dir = run_dir(&tmp.path().join("out"));
     for f in [

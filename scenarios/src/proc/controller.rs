@@ -123,7 +123,10 @@ fn run_loop<L: ControllerEnd>(
                     corrupt += 1;
                     continue;
                 }
-                if sample.is_intact() && seq.observe(sample.seq) != SeqEvent::Duplicate {
+                // The one it replaces: corrupt (counted as such), or stale.
+                if !sample.is_intact() {
+                    corrupt += 1;
+                } else if seq.observe(sample.seq) != SeqEvent::Duplicate {
                     stale += 1;
                 }
                 sample = newer;
