@@ -662,6 +662,23 @@ impl<L: PlantEnd> FaultyPlantEnd<L> {
         false
     }
 
+    /// Whether a message going `way` is lost: a burst of loss, or a drop drawn.
+    fn lost(&mut self, way: fn(Direction) -> bool) -> bool {
+        let burst = self
+            .entries
+            .iter()
+            .any(|(_, e)| matches!(e.fault, Fault::LinkBurstLoss {}) && e.active(self.t_s));
+        // Drawn even in a burst, so the drop pattern does not depend on the burst.
+        let drop = self.hit(|f| match f {
+            Fault::LinkDrop {
+                direction,
+                probability,
+            } if way(*direction) => Some(*probability),
+            _ => None,
+        });
+        burst || drop
+    }
+
     fn corrupt_bit(&mut self) -> u32 {
         self.rngs.first_mut().map_or(0, |r| r.random::<u32>())
     }
@@ -714,18 +731,7 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
         if self.entries.is_empty() {
             return self.inner.send_sample(sample);
         }
-        let burst = self
-            .entries
-            .iter()
-            .any(|(_, e)| matches!(e.fault, Fault::LinkBurstLoss {}) && e.active(self.t_s));
-        let drop = self.hit(|f| match f {
-            Fault::LinkDrop {
-                direction,
-                probability,
-            } if direction.samples() => Some(*probability),
-            _ => None,
-        });
-        if burst || drop {
+        if self.lost(Direction::samples) {
             self.events |= link_events::SAMPLE_DROPPED;
             return Ok(());
         }
@@ -786,18 +792,7 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
                 }
                 continue;
             };
-            let burst = self
-                .entries
-                .iter()
-                .any(|(_, e)| matches!(e.fault, Fault::LinkBurstLoss {}) && e.active(self.t_s));
-            let drop = self.hit(|f| match f {
-                Fault::LinkDrop {
-                    direction,
-                    probability,
-                } if direction.commands() => Some(*probability),
-                _ => None,
-            });
-            if burst || drop {
+            if self.lost(Direction::commands) {
                 self.events |= link_events::COMMAND_DROPPED;
                 continue;
             }

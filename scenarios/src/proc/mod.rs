@@ -202,6 +202,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Reads a JSON file of a run; `None` when it is missing or not JSON (a process that died
+/// before writing it).
+pub fn read_json(path: &Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+}
+
 /// Marks a process ready (its ports exist): `<run_dir>/<name>.ready` holding its pid.
 pub fn mark_ready(cfg: &RunConfig, name: &str) -> anyhow::Result<()> {
     write_atomic(

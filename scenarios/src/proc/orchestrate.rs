@@ -21,7 +21,7 @@ use nix::unistd::Pid;
 use serde::Serialize;
 
 use super::bridge::{BridgeReport, Timing};
-use super::{write_atomic, RunConfig};
+use super::{read_json, write_atomic, RunConfig};
 use crate::report::{evaluate_gates, GateResult, RunReport};
 use crate::runner::{plan, RunFilter};
 
@@ -246,10 +246,6 @@ fn wait_ready(cfg: &RunConfig, procs: &mut [&mut Proc], stop: &AtomicBool) -> Re
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-}
-
-fn read_json(path: &Path) -> Option<serde_json::Value> {
-    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
 }
 
 /// Runs one plan as three processes. Returns the run's report entry.

@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use super::analysis::{Analyzer, AxisFigures, FaultObservation, SoakTiming};
 use super::trace::TraceStatus;
-use crate::proc::RunConfig;
+use crate::proc::{read_json, RunConfig};
 use crate::report::GateResult;
 
 /// The JSON report of a soak (`report.json`).
@@ -47,10 +47,6 @@ pub struct SoakReport {
     pub interval_log: Option<String>,
     pub plots: Vec<String>,
     pub run_dir: String,
-}
-
-fn read_json(path: &Path) -> Option<serde_json::Value> {
-    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
 }
 
 /// Builds the report of the run in `dir` and writes its files there.
