@@ -839,6 +839,13 @@ fn print_soak(
                 f.index, f.kind, f.start_s, f.duration_s, f.detected, f.recovered, f.observed
             )?;
         }
+        for u in &r.unexpected_safe_states {
+            writeln!(
+                out,
+                "safe state at t={:.3}s, no fault explains it: the controller silent {:.1} ms, {} plant overruns meanwhile",
+                u.t_s, u.controller_silent_ms, u.plant_overruns_meanwhile
+            )?;
+        }
         if let Some(m) = r.memory["processes"].as_object() {
             for (n, v) in m {
                 writeln!(

@@ -86,6 +86,21 @@ pub struct FaultObservation {
     pub injection: Option<serde_json::Value>,
 }
 
+/// A safe-state entry outside the faults that expect one, with what preceded it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct UnexpectedSafeState {
+    /// Plant time of the entry, s.
+    pub t_s: f64,
+    /// Time since the controller's last telemetry, ms: how long it had been silent.
+    pub controller_silent_ms: f64,
+    /// Periods the plant itself overran meanwhile: non-zero when the whole machine stalled,
+    /// zero when only the controller did (its CPU taken, or the controller itself).
+    pub plant_overruns_meanwhile: u64,
+}
+
+/// At most this many unexpected safe-state entries are listed (all are counted).
+const MAX_LISTED: usize = 100;
+
 /// The streaming state of one fault.
 #[derive(Debug, Clone)]
 struct FaultAcc {
@@ -190,6 +205,10 @@ pub struct Analyzer {
     safe_periods: u64,
     no_ctrl: u64,
     unexpected_safe_s: Option<f64>,
+    unexpected: Vec<UnexpectedSafeState>,
+    /// Plant time and overrun counter at the controller's last telemetry.
+    last_ctrl: (f64, u64),
+    was_safe: bool,
     axes: [AxisAcc; AXES],
     faults: Vec<FaultAcc>,
     last: Option<PeriodRecord>,
@@ -330,6 +349,9 @@ impl Analyzer {
             safe_periods: 0,
             no_ctrl: 0,
             unexpected_safe_s: None,
+            unexpected: Vec::new(),
+            last_ctrl: (0.0, 0),
+            was_safe: false,
             axes: [AxisAcc::default(); AXES],
             faults,
             last: None,
@@ -494,8 +516,19 @@ impl Analyzer {
         if !in_safe_window {
             self.max_consecutive_outside = self.max_consecutive_outside.max(r.consecutive_misses);
         }
-        if safe && !in_safe_window && !self.expect_safe_state && self.unexpected_safe_s.is_none() {
-            self.unexpected_safe_s = Some(t);
+        if safe && !in_safe_window && !self.expect_safe_state {
+            self.unexpected_safe_s.get_or_insert(t);
+            if !self.was_safe && self.unexpected.len() < MAX_LISTED {
+                self.unexpected.push(UnexpectedSafeState {
+                    t_s: t,
+                    controller_silent_ms: (t - self.last_ctrl.0) * 1e3,
+                    plant_overruns_meanwhile: r.overruns.saturating_sub(self.last_ctrl.1),
+                });
+            }
+        }
+        self.was_safe = safe;
+        if r.has_ctrl {
+            self.last_ctrl = (t, r.overruns);
         }
         // Tracking outside the faults.
         for i in 0..AXES {
@@ -546,6 +579,11 @@ impl Analyzer {
             safe_state_periods: self.safe_periods,
             periods_without_controller: self.no_ctrl,
         }
+    }
+
+    /// The safe-state entries outside the faults that expect one (the first 100).
+    pub fn unexpected_safe_states(&self) -> &[UnexpectedSafeState] {
+        &self.unexpected
     }
 
     /// The round-trip histogram, for the latency plot.
@@ -801,7 +839,11 @@ impl Analyzer {
                 self.timing().safe_state_entries >= 1,
             ),
             (t, false) => push(
-                "no safe state outside the faults that expect one".into(),
+                format!(
+                    "no safe state outside the faults that expect one ({} entries{})",
+                    self.unexpected.len(),
+                    t.map_or(String::new(), |t| format!(", the first at {t:.3} s"))
+                ),
                 t,
                 None,
                 None,

@@ -36,6 +36,8 @@ pub struct SoakReport {
     pub axes: std::collections::BTreeMap<String, AxisFigures>,
     /// Every fault injected and what was observed during it.
     pub faults: Vec<FaultObservation>,
+    /// Safe-state entries that no fault explains, with what preceded them.
+    pub unexpected_safe_states: Vec<super::analysis::UnexpectedSafeState>,
     pub gates: Vec<GateResult>,
     /// Resident set size of each process at the start and end of the run, KiB.
     pub memory: serde_json::Value,
@@ -148,6 +150,7 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         timing,
         axes: a.axes(),
         faults,
+        unexpected_safe_states: a.unexpected_safe_states().to_vec(),
         gates,
         memory: read_json(&cfg.file("memory.json")).unwrap_or_default(),
         processes,
@@ -373,6 +376,27 @@ fn write_summary(dir: &Path, r: &SoakReport) -> Result<()> {
             })
             .collect(),
     });
+    if !r.unexpected_safe_states.is_empty() {
+        blocks.push(Block::Heading(
+            "Safe-state entries no fault explains".into(),
+        ));
+        blocks.push(Block::Table {
+            header: ["t s", "controller silent ms", "plant overruns meanwhile"]
+                .map(String::from)
+                .to_vec(),
+            rows: r
+                .unexpected_safe_states
+                .iter()
+                .map(|u| {
+                    vec![
+                        format!("{:.3}", u.t_s),
+                        format!("{:.1}", u.controller_silent_ms),
+                        u.plant_overruns_meanwhile.to_string(),
+                    ]
+                })
+                .collect(),
+        });
+    }
     blocks.push(Block::Heading("Memory (resident set size)".into()));
     let mem_rows: Vec<Vec<String>> = r.memory["processes"]
         .as_object()
