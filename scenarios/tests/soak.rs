@@ -53,6 +53,20 @@ fn kept_real_time(r: &serde_json::Value) -> bool {
     ok
 }
 
+/// A verdict (exit 0 or 1), and a pass when the machine kept real time.
+fn assert_passed_if_real_time(o: &std::process::Output, r: &serde_json::Value) {
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(o));
+    if kept_real_time(r) {
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{}\n{:#}",
+            describe(o),
+            r["failures"]
+        );
+    }
+}
+
 fn soak(args: &[&str], out: &Path) -> std::process::Output {
     let mut a = vec!["soak"];
     a.extend_from_slice(args);
@@ -83,16 +97,7 @@ fn soak_faults_passes_with_every_fault_listed_and_the_report_rebuilds_from_the_t
         &tmp.path().join("out"),
     );
     let r = json(&rj);
-    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
-    if kept_real_time(&r) {
-        assert_eq!(
-            o.status.code(),
-            Some(0),
-            "{}\n{:#}",
-            describe(&o),
-            r["failures"]
-        );
-    }
+    assert_passed_if_real_time(&o, &r);
     let faults = r["faults"].as_array().expect("faults");
     let scenario = json(&root().join("scenarios/soak-faults.json"));
     assert_eq!(faults.len(), scenario["faults"].as_array().unwrap().len());
@@ -346,16 +351,7 @@ fn the_c_pid_library_soaks_in_the_loop_and_passes() {
         &tmp.path().join("out"),
     );
     let r = json(&rj);
-    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
-    if kept_real_time(&r) {
-        assert_eq!(
-            o.status.code(),
-            Some(0),
-            "{}\n{:#}",
-            describe(&o),
-            r["failures"]
-        );
-    }
+    assert_passed_if_real_time(&o, &r);
     assert!(
         r["controller"].as_str().unwrap().starts_with("library:"),
         "{}",
@@ -385,16 +381,7 @@ fn a_controller_command_runs_as_the_controller_here_hil_itself_as_the_external_e
         &tmp.path().join("out"),
     );
     let r = json(&rj);
-    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
-    if kept_real_time(&r) {
-        assert_eq!(
-            o.status.code(),
-            Some(0),
-            "{}\n{:#}",
-            describe(&o),
-            r["failures"]
-        );
-    }
+    assert_passed_if_real_time(&o, &r);
     assert!(r["controller"].as_str().unwrap().starts_with("command:"));
 }
 
