@@ -217,6 +217,9 @@ write("soak-faults.json", {
     "faults": SOAK_FAULTS,
     "soak": {"duration_s": 3600.0, "settle_s": 1.0, "fault_recovery_s": 2.0,
              "rearm_after_commands": 20,
+             # A one-hour run on this 2-vCPU VM saw 2 host stalls long enough to trip the
+             # watchdog (docs/soak.md); more than 10 means the machine cannot host the soak.
+             "max_harness_stalls": 10,
              "max_tracking_error_deg": {"A": 2.0, "R": 1.0, "P": 1.0}},
 })
 

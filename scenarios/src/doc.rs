@@ -135,6 +135,13 @@ pub struct SoakSpec {
     /// controller that came back); latched (never left) when absent.
     #[serde(default)]
     pub rearm_after_commands: Option<u64>,
+    /// At most this many harness stalls (the machine, not the controller, stopped the loop:
+    /// the plant woke two periods late or more, or the hypervisor stole a CPU); not judged
+    /// when absent. Each stall's window is judged like a fault's: excluded from the tracking,
+    /// safe-state and consecutive-miss gates, the loop back within bounds within
+    /// `fault_recovery_s` after it.
+    #[serde(default)]
+    pub max_harness_stalls: Option<u64>,
 }
 
 fn default_recovery_s() -> f64 {

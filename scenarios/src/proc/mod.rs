@@ -9,6 +9,7 @@ pub mod bridge;
 pub mod controller;
 pub mod orchestrate;
 pub mod plant;
+pub mod steal;
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;

@@ -304,7 +304,20 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     let mut t0_ns: Option<u64> = None;
     let mut plant_done_at: Option<Instant> = None;
     let mut last_mem = Instant::now();
+    // Soaks record the host's steal time, to tell a machine stall from a controller fault.
+    let mut steal = if cfg.soak {
+        let path = cfg.file(super::steal::FILE);
+        Some(
+            super::steal::StealWatch::create(&path)
+                .with_context(|| format!("cannot create {}", path.display()))?,
+        )
+    } else {
+        None
+    };
     loop {
+        if let Some(w) = steal.as_mut() {
+            w.poll();
+        }
         if t0_ns.is_none() {
             t0_ns = read_json(&cfg.file("plant-start.json")).and_then(|v| v["t0_ns"].as_u64());
         }

@@ -98,8 +98,66 @@ pub struct UnexpectedSafeState {
     pub plant_overruns_meanwhile: u64,
 }
 
-/// At most this many unexpected safe-state entries are listed (all are counted).
+/// At most this many unexpected safe-state entries (and harness stalls) are listed (all are
+/// counted).
 const MAX_LISTED: usize = 100;
+/// A plant that woke this many periods late (or later) did not keep real time itself.
+const STALL_LATE_PERIODS: u64 = 2;
+/// Steal of one CPU over a sampling interval that counts as a stall, ms. `/proc/stat` counts
+/// in clock ticks (10 ms) of a running total, so one tick can be almost nothing; two ticks
+/// are at least 10 ms.
+const STEAL_MIN_MS: f64 = 20.0;
+/// A silence or a run of misses that began at most this long before a stall's first
+/// evidence is the stall's (the evidence can come last: the plant's lateness shows when it
+/// wakes), s.
+const STALL_LEAD_S: f64 = 0.1;
+
+/// A harness stall: an interval in which the machine, not the controller, stopped the loop.
+/// Its evidence is the plant's own wake-up lateness (the plant emulator is harness, not the
+/// unit under test) or hypervisor steal time on a CPU (`host-steal.jsonl`). It opens at the
+/// first period with evidence and stays open while the evidence lasts, the plant is in its
+/// safe state, commands are missed or the controller's telemetry is missing; `end_s` is the
+/// first period with none of these. Like a fault's, its window runs to `end_s + recovery_s`
+/// and is excluded from the tracking, safe-state and consecutive-miss gates; the loop must be
+/// back within its bounds by the window's end. Only stalls that touched the loop (a miss, an
+/// overrun, the safe state or an error out of bounds) are listed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HarnessStall {
+    pub start_s: f64,
+    pub end_s: Option<f64>,
+    pub recovery_s: f64,
+    /// What showed the stall, for people.
+    pub evidence: String,
+    /// Largest wake-up lateness of the plant in the stall, ms.
+    pub max_plant_lateness_ms: f64,
+    /// Largest steal of one CPU over the sampling intervals in the stall, ms (summed over
+    /// the intervals).
+    pub host_steal_ms: f64,
+    /// Longest time without the controller's telemetry in the stall, ms.
+    pub controller_silent_ms: f64,
+    pub deadline_misses: u64,
+    pub overruns: u64,
+    pub safe_state_entered_s: Option<f64>,
+    pub safe_state_left_s: Option<f64>,
+    /// Largest |tracking error| over the axes in the window, deg.
+    pub max_error_deg: f64,
+    /// Time after `end_s` until the loop was last out of bounds, s.
+    pub recovery_time_s: Option<f64>,
+    pub recovered: bool,
+}
+
+/// The streaming state of the open harness stall.
+#[derive(Debug, Clone)]
+struct StallAcc {
+    s: HarnessStall,
+    misses0: u64,
+    overruns0: u64,
+    /// The last steal interval counted (each is counted once).
+    steal_idx: Option<usize>,
+    last_bad_s: Option<f64>,
+    last_was_bad: bool,
+    touched: bool,
+}
 
 /// The streaming state of one fault.
 #[derive(Debug, Clone)]
@@ -208,12 +266,53 @@ pub struct Analyzer {
     unexpected: Vec<UnexpectedSafeState>,
     /// Plant time and overrun counter at the controller's last telemetry.
     last_ctrl: (f64, u64),
+    period_ns: u64,
+    recovery_s: f64,
+    /// The host's steal intervals (`host-steal.jsonl`) and the first one not yet passed.
+    steal: Vec<crate::proc::steal::StealInterval>,
+    steal_next: usize,
+    stall: Option<StallAcc>,
+    stalls: Vec<HarnessStall>,
+    stalls_total: u64,
     was_safe: bool,
     axes: [AxisAcc; AXES],
     faults: Vec<FaultAcc>,
     last: Option<PeriodRecord>,
     /// Round trip per period (for the jitter plot) and the axes' plots.
     pub plots: Vec<PlotData>,
+}
+
+/// A closed (or, at the run's end, the open) stall judged; `None` when it did not touch the
+/// loop. Recovered: the window closed (or the run ended) with the loop within bounds and no
+/// out-of-bounds period later than `recovery_s` after its end.
+fn judge_stall(mut st: StallAcc, period_s: f64, period_ns: u64) -> Option<HarnessStall> {
+    if !st.touched {
+        return None;
+    }
+    st.s.recovery_time_s =
+        st.s.end_s
+            .map(|e| st.last_bad_s.map_or(0.0, |b| (b - e).max(0.0)));
+    st.s.recovered = st.s.end_s.is_some()
+        && !st.last_was_bad
+        && st
+            .last_bad_s
+            .zip(st.s.end_s)
+            .is_none_or(|(b, e)| b + period_s < e + st.s.recovery_s);
+    let mut ev = Vec::new();
+    if st.s.max_plant_lateness_ms >= (STALL_LATE_PERIODS * period_ns) as f64 * 1e-6 {
+        ev.push(format!(
+            "the plant woke {:.1} ms late",
+            st.s.max_plant_lateness_ms
+        ));
+    }
+    if st.s.host_steal_ms > 0.0 {
+        ev.push(format!(
+            "the hypervisor stole {:.0} ms of a CPU",
+            st.s.host_steal_ms
+        ));
+    }
+    st.s.evidence = ev.join("; ");
+    Some(st.s)
 }
 
 fn deg(rad: f64) -> f64 {
@@ -229,6 +328,7 @@ impl Analyzer {
             settle_s: 0.0,
             fault_recovery_s: 2.0,
             rearm_after_commands: None,
+            max_harness_stalls: None,
         });
         let mut bounds_rad = [None; AXES];
         for (name, b) in &soak.max_tracking_error_deg {
@@ -351,12 +451,164 @@ impl Analyzer {
             unexpected_safe_s: None,
             unexpected: Vec::new(),
             last_ctrl: (0.0, 0),
+            period_ns: plan.plant.period_ns,
+            recovery_s: soak.fault_recovery_s,
+            steal: Vec::new(),
+            steal_next: 0,
+            stall: None,
+            stalls: Vec::new(),
+            stalls_total: 0,
             was_safe: false,
             axes: [AxisAcc::default(); AXES],
             faults,
             last: None,
             plots,
         }
+    }
+
+    /// The host's steal intervals, in time order (see [`HarnessStall`]).
+    pub fn with_steal(mut self, steal: Vec<crate::proc::steal::StealInterval>) -> Self {
+        self.steal = steal;
+        self
+    }
+
+    /// Follows the harness stalls through period `r` (out of bounds: `bad`; the largest
+    /// tracking error over the axes: `err_rad`; inside a fault's window: `in_fault`); true
+    /// when `r` is inside a stall's window. No stall opens inside a fault's window: the
+    /// fault's own recovery judges that time.
+    fn stall_step(&mut self, r: &PeriodRecord, bad: bool, err_rad: f64, in_fault: bool) -> bool {
+        let t = r.t_s;
+        let safe = r.flags & TruthMsg::FLAG_SAFE_STATE != 0;
+        let late_ns = if r.planned_ns != 0 {
+            r.wake_ns.saturating_sub(r.planned_ns)
+        } else {
+            0
+        };
+        while self
+            .steal
+            .get(self.steal_next)
+            .is_some_and(|iv| iv.to_ns < r.planned_ns)
+        {
+            self.steal_next += 1;
+        }
+        let steal = self
+            .steal
+            .get(self.steal_next)
+            .filter(|iv| {
+                r.planned_ns != 0 && iv.from_ns <= r.planned_ns && iv.max_ms() >= STEAL_MIN_MS
+            })
+            .map(|iv| (self.steal_next, iv.max_ms()));
+        let late = late_ns >= STALL_LATE_PERIODS * self.period_ns;
+        let evidence = late || steal.is_some();
+        if evidence && self.stall.is_none() && !in_fault {
+            self.stall = Some(StallAcc {
+                s: HarnessStall {
+                    start_s: t,
+                    end_s: None,
+                    recovery_s: self.recovery_s,
+                    evidence: String::new(),
+                    max_plant_lateness_ms: 0.0,
+                    host_steal_ms: 0.0,
+                    controller_silent_ms: 0.0,
+                    deadline_misses: 0,
+                    overruns: 0,
+                    safe_state_entered_s: None,
+                    safe_state_left_s: None,
+                    max_error_deg: 0.0,
+                    recovery_time_s: None,
+                    recovered: false,
+                },
+                misses0: self.last.as_ref().map_or(0, |l| l.deadline_misses),
+                overruns0: self.last.as_ref().map_or(0, |l| l.overruns),
+                steal_idx: None,
+                last_bad_s: None,
+                last_was_bad: false,
+                touched: false,
+            });
+        }
+        let Some(st) = self.stall.as_ref() else {
+            return false;
+        };
+        if st.s.end_s.is_some_and(|e| t > e + st.s.recovery_s) && !evidence {
+            self.close_stall();
+            return false;
+        }
+        let st = self.stall.as_mut().expect("open");
+        // What the stall caused keeps it open: a silence, a run of misses or a safe state
+        // that began in it (a stall stops both processes at once, so a silence that began
+        // just before the first evidence counts too), never one that was there before.
+        let began_in = |since_s: f64| since_s >= st.s.start_s - STALL_LEAD_S;
+        let silent_ms = if r.has_ctrl {
+            0.0
+        } else {
+            (t - self.last_ctrl.0) * 1e3
+        };
+        let misses_since_s = t - r.consecutive_misses as f64 * self.period_s;
+        let caused = (safe && (st.s.safe_state_entered_s.is_some() || began_in(t)))
+            || (!r.has_ctrl && began_in(self.last_ctrl.0))
+            || (r.consecutive_misses > 0 && began_in(misses_since_s));
+        if evidence || caused {
+            st.s.end_s = None;
+        } else if st.s.end_s.is_none() {
+            st.s.end_s = Some(t);
+        }
+        st.s.max_plant_lateness_ms = st.s.max_plant_lateness_ms.max(late_ns as f64 * 1e-6);
+        if let Some((i, ms)) = steal {
+            if st.steal_idx != Some(i) {
+                st.steal_idx = Some(i);
+                st.s.host_steal_ms += ms;
+            }
+        }
+        st.s.controller_silent_ms = st.s.controller_silent_ms.max(silent_ms);
+        st.s.deadline_misses = r.deadline_misses.saturating_sub(st.misses0);
+        st.s.overruns = r.overruns.saturating_sub(st.overruns0);
+        st.s.max_error_deg = st.s.max_error_deg.max(deg(err_rad));
+        if safe && st.s.safe_state_entered_s.is_none() {
+            st.s.safe_state_entered_s = Some(t);
+        }
+        if !safe && st.s.safe_state_entered_s.is_some() && st.s.safe_state_left_s.is_none() {
+            st.s.safe_state_left_s = Some(t);
+        }
+        st.touched |= bad || st.s.deadline_misses > 0 || st.s.overruns > 0;
+        if let Some(e) = st.s.end_s {
+            if bad && t >= e {
+                st.last_bad_s = Some(t);
+            }
+        }
+        st.last_was_bad = bad;
+        true
+    }
+
+    /// Closes the open stall: judged, listed when it touched the loop.
+    fn close_stall(&mut self) {
+        if let Some(h) = self
+            .stall
+            .take()
+            .and_then(|st| judge_stall(st, self.period_s, self.period_ns))
+        {
+            self.stalls_total += 1;
+            if self.stalls.len() < MAX_LISTED {
+                self.stalls.push(h);
+            }
+        }
+    }
+
+    /// The harness stalls that touched the loop (the first 100), the open one judged as of
+    /// the last period; and how many there were in all.
+    pub fn harness_stalls(&self) -> (Vec<HarnessStall>, u64) {
+        let mut out = self.stalls.clone();
+        let mut total = self.stalls_total;
+        if let Some(h) = self
+            .stall
+            .clone()
+            .and_then(|st| judge_stall(st, self.period_s, self.period_ns))
+        {
+            total += 1;
+            if out.len() < MAX_LISTED {
+                out.push(h);
+            }
+        }
+        (out, total)
     }
 
     fn plot(&mut self, name: &str, axis: Option<&str>, series: usize, t: f64, v: f64) {
@@ -512,6 +764,14 @@ impl Analyzer {
             }
             f.last_t = t;
             f.last_was_bad = bad;
+        }
+        let err_max = err_rad
+            .iter()
+            .flatten()
+            .fold(0.0, |m: f64, e| m.max(e.abs()));
+        if self.stall_step(&r, bad, err_max, in_window) {
+            in_window = true;
+            in_safe_window = true;
         }
         if !in_safe_window {
             self.max_consecutive_outside = self.max_consecutive_outside.max(r.consecutive_misses);
@@ -876,6 +1136,28 @@ impl Analyzer {
                 );
             }
         }
+        let (stalls, n_stalls) = self.harness_stalls();
+        for h in &stalls {
+            push(
+                format!(
+                    "harness stall at {:.3} s ({}): recovered within {} s",
+                    h.start_s, h.evidence, h.recovery_s
+                ),
+                h.recovery_time_s,
+                None,
+                Some(h.recovery_s),
+                h.recovered,
+            );
+        }
+        if let Some(m) = s.soak.as_ref().and_then(|sk| sk.max_harness_stalls) {
+            push(
+                format!("harness stalls <= {m} (the machine stopped the loop)"),
+                Some(n_stalls as f64),
+                None,
+                Some(m as f64),
+                n_stalls <= m,
+            );
+        }
         let t = self.timing();
         let g = &s.timing_gates;
         if let Some(m) = g.max_consecutive_misses {
@@ -921,4 +1203,175 @@ impl Analyzer {
 /// Axis names used by the records.
 pub fn axis_name(a: AxisName) -> &'static str {
     NAMES[a.index()]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::proc::steal::StealInterval;
+
+    const T0_NS: u64 = 1_000_000_000;
+
+    /// soak-faults.json without its faults, 10 s.
+    fn setup() -> (Scenario, RunPlan) {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("soak-faults.json");
+        let mut s = crate::load(&path).expect("soak-faults.json").scenario;
+        s.faults.clear();
+        s.duration_s = 10.0;
+        let p = crate::runner::plan(&s, &crate::runner::RunFilter::default())
+            .expect("plan")
+            .remove(0);
+        (s, p)
+    }
+
+    /// A perfect period k; `off_rad` added to every angle.
+    fn record(p: &RunPlan, k: u64, off_rad: f64) -> PeriodRecord {
+        let t = k as f64 * 1e-3;
+        let mut axes = BTreeMap::new();
+        for (law, name) in p.laws.iter().zip(NAMES) {
+            if let Some(l) = law.as_ref() {
+                let angle_rad = l.2.eval(t).pos_rad + off_rad;
+                let a = AxisRecord {
+                    angle_rad,
+                    measured_angle_rad: angle_rad,
+                    ..AxisRecord::default()
+                };
+                axes.insert(name.to_string(), a);
+            }
+        }
+        let planned_ns = T0_NS + k * 1_000_000;
+        PeriodRecord {
+            k,
+            t_s: t,
+            planned_ns,
+            wake_ns: planned_ns + 20_000,
+            sample_sent_ns: planned_ns + 30_000,
+            command_rx_ns: planned_ns + 70_000,
+            has_ctrl: true,
+            axes,
+            ..PeriodRecord::default()
+        }
+    }
+
+    use super::super::record::AxisRecord;
+
+    /// 10 s in which the controller falls silent at 5.000 s for 30 ms: the plant's watchdog
+    /// trips at 5.020 s and re-arms at 5.050 s; the angles are off by `off_rad` from the
+    /// trip until `off_until_s`. `late_ms`: the plant's wake-up lateness at 5.000 s.
+    fn run(steal: Vec<StealInterval>, late_ms: u64, off_rad: f64, off_until_s: f64) -> Analyzer {
+        let (s, p) = setup();
+        let mut a = Analyzer::new(&s, &p, 10.0).with_steal(steal);
+        let (mut misses, mut consecutive, mut entries) = (0, 0, 0);
+        for k in 0..10_000u64 {
+            let t = k as f64 * 1e-3;
+            let off = if (5.02..off_until_s).contains(&t) {
+                off_rad
+            } else {
+                0.0
+            };
+            let mut r = record(&p, k, off);
+            if k == 5000 {
+                r.wake_ns += late_ms * 1_000_000;
+            }
+            if (5000..5030).contains(&k) {
+                r.has_ctrl = false;
+                r.command_rx_ns = 0;
+                misses += 1;
+                consecutive += 1;
+            } else {
+                consecutive = 0;
+            }
+            if (5020..5050).contains(&k) {
+                r.flags |= TruthMsg::FLAG_SAFE_STATE;
+                if k == 5020 {
+                    entries += 1;
+                }
+            }
+            r.deadline_misses = misses;
+            r.consecutive_misses = consecutive;
+            r.safe_state_entries = entries;
+            r.safe_state_exits = entries;
+            a.push(r);
+        }
+        a
+    }
+
+    fn gate<'a>(g: &'a [GateResult], starts: &str) -> Option<&'a GateResult> {
+        g.iter().find(|g| g.name.starts_with(starts))
+    }
+
+    fn steal_at_5s(ms: f64) -> Vec<StealInterval> {
+        vec![StealInterval {
+            from_ns: T0_NS + 4_950_000_000,
+            to_ns: T0_NS + 5_050_000_000,
+            steal_ms: vec![0.0, ms],
+        }]
+    }
+
+    #[test]
+    fn a_silent_controller_without_evidence_fails_the_safe_state_gate() {
+        // One clock tick of steal (10 ms) is no evidence: it can be almost nothing.
+        let a = run(steal_at_5s(10.0), 0, 0.0, 0.0);
+        let (s, _) = setup();
+        let g = a.gates(&s, "x", 0, &[]);
+        assert!(!gate(&g, "no safe state").unwrap().passed);
+        assert_eq!(a.unexpected_safe_states().len(), 1);
+        assert_eq!(a.harness_stalls().1, 0);
+        assert!(!gate(&g, "consecutive deadline misses").unwrap().passed);
+    }
+
+    #[test]
+    fn steal_time_makes_it_a_harness_stall_judged_by_recovery() {
+        let a = run(steal_at_5s(30.0), 0, 0.0, 0.0);
+        let (s, _) = setup();
+        let g = a.gates(&s, "x", 0, &[]);
+        assert!(gate(&g, "no safe state").unwrap().passed, "{g:#?}");
+        assert!(gate(&g, "consecutive deadline misses").unwrap().passed);
+        let (stalls, n) = a.harness_stalls();
+        assert_eq!(n, 1);
+        let h = &stalls[0];
+        assert!((h.start_s - 4.95).abs() < 1e-9, "{h:?}");
+        // The steal interval ends at 5.050 s inclusive: the first clean period is 5.051 s.
+        assert!((h.end_s.unwrap() - 5.051).abs() < 1e-9, "{h:?}");
+        assert_eq!(h.deadline_misses, 30);
+        assert!(h
+            .safe_state_entered_s
+            .is_some_and(|t| (t - 5.02).abs() < 1e-9));
+        assert!(h.evidence.contains("stole 30 ms"), "{}", h.evidence);
+        assert!(h.recovered);
+        assert!(gate(&g, "harness stall at 4.950 s").unwrap().passed);
+        assert!(gate(&g, "harness stalls <=").is_none_or(|g| g.passed));
+    }
+
+    #[test]
+    fn a_late_plant_is_evidence_too_and_an_unrecovered_loop_fails() {
+        // Off by 10 deg for 3 s after the trip: longer than the 2 s recovery.
+        let a = run(Vec::new(), 5, 10f64.to_radians(), 8.05);
+        let (s, _) = setup();
+        let g = a.gates(&s, "x", 0, &[]);
+        let (stalls, n) = a.harness_stalls();
+        assert_eq!(n, 1);
+        assert!(
+            stalls[0].evidence.contains("woke 5.0 ms late"),
+            "{:?}",
+            stalls[0]
+        );
+        assert!(!stalls[0].recovered);
+        assert!(!gate(&g, "harness stall at 5.000 s").unwrap().passed);
+        // What lies after the window is judged by the tracking gate as ever.
+        assert!(g
+            .iter()
+            .any(|g| g.name.contains("tracking error") && !g.passed));
+    }
+
+    #[test]
+    fn steal_that_touched_nothing_is_not_a_stall() {
+        let (s, p) = setup();
+        let mut a = Analyzer::new(&s, &p, 10.0).with_steal(steal_at_5s(40.0));
+        for k in 0..10_000 {
+            a.push(record(&p, k, 0.0));
+        }
+        assert_eq!(a.harness_stalls().1, 0);
+        assert!(a.gates(&s, "x", 0, &[]).iter().all(|g| g.passed));
+    }
 }

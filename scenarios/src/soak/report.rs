@@ -38,6 +38,13 @@ pub struct SoakReport {
     pub faults: Vec<FaultObservation>,
     /// Safe-state entries that no fault explains, with what preceded them.
     pub unexpected_safe_states: Vec<super::analysis::UnexpectedSafeState>,
+    /// Intervals in which the machine, not the controller, stopped the loop (the first 100),
+    /// and how many there were; each is judged like a fault (see `HarnessStall`).
+    pub harness_stalls: Vec<super::analysis::HarnessStall>,
+    pub harness_stall_count: u64,
+    /// Hypervisor steal time over the run, summed over the CPUs, ms (`host-steal.jsonl`);
+    /// `null` when the run has no such file.
+    pub host_steal_ms: Option<f64>,
     pub gates: Vec<GateResult>,
     /// Resident set size of each process at the start and end of the run, KiB.
     pub memory: serde_json::Value,
@@ -61,7 +68,12 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         ..cfg
     };
     let (s, plan) = cfg.plan()?;
-    let mut a = Analyzer::new(&s, &plan, plan.duration_s);
+    let steal_path = cfg.file(crate::proc::steal::FILE);
+    let steal = crate::proc::steal::read(&steal_path)?;
+    let host_steal_ms = steal_path
+        .exists()
+        .then(|| steal.iter().map(|iv| iv.steal_ms.iter().sum::<f64>()).sum());
+    let mut a = Analyzer::new(&s, &plan, plan.duration_s).with_steal(steal);
     let trace_path = cfg.file("trace.mcap");
     let status = super::trace::read(&trace_path, |r| {
         a.push(r);
@@ -151,6 +163,9 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         axes: a.axes(),
         faults,
         unexpected_safe_states: a.unexpected_safe_states().to_vec(),
+        harness_stall_count: a.harness_stalls().1,
+        harness_stalls: a.harness_stalls().0,
+        host_steal_ms,
         gates,
         memory: read_json(&cfg.file("memory.json")).unwrap_or_default(),
         processes,
@@ -392,6 +407,51 @@ fn write_summary(dir: &Path, r: &SoakReport) -> Result<()> {
                         format!("{:.3}", u.t_s),
                         format!("{:.1}", u.controller_silent_ms),
                         u.plant_overruns_meanwhile.to_string(),
+                    ]
+                })
+                .collect(),
+        });
+    }
+    if r.harness_stall_count > 0 || r.host_steal_ms.is_some_and(|m| m > 0.0) {
+        blocks.push(Block::Heading(
+            "Harness stalls (the machine stopped the loop)".into(),
+        ));
+        blocks.push(Block::Text(format!(
+            "{} stalls touched the loop; hypervisor steal over the run: {} ms. Each stall's window is judged like a fault's: excluded from the tracking, safe-state and consecutive-miss gates, the loop back within its bounds by the window's end.",
+            r.harness_stall_count,
+            r.host_steal_ms.map_or("-".into(), |m| format!("{m:.0}"))
+        )));
+        blocks.push(Block::Table {
+            header: [
+                "start s",
+                "end s",
+                "evidence",
+                "controller silent ms",
+                "misses",
+                "overruns",
+                "safe state",
+                "recovered",
+            ]
+            .map(String::from)
+            .to_vec(),
+            rows: r
+                .harness_stalls
+                .iter()
+                .map(|h| {
+                    vec![
+                        format!("{:.3}", h.start_s),
+                        h.end_s.map_or("-".into(), |e| format!("{e:.3}")),
+                        h.evidence.clone(),
+                        format!("{:.1}", h.controller_silent_ms),
+                        h.deadline_misses.to_string(),
+                        h.overruns.to_string(),
+                        h.safe_state_entered_s
+                            .map_or("no".into(), |t| format!("entered {t:.3} s")),
+                        match (h.recovered, h.recovery_time_s) {
+                            (true, Some(t)) => format!("yes, {t:.3} s"),
+                            (false, Some(t)) => format!("NO ({t:.3} s)"),
+                            _ => "NO (run ended)".into(),
+                        },
                     ]
                 })
                 .collect(),
