@@ -223,6 +223,29 @@ write("soak-faults.json", {
              "max_tracking_error_deg": {"A": 2.0, "R": 1.0, "P": 1.0}},
 })
 
+write("soak-can.json", {
+    "name": "soak-can",
+    "description": "Soak over CAN with the bus faults: the azimuth axis of soak-faults (one "
+                   "physical axis: the CI's vcan runs in a software-emulated VM, too slow for the "
+                   "three-axis plant at 1 kHz) under the bench PID, over `--link can:IFACE`. Error "
+                   "frames are written to the bus at 200/s for 2 s (the bridge's monitor must see "
+                   "them; the loop must not notice), then the interface goes down for 0.5 s "
+                   "(`ip link set down/up`: a bus-off, the plant's watchdog must reach its safe "
+                   "state and the loop must re-arm and recover within 3 s).",
+    "duration_s": 14.0, "seeds": [0],
+    "axes": {"A": SOAK_AXES["A"]},
+    "runs": [{"controller": "pid"}],
+    "gates": [],
+    "timing_gates": {"max_consecutive_misses": 10},
+    "faults": [
+        fault(3, 2.0, {"can_error_frames": {"per_second": 200.0}}),
+        fault(8, 0.5, {"can_bus_off": {}}, recovery_s=3.0),
+    ],
+    "soak": {"duration_s": 600.0, "settle_s": 1.0, "fault_recovery_s": 2.0,
+             "rearm_after_commands": 20, "max_harness_stalls": 10,
+             "max_tracking_error_deg": {"A": 2.0}},
+})
+
 write("soak-broken-controller.json", {
     "name": "soak-broken-controller",
     "description": "A broken controller build: the bench PID with a derivative gain far too high "

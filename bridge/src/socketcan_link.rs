@@ -681,6 +681,11 @@ impl CanMonitor {
         }
     }
 
+    /// Error frames and interface-down events seen so far (cheap; for per-period records).
+    pub fn error_counts(&self) -> (u64, u64) {
+        (self.report.error_frames, self.report.bus_down_events)
+    }
+
     /// The report so far.
     pub fn report(&mut self) -> BusReport {
         if let Some(log) = self.log.as_mut() {
@@ -705,5 +710,52 @@ impl CanMonitor {
             hw_timestamps: self.hw_timestamps,
             ..self.report
         }
+    }
+}
+
+/// Writes CAN error frames onto a bus, as a CAN controller reports a protocol error it saw
+/// (here: a bit-stuffing error in a data field). For fault injection on vcan, which has no
+/// CAN controller of its own: every socket on the interface that accepts error frames (the
+/// bridge's monitor does) receives them. What vcan cannot do is destroy the frame being sent
+/// (a real bus error makes the transmitter retry); the loop's frames are unaffected.
+#[derive(Debug)]
+pub struct ErrorFrameWriter {
+    sock: socketcan::CanSocket,
+    frame: socketcan::CanErrorFrame,
+}
+
+/// `linux/can/error.h`: protocol violation, bus error; data[2] the kind, data[3] where.
+const CAN_ERR_PROT: u32 = 0x0000_0008;
+const CAN_ERR_BUSERROR: u32 = 0x0000_0080;
+const CAN_ERR_PROT_STUFF: u8 = 0x04;
+const CAN_ERR_PROT_LOC_DATA: u8 = 0x0A;
+
+impl ErrorFrameWriter {
+    /// Opens a socket on `iface` for writing error frames.
+    pub fn open(iface: &str) -> Result<Self, LinkError> {
+        let sock = socketcan::CanSocket::open(iface).map_err(|e| LinkError::Open {
+            transport: T,
+            detail: open_error(iface, &e),
+        })?;
+        let frame = socketcan::CanErrorFrame::new_error(
+            CAN_ERR_PROT | CAN_ERR_BUSERROR,
+            &[0, 0, CAN_ERR_PROT_STUFF, CAN_ERR_PROT_LOC_DATA, 0, 0, 0, 0],
+        )
+        .map_err(|e| LinkError::Open {
+            transport: T,
+            detail: format!("error frame: {e}"),
+        })?;
+        Ok(Self { sock, frame })
+    }
+
+    /// Writes one error frame.
+    pub fn send(&self) -> Result<(), LinkError> {
+        use socketcan::Socket as _;
+        self.sock
+            .write_frame(&self.frame)
+            .map_err(|e| LinkError::Send {
+                transport: T,
+                detail: format!("error frame: {e}"),
+            })
     }
 }

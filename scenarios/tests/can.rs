@@ -237,3 +237,75 @@ fn the_bench_procedure_against_a_drive_emulator_on_vcan() {
         .collect();
     assert_eq!(names, ["bridge", "controller"]);
 }
+
+#[test]
+#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
+fn a_soak_over_vcan_sees_the_error_frames_and_recovers_from_a_bus_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("r.json");
+    let junit = dir.path().join("j.xml");
+    let link = format!("can:{}", iface());
+    let o = hil(&[
+        "soak",
+        "scenarios/soak-can.json",
+        "--link",
+        &link,
+        "--duration",
+        "14",
+        "--json",
+        s(&report),
+        "--junit",
+        s(&junit),
+        "--out",
+        s(&dir.path().join("runs")),
+    ]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let r = json(&report);
+    let faults = r["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 2, "{faults:#?}");
+    let (ef, off) = (&faults[0], &faults[1]);
+    assert_eq!(ef["kind"], "can_error_frames");
+    assert_eq!(off["kind"], "can_bus_off");
+    // The error frames were written (2 s at 200/s) and the bridge's monitor saw them.
+    let written = ef["injection"]["error_frames_written"]
+        .as_u64()
+        .unwrap_or(0);
+    assert!((380..=420).contains(&written), "{ef:#}");
+    assert_eq!(ef["detected"], true, "{ef:#}");
+    assert!(
+        ef["bus_error_frames"].as_u64().unwrap() >= written * 9 / 10,
+        "{ef:#}"
+    );
+    // The bus-off: the interface went down and up, the monitor saw it, the plant's watchdog
+    // reached the safe state and the loop left it after the bus came back.
+    let note = off["injection"]["note"].as_str().unwrap_or("");
+    assert!(
+        note.contains("down") && note.contains("up") && !note.contains("failed"),
+        "{off:#}"
+    );
+    assert!(off["bus_down_events"].as_u64().unwrap() >= 1, "{off:#}");
+    assert_eq!(off["detected"], true, "{off:#}");
+    let entered = off["safe_state_entered_s"].as_f64().expect("safe state");
+    let left = off["safe_state_left_s"]
+        .as_f64()
+        .expect("left the safe state");
+    assert!((8.0..8.5).contains(&entered) && left > 8.5, "{off:#}");
+    // Recovery and the verdict are judged only while the emulator kept real time (as the
+    // other real-time CAN tests: a guest stall of tens of ms is the emulator, not the loop).
+    let t = &r["timing"];
+    let overruns = t["overruns"].as_u64().unwrap();
+    let periods = t["periods"].as_u64().unwrap();
+    eprintln!(
+        "soak over {link}: verdict {} ({overruns} overruns in {periods} periods); failures {}",
+        r["verdict"], r["failures"]
+    );
+    if overruns * 100 < periods {
+        assert_eq!(off["recovered"], true, "{off:#}");
+        assert_eq!(ef["recovered"], true, "{ef:#}");
+    } else {
+        eprintln!("the emulator did not keep real time: recovery not judged");
+    }
+    assert!(std::fs::read_to_string(&junit)
+        .unwrap()
+        .contains("can_bus_off"));
+}

@@ -140,6 +140,8 @@ struct Assembler {
     trace: Option<TraceWriter<BufWriter<File>>>,
     /// Soak mode: the streamed MCAP trace instead of the CSV and the rows in memory.
     mcap: Option<crate::soak::trace::TraceWriter>,
+    /// Over CAN, the bus monitor's error frames and interface-down events so far.
+    bus_errors: (u64, u64),
     /// The round trip's p99 of the last whole interval and the worst so far, us.
     interval_p99_us: Option<f64>,
     worst_p99_us: Option<f64>,
@@ -267,7 +269,9 @@ impl Assembler {
         self.recorded += 1;
         if let Some(m) = self.mcap.as_mut() {
             // Soak: stream the period; nothing is kept.
-            m.write(&crate::soak::record::PeriodRecord::of(t, tel))?;
+            let mut rec = crate::soak::record::PeriodRecord::of(t, tel);
+            (rec.bus_error_frames, rec.bus_down_events) = self.bus_errors;
+            m.write(&rec)?;
             return Ok(());
         }
         let mut row = TraceRow {
@@ -358,6 +362,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         },
         trace,
         mcap,
+        bus_errors: (0, 0),
         interval_p99_us: None,
         worst_p99_us: None,
         recorded: 0,
@@ -404,6 +409,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         let mut got_any = false;
         if let Some(b) = bus.as_mut() {
             got_any |= b.drain()? > 0;
+            a.bus_errors = b.error_counts();
             if cfg.no_plant {
                 // No plant emulator: the drive's feedback on the bus is the only record.
                 for smp in b.take_samples() {

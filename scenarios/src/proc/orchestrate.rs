@@ -743,6 +743,8 @@ struct ProcessFaults {
     killed: bool,
     log: Vec<InjectionLog>,
     iface: Option<String>,
+    /// Writes the `can_error_frames` faults' frames (opened at the first one).
+    error_writer: Option<bridge::socketcan_link::ErrorFrameWriter>,
 }
 
 /// When a process or bus fault was actually injected, for the report.
@@ -758,6 +760,9 @@ pub struct InjectionLog {
     pub restarted_at_s: Option<f64>,
     /// What was done, or why not.
     pub note: String,
+    /// `can_error_frames`: the error frames written to the bus.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_frames_written: Option<u64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -789,11 +794,13 @@ impl ProcessFaults {
                     ended_at_s: None,
                     restarted_at_s: None,
                     note: String::new(),
+                    error_frames_written: None,
                 })
                 .collect(),
             entries,
             killed: false,
             iface,
+            error_writer: None,
         }
     }
 
@@ -817,6 +824,22 @@ impl ProcessFaults {
         }
     }
 
+    /// Opens the error-frame writer on the CAN link; says what will be done.
+    fn open_error_writer(&mut self, per_second: f64) -> String {
+        let Some(iface) = self.iface.clone() else {
+            return "not injected: the link is iceoryx2, not CAN".into();
+        };
+        if self.error_writer.is_none() {
+            match bridge::socketcan_link::ErrorFrameWriter::open(&iface) {
+                Ok(w) => self.error_writer = Some(w),
+                Err(e) => return format!("not injected: {e}"),
+            }
+        }
+        format!(
+            "error frames (protocol error: bit stuffing in a data field) written to {iface}, {per_second}/s"
+        )
+    }
+
     /// Acts on the faults whose start or end has come.
     fn poll(&mut self, now_s: f64, ctrl: &Proc) -> Option<Action> {
         let mut action = None;
@@ -837,11 +860,29 @@ impl ProcessFaults {
                         format!("SIGKILL to the controller (pid {})", ctrl.pid())
                     }
                     faults::Fault::CanBusOff {} => self.ip_link(false),
-                    _ => {
-                        "not injected: CAN error frames need a CAN controller; vcan has none".into()
+                    faults::Fault::CanErrorFrames { per_second } => {
+                        self.open_error_writer(per_second)
                     }
+                    _ => String::new(),
                 };
                 action = Some(Action::Injected);
+            }
+            if let (1, faults::Fault::CanErrorFrames { per_second }, Some(w)) =
+                (self.state[j], &fault, self.error_writer.as_ref())
+            {
+                // Paced from the injection: frame n at injected + n / per_second (at most 100
+                // per poll, so a late poll does not flood the bus).
+                let since = now_s.min(end) - self.log[j].injected_at_s.unwrap_or(start);
+                let due = (since * per_second).floor() as u64 + 1;
+                let sent = self.log[j].error_frames_written.get_or_insert(0);
+                let mut budget = 100;
+                while *sent < due && budget > 0 {
+                    if w.send().is_err() {
+                        break;
+                    }
+                    *sent += 1;
+                    budget -= 1;
+                }
             }
             if self.state[j] == 1 && now_s >= end {
                 self.state[j] = 2;

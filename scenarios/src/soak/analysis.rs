@@ -57,6 +57,11 @@ pub struct FaultObservation {
     pub duplicate_samples: u64,
     pub stale_samples: u64,
     pub corrupt_dropped: u64,
+    /// Over CAN: error frames and interface-down events the bridge's bus monitor saw.
+    #[serde(default)]
+    pub bus_error_frames: u64,
+    #[serde(default)]
+    pub bus_down_events: u64,
     /// What the link faults did over `[start, end]`, in periods: dropped, duplicated,
     /// reordered, corrupted, delayed messages.
     pub injected: BTreeMap<String, u64>,
@@ -906,6 +911,8 @@ impl Analyzer {
                 let dup = d(|r| r.rx_duplicates);
                 let stale = d(|r| r.rx_stale);
                 let corrupt = d(|r| r.rx_corrupt) + d(|r| r.rejected_commands);
+                let bus_errors = d(|r| r.bus_error_frames);
+                let bus_down = d(|r| r.bus_down_events);
                 let injected: BTreeMap<String, u64> = names
                     .iter()
                     .zip(f.injected.iter())
@@ -923,7 +930,7 @@ impl Analyzer {
                     .unwrap_or(e.start_s);
                 let watchdog_ms = f
                     .safe_entered
-                    .filter(|_| e.fault.is_process())
+                    .filter(|_| e.fault.is_process() || matches!(e.fault, Fault::CanBusOff {}))
                     .map(|t| (t - start_actual) * 1e3);
                 let bound_ms = (safe_after_misses as f64 * self.period_s
                     + deadline_us as f64 * 1e-6)
@@ -995,9 +1002,22 @@ impl Analyzer {
                             (None, _) => format!("no safe-state entry; {misses} deadline misses"),
                         },
                     ),
-                    Fault::CanErrorFrames { .. } | Fault::CanBusOff {} => (
-                        misses > 0 || f.safe_entered.is_some(),
-                        format!("{misses} deadline misses, {lost} samples lost"),
+                    Fault::CanErrorFrames { .. } => (
+                        bus_errors > 0,
+                        format!(
+                            "{bus_errors} error frames seen on the bus by the bridge's monitor; {misses} deadline misses, {lost} samples lost"
+                        ),
+                    ),
+                    Fault::CanBusOff {} => (
+                        bus_down > 0 || f.safe_entered.is_some(),
+                        format!(
+                            "the interface reported down {bus_down} times to the bridge's monitor; {misses} deadline misses, {lost} samples lost; {}",
+                            match (watchdog_ms, f.safe_left) {
+                                (Some(ms), Some(t)) => format!("safe state {ms:.1} ms after the bus-off, left at {t:.3} s"),
+                                (Some(ms), None) => format!("safe state {ms:.1} ms after the bus-off, never left"),
+                                (None, _) => "no safe state".into(),
+                            }
+                        ),
                     ),
                 };
                 // Judged when the recovery window closed; a run that ended inside it is
@@ -1030,6 +1050,8 @@ impl Analyzer {
                     duplicate_samples: dup,
                     stale_samples: stale,
                     corrupt_dropped: corrupt,
+                    bus_error_frames: bus_errors,
+                    bus_down_events: bus_down,
                     injected,
                     max_error_deg: deg(f.max_err),
                     max_error_before_deg: deg(f.max_err_before),

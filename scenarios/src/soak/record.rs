@@ -72,6 +72,12 @@ pub struct PeriodRecord {
     pub rx_corrupt: u64,
     /// Per axis present: `A`, `R`, `P`.
     pub axes: std::collections::BTreeMap<String, AxisRecord>,
+    /// Over CAN, the bridge's bus monitor's cumulative counts: error frames, and the times the
+    /// interface went down (bus-off); 0 over iceoryx2.
+    #[serde(default)]
+    pub bus_error_frames: u64,
+    #[serde(default)]
+    pub bus_down_events: u64,
 }
 
 const NAMES: [&str; AXES] = ["A", "R", "P"];
@@ -138,6 +144,8 @@ impl PeriodRecord {
             rx_stale: cc.rx_stale,
             rx_corrupt: cc.rx_corrupt,
             axes,
+            bus_error_frames: 0,
+            bus_down_events: 0,
         }
     }
 
