@@ -309,3 +309,67 @@ fn a_soak_over_vcan_sees_the_error_frames_and_recovers_from_a_bus_off() {
         .unwrap()
         .contains("can_bus_off"));
 }
+
+/// The C controller of `examples/c-can-controller` (built by `.ci/run`; see the README, CAN),
+/// named by `$HIL_CAN_PID`.
+fn can_pid_bin() -> String {
+    std::env::var("HIL_CAN_PID").unwrap_or_else(|_| {
+        panic!(
+            "HIL_CAN_PID is not set: build examples/c-can-controller (cc -O2 -static -I include \
+             -o target/examples/can-pid examples/c-can-controller/can_pid.c \
+             examples/c-pid/pid.c -lm) and pass its path, as .ci/run does"
+        )
+    })
+}
+
+#[test]
+#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
+fn an_external_c_executable_speaking_the_can_protocol_is_the_controller() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("r.json");
+    let link = format!("can:{}", iface());
+    let cmd = format!("{} --iface {} --axes A", can_pid_bin(), iface());
+    let o = hil(&[
+        "soak",
+        "scenarios/soak-can.json",
+        "--link",
+        &link,
+        "--duration",
+        "6",
+        "--controller-cmd",
+        &cmd,
+        "--json",
+        s(&report),
+        "--out",
+        s(&dir.path().join("runs")),
+    ]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let r = json(&report);
+    assert_eq!(r["controller"], format!("command:{cmd}"));
+    // The C controller answered: commands reached the plant on time.
+    let t = &r["timing"];
+    let periods = t["periods"].as_u64().unwrap();
+    let answered = t["round_trip_us"]["count"].as_u64().unwrap();
+    let overruns = t["overruns"].as_u64().unwrap();
+    eprintln!(
+        "C controller over {link}: verdict {}, {answered} of {periods} periods answered on time, \
+         {overruns} overruns; failures {}",
+        r["verdict"], r["failures"]
+    );
+    assert_eq!(periods, 6001, "{t}");
+    if overruns * 100 < periods {
+        // While the emulator kept real time: nearly every period answered, and the azimuth
+        // tracked within its bound (the controller is a real PID, not an echo).
+        assert!(answered * 100 >= periods * 95, "{t}");
+        let gate = r["gates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|g| g["name"].as_str().unwrap().starts_with("A tracking error"))
+            .cloned()
+            .unwrap();
+        assert_eq!(gate["passed"], true, "{gate}");
+    } else {
+        eprintln!("the emulator did not keep real time: tracking not judged");
+    }
+}

@@ -52,6 +52,8 @@ pub struct SoakReport {
     pub loop_allocations: serde_json::Map<String, serde_json::Value>,
     pub rt: serde_json::Map<String, serde_json::Value>,
     pub trace: TraceStatus,
+    /// Periods of the run that are not in the trace (the bridge fell behind the loop).
+    pub missing_periods: u64,
     /// The HdrHistogram interval log of the round trip (one interval per second).
     pub interval_log: Option<String>,
     pub plots: Vec<String>,
@@ -97,6 +99,19 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         max: None,
         min: Some(plan.sample_count() as f64),
         passed: complete,
+    });
+    // A period the bridge never received (it fell behind by more than its subscriber buffer)
+    // is a hole in the evidence: the run cannot pass on what was not seen.
+    let missing_periods = timing.periods.saturating_sub(status.records);
+    gates.push(GateResult {
+        name: format!("every period is in the trace ({missing_periods} missing)"),
+        gate_index: None,
+        run_label: plan.label.clone(),
+        seed: plan.seed,
+        value: Some(missing_periods as f64),
+        max: Some(0.0),
+        min: None,
+        passed: missing_periods == 0,
     });
     if status.truncated {
         failures.push(format!(
@@ -172,6 +187,7 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         loop_allocations,
         rt,
         trace: status,
+        missing_periods,
         interval_log: hlog.exists().then(|| "round-trip.hlog".to_string()),
         plots,
         run_dir: dir.display().to_string(),
