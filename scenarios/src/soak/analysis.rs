@@ -124,8 +124,9 @@ const STALL_LEAD_S: f64 = 0.1;
 /// safe state, commands are missed or the controller's telemetry is missing; `end_s` is the
 /// first period with none of these. Like a fault's, its window runs to `end_s + recovery_s`
 /// and is excluded from the tracking, safe-state and consecutive-miss gates; the loop must be
-/// back within its bounds by the window's end. Only stalls that touched the loop (a miss, an
-/// overrun, the safe state or an error out of bounds) are listed.
+/// back within its bounds by the window's end. Only stalls that did what a gate judges (an
+/// error out of bounds, the safe state, a run of misses longer than
+/// `timing_gates.max_consecutive_misses`) are listed and counted.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HarnessStall {
     pub start_s: f64,
@@ -273,6 +274,8 @@ pub struct Analyzer {
     last_ctrl: (f64, u64),
     period_ns: u64,
     recovery_s: f64,
+    /// `timing_gates.max_consecutive_misses` (0 when absent).
+    max_consecutive_allowed: u64,
     /// The host's steal intervals (`host-steal.jsonl`) and the first one not yet passed.
     steal: Vec<crate::proc::steal::StealInterval>,
     steal_next: usize,
@@ -458,6 +461,7 @@ impl Analyzer {
             last_ctrl: (0.0, 0),
             period_ns: plan.plant.period_ns,
             recovery_s: soak.fault_recovery_s,
+            max_consecutive_allowed: s.timing_gates.max_consecutive_misses.unwrap_or(0),
             steal: Vec::new(),
             steal_next: 0,
             stall: None,
@@ -574,7 +578,9 @@ impl Analyzer {
         if !safe && st.s.safe_state_entered_s.is_some() && st.s.safe_state_left_s.is_none() {
             st.s.safe_state_left_s = Some(t);
         }
-        st.touched |= bad || st.s.deadline_misses > 0 || st.s.overruns > 0;
+        // Listed only when it did what a gate judges: an error out of bounds, the safe
+        // state, or a run of misses longer than the scenario allows.
+        st.touched |= bad || r.consecutive_misses > self.max_consecutive_allowed;
         if let Some(e) = st.s.end_s {
             if bad && t >= e {
                 st.last_bad_s = Some(t);

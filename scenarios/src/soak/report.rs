@@ -433,7 +433,7 @@ fn write_summary(dir: &Path, r: &SoakReport) -> Result<()> {
             "Harness stalls (the machine stopped the loop)".into(),
         ));
         blocks.push(Block::Text(format!(
-            "{} stalls touched the loop; hypervisor steal over the run: {} ms. Each stall's window is judged like a fault's: excluded from the tracking, safe-state and consecutive-miss gates, the loop back within its bounds by the window's end.",
+            "{} stalls did what a gate judges (an error out of bounds, the safe state, a run of misses too long); hypervisor steal over the run: {} ms. Each stall's window is judged like a fault's: excluded from the tracking, safe-state and consecutive-miss gates, the loop back within its bounds by the window's end.",
             r.harness_stall_count,
             r.host_steal_ms.map_or("-".into(), |m| format!("{m:.0}"))
         )));
