@@ -664,6 +664,21 @@ fn sim(file: &Path, o: SimOptions) -> Result<bool> {
         seeds: (!seeds.is_empty()).then_some(seeds),
     };
     let plans = plan(s, &filter).with_context(|| format!("{}", file.display()))?;
+    // Lockstep applies the plant-side faults only; say which ones it leaves out.
+    let skipped: Vec<String> = s
+        .faults
+        .iter()
+        .filter(|e| e.fault.is_link() || e.fault.is_process() || e.fault.is_can())
+        .map(|e| format!("{} at {} s", e.fault.kind(), e.start_s))
+        .collect();
+    if !skipped.is_empty() && !quiet {
+        eprintln!(
+            "hil sim: {} of the scenario's faults act on the link, the processes or the bus and \
+             are not applied in lockstep (`hil soak` injects them): {}",
+            skipped.len(),
+            skipped.join(", ")
+        );
+    }
     let axes: Vec<AxisName> = s.axes.keys().copied().collect();
     let mut tracer = match &trace {
         Some(p) => {
