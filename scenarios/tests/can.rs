@@ -238,29 +238,42 @@ fn the_bench_procedure_against_a_drive_emulator_on_vcan() {
     assert_eq!(names, ["bridge", "controller"]);
 }
 
-#[test]
-#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
-fn a_soak_over_vcan_sees_the_error_frames_and_recovers_from_a_bus_off() {
+/// `hil soak scenarios/soak-can.json` over the vcan for `duration` s with `extra` arguments
+/// (and `--junit j.xml` in the returned folder); its JSON report. A verdict may fail, an error
+/// may not.
+fn soak_can(duration: &str, extra: &[&str]) -> (tempfile::TempDir, Value) {
     let dir = tempfile::tempdir().unwrap();
     let report = dir.path().join("r.json");
     let junit = dir.path().join("j.xml");
+    let runs = dir.path().join("runs");
     let link = format!("can:{}", iface());
-    let o = hil(&[
+    let mut args = vec![
         "soak",
         "scenarios/soak-can.json",
         "--link",
         &link,
         "--duration",
-        "14",
+        duration,
         "--json",
         s(&report),
         "--junit",
         s(&junit),
         "--out",
-        s(&dir.path().join("runs")),
-    ]);
+        s(&runs),
+    ];
+    args.extend_from_slice(extra);
+    let o = hil(&args);
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
     let r = json(&report);
+    (dir, r)
+}
+
+#[test]
+#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
+fn a_soak_over_vcan_sees_the_error_frames_and_recovers_from_a_bus_off() {
+    let (dir, r) = soak_can("14", &[]);
+    let link = format!("can:{}", iface());
+    let junit = dir.path().join("j.xml");
     let faults = r["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 2, "{faults:#?}");
     let (ef, off) = (&faults[0], &faults[1]);
@@ -325,26 +338,9 @@ fn can_pid_bin() -> String {
 #[test]
 #[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
 fn an_external_c_executable_speaking_the_can_protocol_is_the_controller() {
-    let dir = tempfile::tempdir().unwrap();
-    let report = dir.path().join("r.json");
     let link = format!("can:{}", iface());
     let cmd = format!("{} --iface {} --axes A", can_pid_bin(), iface());
-    let o = hil(&[
-        "soak",
-        "scenarios/soak-can.json",
-        "--link",
-        &link,
-        "--duration",
-        "6",
-        "--controller-cmd",
-        &cmd,
-        "--json",
-        s(&report),
-        "--out",
-        s(&dir.path().join("runs")),
-    ]);
-    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
-    let r = json(&report);
+    let (_dir, r) = soak_can("6", &["--controller-cmd", &cmd]);
     assert_eq!(r["controller"], format!("command:{cmd}"));
     // The C controller answered: commands reached the plant on time.
     let t = &r["timing"];
