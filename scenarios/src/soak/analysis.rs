@@ -118,11 +118,22 @@ const STEAL_MIN_MS: f64 = 20.0;
 const STALL_LEAD_S: f64 = 0.1;
 
 /// A harness stall: an interval in which the machine, not the controller, stopped the loop.
-/// Its evidence is the plant's own wake-up lateness (the plant emulator is harness, not the
-/// unit under test) or hypervisor steal time on a CPU (`host-steal.jsonl`). It opens at the
-/// first period with evidence and stays open while the evidence lasts, the plant is in its
-/// safe state, commands are missed or the controller's telemetry is missing; `end_s` is the
-/// first period with none of these. Like a fault's, its window runs to `end_s + recovery_s`
+/// Its evidence, none of which the controller's code can produce:
+/// - the plant emulator (harness, not the unit under test) woke two periods late or more:
+///   evidence over `[wake - lateness, wake]`;
+/// - the hypervisor stole 20 ms or more of a CPU in a sampling interval (`host-steal.jsonl`):
+///   over the interval, widened back by the steal (the kernel accounts steal when the vCPU
+///   runs again);
+/// - the controller's thread was not scheduled: telemetry resumed after two periods or more
+///   with samples left queued for it meanwhile (its stale count rose), while its steps, before
+///   and after, took less than a period (the law's own time is `compute_ns`): over the
+///   silence.
+///
+/// The analysis runs [`LAG_S`] behind the newest period, so evidence that shows only when the
+/// loop resumes still covers the periods it explains. A stall opens at the first period with
+/// evidence (never inside a fault's window) and stays open while the evidence lasts and
+/// while what it caused lasts (the safe state, a run of misses or a silence that began in
+/// it); `end_s` is the first period with none of these. Like a fault's, its window runs to `end_s + recovery_s`
 /// and is excluded from the tracking, safe-state and consecutive-miss gates; the loop must be
 /// back within its bounds by the window's end. Only stalls that did what a gate judges (an
 /// error out of bounds, the safe state, a run of misses longer than
@@ -141,6 +152,10 @@ pub struct HarnessStall {
     pub host_steal_ms: f64,
     /// Longest time without the controller's telemetry in the stall, ms.
     pub controller_silent_ms: f64,
+    /// Longest wait of the controller's thread with samples queued for it (its steps short)
+    /// in the stall, ms.
+    #[serde(default)]
+    pub controller_unscheduled_ms: f64,
     pub deadline_misses: u64,
     pub overruns: u64,
     pub safe_state_entered_s: Option<f64>,
@@ -152,14 +167,36 @@ pub struct HarnessStall {
     pub recovered: bool,
 }
 
+/// What showed a harness stall (see [`HarnessStall`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum EvidenceKind {
+    PlantLate,
+    Steal,
+    ControllerUnscheduled,
+}
+
+/// An interval of plant time that evidence covers; `ms` is its size (the lateness, the
+/// steal, the controller's wait).
+#[derive(Debug, Clone, Copy)]
+struct Evidence {
+    id: u64,
+    start_s: f64,
+    end_s: f64,
+    kind: EvidenceKind,
+    ms: f64,
+}
+
+/// The analysis runs this far behind the newest period, s (see [`HarnessStall`]).
+pub const LAG_S: f64 = 2.0;
+
 /// The streaming state of the open harness stall.
 #[derive(Debug, Clone)]
 struct StallAcc {
     s: HarnessStall,
     misses0: u64,
     overruns0: u64,
-    /// The last steal interval counted (each is counted once).
-    steal_idx: Option<usize>,
+    /// The last evidence counted (each is counted once).
+    evidence_id: Option<u64>,
     last_bad_s: Option<f64>,
     last_was_bad: bool,
     touched: bool,
@@ -279,6 +316,12 @@ pub struct Analyzer {
     /// The host's steal intervals (`host-steal.jsonl`) and the first one not yet passed.
     steal: Vec<crate::proc::steal::StealInterval>,
     steal_next: usize,
+    /// The periods not yet analysed (the newest [`LAG_S`]), the evidence found in them, and
+    /// the controller's last telemetry as the detection saw it: (t, stale count, compute).
+    lag: std::collections::VecDeque<PeriodRecord>,
+    evidence: std::collections::VecDeque<Evidence>,
+    evidence_next_id: u64,
+    detect_last_ctrl: Option<(f64, u64, u64)>,
     stall: Option<StallAcc>,
     stalls: Vec<HarnessStall>,
     stalls_total: u64,
@@ -317,6 +360,12 @@ fn judge_stall(mut st: StallAcc, period_s: f64, period_ns: u64) -> Option<Harnes
         ev.push(format!(
             "the hypervisor stole {:.0} ms of a CPU",
             st.s.host_steal_ms
+        ));
+    }
+    if st.s.controller_unscheduled_ms > 0.0 {
+        ev.push(format!(
+            "the controller's thread waited {:.1} ms with samples queued, its steps short",
+            st.s.controller_unscheduled_ms
         ));
     }
     st.s.evidence = ev.join("; ");
@@ -464,6 +513,10 @@ impl Analyzer {
             max_consecutive_allowed: s.timing_gates.max_consecutive_misses.unwrap_or(0),
             steal: Vec::new(),
             steal_next: 0,
+            lag: std::collections::VecDeque::new(),
+            evidence: std::collections::VecDeque::new(),
+            evidence_next_id: 0,
+            detect_last_ctrl: None,
             stall: None,
             stalls: Vec::new(),
             stalls_total: 0,
@@ -488,27 +541,8 @@ impl Analyzer {
     fn stall_step(&mut self, r: &PeriodRecord, bad: bool, err_rad: f64, in_fault: bool) -> bool {
         let t = r.t_s;
         let safe = r.flags & TruthMsg::FLAG_SAFE_STATE != 0;
-        let late_ns = if r.planned_ns != 0 {
-            r.wake_ns.saturating_sub(r.planned_ns)
-        } else {
-            0
-        };
-        while self
-            .steal
-            .get(self.steal_next)
-            .is_some_and(|iv| iv.to_ns < r.planned_ns)
-        {
-            self.steal_next += 1;
-        }
-        let steal = self
-            .steal
-            .get(self.steal_next)
-            .filter(|iv| {
-                r.planned_ns != 0 && iv.from_ns <= r.planned_ns && iv.max_ms() >= STEAL_MIN_MS
-            })
-            .map(|iv| (self.steal_next, iv.max_ms()));
-        let late = late_ns >= STALL_LATE_PERIODS * self.period_ns;
-        let evidence = late || steal.is_some();
+        let found = self.evidence_at(t);
+        let evidence = found.is_some();
         if evidence && self.stall.is_none() && !in_fault {
             self.stall = Some(StallAcc {
                 s: HarnessStall {
@@ -519,6 +553,7 @@ impl Analyzer {
                     max_plant_lateness_ms: 0.0,
                     host_steal_ms: 0.0,
                     controller_silent_ms: 0.0,
+                    controller_unscheduled_ms: 0.0,
                     deadline_misses: 0,
                     overruns: 0,
                     safe_state_entered_s: None,
@@ -529,7 +564,7 @@ impl Analyzer {
                 },
                 misses0: self.last.as_ref().map_or(0, |l| l.deadline_misses),
                 overruns0: self.last.as_ref().map_or(0, |l| l.overruns),
-                steal_idx: None,
+                evidence_id: None,
                 last_bad_s: None,
                 last_was_bad: false,
                 touched: false,
@@ -561,11 +596,18 @@ impl Analyzer {
         } else if st.s.end_s.is_none() {
             st.s.end_s = Some(t);
         }
-        st.s.max_plant_lateness_ms = st.s.max_plant_lateness_ms.max(late_ns as f64 * 1e-6);
-        if let Some((i, ms)) = steal {
-            if st.steal_idx != Some(i) {
-                st.steal_idx = Some(i);
-                st.s.host_steal_ms += ms;
+        if let Some(ev) = found {
+            if st.evidence_id != Some(ev.id) {
+                st.evidence_id = Some(ev.id);
+                match ev.kind {
+                    EvidenceKind::PlantLate => {
+                        st.s.max_plant_lateness_ms = st.s.max_plant_lateness_ms.max(ev.ms);
+                    }
+                    EvidenceKind::Steal => st.s.host_steal_ms += ev.ms,
+                    EvidenceKind::ControllerUnscheduled => {
+                        st.s.controller_unscheduled_ms = st.s.controller_unscheduled_ms.max(ev.ms);
+                    }
+                }
             }
         }
         st.s.controller_silent_ms = st.s.controller_silent_ms.max(silent_ms);
@@ -588,6 +630,92 @@ impl Analyzer {
         }
         st.last_was_bad = bad;
         true
+    }
+
+    /// Looks for stall evidence in the newest period `r` (see [`HarnessStall`]).
+    fn detect(&mut self, r: &PeriodRecord) {
+        let t = r.t_s;
+        let period_ms = self.period_ns as f64 * 1e-6;
+        if r.planned_ns != 0 {
+            let late_ns = r.wake_ns.saturating_sub(r.planned_ns);
+            if late_ns >= STALL_LATE_PERIODS * self.period_ns {
+                let ms = late_ns as f64 * 1e-6;
+                Self::add_evidence(self, t - ms * 1e-3, t + 1e-9, EvidenceKind::PlantLate, ms);
+            }
+            // Steal intervals that have begun by this period, mapped to plant time by it.
+            while let Some(iv) = self
+                .steal
+                .get(self.steal_next)
+                .filter(|iv| iv.from_ns <= r.planned_ns)
+                .cloned()
+            {
+                self.steal_next += 1;
+                let ms = iv.max_ms();
+                if ms >= STEAL_MIN_MS {
+                    let at = |ns: u64| t + (ns as f64 - r.planned_ns as f64) * 1e-9;
+                    Self::add_evidence(
+                        self,
+                        at(iv.from_ns) - (ms + 10.0) * 1e-3,
+                        at(iv.to_ns),
+                        EvidenceKind::Steal,
+                        ms,
+                    );
+                }
+            }
+        }
+        if r.has_ctrl {
+            if let Some((t0, stale0, compute0)) = self.detect_last_ctrl {
+                let gap_ms = (t - t0) * 1e3;
+                let short = |ns: u64| (ns as f64) * 1e-6 < period_ms;
+                if gap_ms >= STALL_LATE_PERIODS as f64 * period_ms
+                    && r.rx_stale > stale0
+                    && short(compute0)
+                    && short(r.ctrl_compute_ns)
+                {
+                    Self::add_evidence(self, t0, t, EvidenceKind::ControllerUnscheduled, gap_ms);
+                }
+            }
+            self.detect_last_ctrl = Some((t, r.rx_stale, r.ctrl_compute_ns));
+        }
+    }
+
+    fn add_evidence(&mut self, start_s: f64, end_s: f64, kind: EvidenceKind, ms: f64) {
+        self.evidence.push_back(Evidence {
+            id: self.evidence_next_id,
+            start_s,
+            end_s,
+            kind,
+            ms,
+        });
+        self.evidence_next_id += 1;
+    }
+
+    /// The evidence covering plant time `t`, if any; forgets what ended long before.
+    fn evidence_at(&mut self, t: f64) -> Option<Evidence> {
+        while self.evidence.front().is_some_and(|e| e.end_s < t - LAG_S) {
+            self.evidence.pop_front();
+        }
+        self.evidence
+            .iter()
+            .find(|e| e.start_s <= t && t <= e.end_s)
+            .copied()
+    }
+
+    /// Analyses the buffered periods older than `LAG_S` before `newest_s` (all with `None`).
+    fn drain_lag(&mut self, newest_s: Option<f64>) {
+        while let Some(front) = self.lag.front() {
+            if newest_s.is_some_and(|n| front.t_s > n - LAG_S) {
+                break;
+            }
+            let r = self.lag.pop_front().expect("front");
+            self.process(r);
+        }
+    }
+
+    /// Analyses every period still buffered: call once the last period has been pushed, before
+    /// asking for the results (they cover only the periods analysed).
+    pub fn finish(&mut self) {
+        self.drain_lag(None);
     }
 
     /// Closes the open stall: judged, listed when it touched the loop.
@@ -634,16 +762,24 @@ impl Analyzer {
         }
     }
 
-    /// Takes one period.
+    /// Takes one period (analysed [`LAG_S`] later, or at [`Analyzer::finish`]).
     pub fn push(&mut self, mut r: PeriodRecord) {
         // A period without the controller's telemetry: its cumulative counters stand as last
         // seen (they are not zero).
-        if let (false, Some(l)) = (r.has_ctrl, self.last.as_ref()) {
+        if let (false, Some(l)) = (r.has_ctrl, self.lag.back().or(self.last.as_ref())) {
             r.rx_gaps = l.rx_gaps;
             r.rx_duplicates = l.rx_duplicates;
             r.rx_stale = l.rx_stale;
             r.rx_corrupt = l.rx_corrupt;
         }
+        self.detect(&r);
+        let t = r.t_s;
+        self.lag.push_back(r);
+        self.drain_lag(Some(t));
+    }
+
+    /// Analyses one period.
+    fn process(&mut self, r: PeriodRecord) {
         let t = r.t_s;
         let safe = r.flags & TruthMsg::FLAG_SAFE_STATE != 0;
         if let Some(rt) = r.round_trip_ns() {
@@ -1287,6 +1423,17 @@ mod tests {
     /// trips at 5.020 s and re-arms at 5.050 s; the angles are off by `off_rad` from the
     /// trip until `off_until_s`. `late_ms`: the plant's wake-up lateness at 5.000 s.
     fn run(steal: Vec<StealInterval>, late_ms: u64, off_rad: f64, off_until_s: f64) -> Analyzer {
+        run_with(steal, late_ms, off_rad, off_until_s, |_, _| {})
+    }
+
+    /// [`run`], each record passed through `tweak(k, record)` last.
+    fn run_with(
+        steal: Vec<StealInterval>,
+        late_ms: u64,
+        off_rad: f64,
+        off_until_s: f64,
+        tweak: impl Fn(u64, &mut PeriodRecord),
+    ) -> Analyzer {
         let (s, p) = setup();
         let mut a = Analyzer::new(&s, &p, 10.0).with_steal(steal);
         let (mut misses, mut consecutive, mut entries) = (0, 0, 0);
@@ -1319,8 +1466,10 @@ mod tests {
             r.consecutive_misses = consecutive;
             r.safe_state_entries = entries;
             r.safe_state_exits = entries;
+            tweak(k, &mut r);
             a.push(r);
         }
+        a.finish();
         a
     }
 
@@ -1358,7 +1507,9 @@ mod tests {
         let (stalls, n) = a.harness_stalls();
         assert_eq!(n, 1);
         let h = &stalls[0];
-        assert!((h.start_s - 4.95).abs() < 1e-9, "{h:?}");
+        // The steal interval widened back by its 30 ms and a tick: the kernel accounts steal
+        // when the vCPU runs again.
+        assert!((h.start_s - 4.91).abs() < 1e-6, "{h:?}");
         // The steal interval ends at 5.050 s inclusive: the first clean period is 5.051 s.
         assert!((h.end_s.unwrap() - 5.051).abs() < 1e-9, "{h:?}");
         assert_eq!(h.deadline_misses, 30);
@@ -1367,7 +1518,7 @@ mod tests {
             .is_some_and(|t| (t - 5.02).abs() < 1e-9));
         assert!(h.evidence.contains("stole 30 ms"), "{}", h.evidence);
         assert!(h.recovered);
-        assert!(gate(&g, "harness stall at 4.950 s").unwrap().passed);
+        assert!(gate(&g, "harness stall at 4.910 s").unwrap().passed);
         assert!(gate(&g, "harness stalls <=").is_none_or(|g| g.passed));
     }
 
@@ -1385,11 +1536,51 @@ mod tests {
             stalls[0]
         );
         assert!(!stalls[0].recovered);
-        assert!(!gate(&g, "harness stall at 5.000 s").unwrap().passed);
+        // The evidence covers the 5 ms the plant did not run: the stall opens at 4.995 s.
+        assert!(!gate(&g, "harness stall at 4.995 s").unwrap().passed);
         // What lies after the window is judged by the tracking gate as ever.
         assert!(g
             .iter()
             .any(|g| g.name.contains("tracking error") && !g.passed));
+    }
+
+    /// The controller resumes at 5.030 s having found 29 samples queued (stale), its step of
+    /// that period taking `compute_ns`.
+    fn resume(compute_ns: u64) -> impl Fn(u64, &mut PeriodRecord) {
+        move |k, r| {
+            r.ctrl_compute_ns = 2_000;
+            if k >= 5030 {
+                r.rx_stale = 29;
+            }
+            if k == 5030 {
+                r.ctrl_compute_ns = compute_ns;
+            }
+        }
+    }
+
+    #[test]
+    fn a_controller_thread_left_unscheduled_with_samples_queued_is_a_harness_stall() {
+        let a = run_with(Vec::new(), 0, 0.0, 0.0, resume(3_000));
+        let (s, _) = setup();
+        let g = a.gates(&s, "x", 0, &[]);
+        assert!(gate(&g, "no safe state").unwrap().passed, "{g:#?}");
+        let (stalls, n) = a.harness_stalls();
+        assert_eq!(n, 1);
+        let h = &stalls[0];
+        // From the controller's last telemetry (4.999 s): the safe state at 5.020 s is in it.
+        assert!((h.start_s - 4.999).abs() < 1e-6, "{h:?}");
+        assert!(h.evidence.contains("waited 31.0 ms"), "{h:?}");
+        assert!(h.recovered);
+    }
+
+    #[test]
+    fn a_controller_whose_own_step_took_the_time_is_not_excused() {
+        // The step that resumed took 25 ms: the law's time, not the machine's.
+        let a = run_with(Vec::new(), 0, 0.0, 0.0, resume(25_000_000));
+        let (s, _) = setup();
+        let g = a.gates(&s, "x", 0, &[]);
+        assert!(!gate(&g, "no safe state").unwrap().passed);
+        assert_eq!(a.harness_stalls().1, 0);
     }
 
     #[test]
@@ -1399,6 +1590,7 @@ mod tests {
         for k in 0..10_000 {
             a.push(record(&p, k, 0.0));
         }
+        a.finish();
         assert_eq!(a.harness_stalls().1, 0);
         assert!(a.gates(&s, "x", 0, &[]).iter().all(|g| g.passed));
     }

@@ -81,6 +81,7 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         a.push(r);
         Ok(())
     })?;
+    a.finish();
     let injections: Vec<serde_json::Value> = read_json(&cfg.file("process-faults.json"))
         .and_then(|v| v.as_array().cloned())
         .unwrap_or_default();
