@@ -204,7 +204,8 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
 fn write_plots(dir: &Path, a: &Analyzer, faults: &[faults::FaultEntry]) -> Result<Vec<String>> {
     let pdir = dir.join("plots");
     std::fs::create_dir_all(&pdir).with_context(|| format!("cannot create {}", pdir.display()))?;
-    let spans: Vec<plots::Span> = faults
+    // The faults, and the harness stalls (the machine stopped the loop) marked as such.
+    let mut spans: Vec<plots::Span> = faults
         .iter()
         .map(|f| plots::Span {
             start_s: f.start_s,
@@ -212,6 +213,11 @@ fn write_plots(dir: &Path, a: &Analyzer, faults: &[faults::FaultEntry]) -> Resul
             label: f.name(),
         })
         .collect();
+    spans.extend(a.harness_stalls().0.iter().map(|h| plots::Span {
+        start_s: h.start_s,
+        end_s: h.end_s.unwrap_or(h.start_s).max(h.start_s + 0.05),
+        label: "stall".into(),
+    }));
     let mut out = Vec::new();
     let png = plots::font_status().is_loaded();
     for (i, p) in a.plots.iter().enumerate() {
