@@ -226,20 +226,30 @@ write("soak-faults.json", {
 write("soak-can.json", {
     "name": "soak-can",
     "description": "Soak over CAN with the bus faults: the azimuth axis of soak-faults (one "
-                   "physical axis: the CI's vcan runs in a software-emulated VM, too slow for the "
-                   "three-axis plant at 1 kHz) under the bench PID, over `--link can:IFACE`. Error "
+                   "physical axis at 500 Hz: the CI's vcan runs in a software-emulated VM, too "
+                   "slow for the three-axis plant at 1 kHz) under the bench PID, over "
+                   "`--link can:IFACE`. Error "
                    "frames are written to the bus at 200/s for 2 s (the bridge's monitor must see "
                    "them; the loop must not notice), then the interface goes down for 0.5 s "
                    "(`ip link set down/up`: a bus-off, the plant's watchdog must reach its safe "
-                   "state and the loop must re-arm and recover within 3 s).",
-    "duration_s": 14.0, "seeds": [0],
-    "axes": {"A": SOAK_AXES["A"]},
+                   "state and the loop must re-arm and recover within 6 s).",
+    "duration_s": 16.0, "seeds": [0],
+    # 500 Hz: under software emulation one vCPU cannot run the plant, the controller and the
+    # soak's bridge (which records every period) at 1 kHz without the bridge falling behind.
+    "period_ns": 2000000,
+    # The bench PID (Kd 0.5) is tuned for 1 ms: at 2 ms its lightly damped loop (zeta 0.04)
+    # chatters between the drive's limits. Retuned for 2 ms: Kp 400, Kd 2 (zeta 0.33,
+    # Kd B0 Ts = 0.1); `hil sim` tracks within 0.014 deg MAE.
+    "axes": {"A": {**SOAK_AXES["A"],
+                   "gains": {"preset": "bench", "pid": {"kp": 400.0, "ki": 5.0, "kd": 2.0}}}},
     "runs": [{"controller": "pid"}],
     "gates": [],
     "timing_gates": {"max_consecutive_misses": 10},
     "faults": [
         fault(3, 2.0, {"can_error_frames": {"per_second": 200.0}}),
-        fault(8, 0.5, {"can_bus_off": {}}, recovery_s=3.0),
+        # The bench PID takes about 5 s to bring the azimuth back from the ~23 deg it drifts
+        # in 0.5 s without torque on its rolling carrier (measured in the vcan VM).
+        fault(8, 0.5, {"can_bus_off": {}}, recovery_s=6.0),
     ],
     "soak": {"duration_s": 600.0, "settle_s": 1.0, "fault_recovery_s": 2.0,
              "rearm_after_commands": 20, "max_harness_stalls": 10,

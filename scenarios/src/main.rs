@@ -897,7 +897,10 @@ fn export_csv(run_dir: &Path, out: &Path) -> Result<()> {
     scenarios::soak::trace::read(&run_dir.join("trace.mcap"), |r| {
         if !header {
             header = true;
-            write!(w, "k,t_s,round_trip_ns,flags,faults_active,deadline_misses")?;
+            write!(
+                w,
+                "k,t_s,round_trip_ns,flags,faults_active,deadline_misses,bus_error_frames,bus_down_events"
+            )?;
             for n in r.axes.keys() {
                 write!(
                     w,
@@ -908,13 +911,15 @@ fn export_csv(run_dir: &Path, out: &Path) -> Result<()> {
         }
         write!(
             w,
-            "{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{}",
             r.k,
             r.t_s,
             r.round_trip_ns().map_or(String::new(), |x| x.to_string()),
             r.flags,
             r.faults_active,
-            r.deadline_misses
+            r.deadline_misses,
+            r.bus_error_frames,
+            r.bus_down_events
         )?;
         for a in r.axes.values() {
             write!(

@@ -130,6 +130,9 @@ pub struct BridgeReport {
 struct Slot {
     truth: Option<TruthMsg>,
     telemetry: Option<TelemetryMsg>,
+    /// The bus monitor's counts when the truth arrived (the period's own time, not the later
+    /// time it is written at).
+    bus_errors: (u64, u64),
 }
 
 struct Assembler {
@@ -140,8 +143,12 @@ struct Assembler {
     trace: Option<TraceWriter<BufWriter<File>>>,
     /// Soak mode: the streamed MCAP trace instead of the CSV and the rows in memory.
     mcap: Option<crate::soak::trace::TraceWriter>,
-    /// Over CAN, the bus monitor's error frames and interface-down events so far.
+    /// Over CAN, the bus monitor's error frames and interface-down events: as of the newest
+    /// truth's period, and each later change with the monotonic time the monitor saw it (a
+    /// period is given the counts seen before its plant woke, however late the bridge
+    /// handles its truth).
     bus_errors: (u64, u64),
+    bus_changes: std::collections::VecDeque<(u64, (u64, u64))>,
     /// The round trip's p99 of the last whole interval and the worst so far, us.
     interval_p99_us: Option<f64>,
     worst_p99_us: Option<f64>,
@@ -181,8 +188,18 @@ impl Assembler {
             self.complete = t.flags & TruthMsg::FLAG_ABORT == 0;
             self.aborted = t.flags & TruthMsg::FLAG_ABORT != 0;
         }
+        let woke_ns = t.wake_ns.max(t.planned_ns);
+        while let Some(&(seen_ns, counts)) = self.bus_changes.front() {
+            if woke_ns != 0 && seen_ns > woke_ns {
+                break;
+            }
+            self.bus_errors = counts;
+            self.bus_changes.pop_front();
+        }
+        let bus = self.bus_errors;
         if let Some(s) = self.slot(t.seq) {
             s.truth = Some(t);
+            s.bus_errors = bus;
         }
     }
 
@@ -218,13 +235,18 @@ impl Assembler {
             if waiting && !overdue && !flush_all {
                 return Ok(());
             }
-            self.record(&truth, slot.telemetry.as_ref())?;
+            self.record(&truth, slot.telemetry.as_ref(), slot.bus_errors)?;
             self.slots[i] = Slot::default();
             self.next += 1;
         }
     }
 
-    fn record(&mut self, t: &TruthMsg, tel: Option<&TelemetryMsg>) -> Result<()> {
+    fn record(
+        &mut self,
+        t: &TruthMsg,
+        tel: Option<&TelemetryMsg>,
+        bus_errors: (u64, u64),
+    ) -> Result<()> {
         if !self.lockstep && t.planned_ns != 0 {
             self.h_wake.record(t.wake_ns.saturating_sub(t.planned_ns));
             if t.flags & TruthMsg::FLAG_MISS != 0 {
@@ -270,7 +292,7 @@ impl Assembler {
         if let Some(m) = self.mcap.as_mut() {
             // Soak: stream the period; nothing is kept.
             let mut rec = crate::soak::record::PeriodRecord::of(t, tel);
-            (rec.bus_error_frames, rec.bus_down_events) = self.bus_errors;
+            (rec.bus_error_frames, rec.bus_down_events) = bus_errors;
             m.write(&rec)?;
             return Ok(());
         }
@@ -363,6 +385,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         trace,
         mcap,
         bus_errors: (0, 0),
+        bus_changes: std::collections::VecDeque::new(),
         interval_p99_us: None,
         worst_p99_us: None,
         recorded: 0,
@@ -409,7 +432,11 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         let mut got_any = false;
         if let Some(b) = bus.as_mut() {
             got_any |= b.drain()? > 0;
-            a.bus_errors = b.error_counts();
+            let counts = b.error_counts();
+            let last = a.bus_changes.back().map_or(a.bus_errors, |c| c.1);
+            if counts != last {
+                a.bus_changes.push_back((monotonic_ns(), counts));
+            }
             if cfg.no_plant {
                 // No plant emulator: the drive's feedback on the bus is the only record.
                 for smp in b.take_samples() {

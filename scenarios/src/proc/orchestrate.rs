@@ -300,7 +300,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     let mut injector = ProcessFaults::new(&plan.faults, &cfg.link);
     let mut ended: Vec<ProcessExit> = Vec::new();
     let mut memory = MemoryWatch::default();
-    let mut progress = cfg.soak.then(|| SoakProgress::new(expected_s));
+    let mut progress = cfg.soak.then(|| SoakProgress::new(plan.sample_count()));
     let mut t0_ns: Option<u64> = None;
     let mut plant_done_at: Option<Instant> = None;
     let mut last_mem = Instant::now();
@@ -954,9 +954,9 @@ struct SoakProgress {
 }
 
 impl SoakProgress {
-    fn new(expected_s: f64) -> Self {
+    fn new(cycles: u64) -> Self {
         use std::io::IsTerminal;
-        let bar = indicatif::ProgressBar::new((expected_s * 1000.0) as u64);
+        let bar = indicatif::ProgressBar::new(cycles);
         bar.set_style(
             indicatif::ProgressStyle::with_template(
                 "{elapsed_precise} [{bar:30}] {pos}/{len} cycles  {msg}",

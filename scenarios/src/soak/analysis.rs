@@ -581,7 +581,11 @@ impl Analyzer {
         // What the stall caused keeps it open: a silence, a run of misses or a safe state
         // that began in it (a stall stops both processes at once, so a silence that began
         // just before the first evidence counts too), never one that was there before.
-        let began_in = |since_s: f64| since_s >= st.s.start_s - STALL_LEAD_S;
+        // Began while the stall was active (or just before its first evidence), not after it
+        // ended: what starts in its recovery time is not its doing.
+        let began_in = |since_s: f64| {
+            since_s >= st.s.start_s - STALL_LEAD_S && st.s.end_s.is_none_or(|e| since_s < e)
+        };
         let silent_ms = if r.has_ctrl {
             0.0
         } else {
