@@ -578,9 +578,9 @@ impl Analyzer {
             return false;
         }
         let st = self.stall.as_mut().expect("open");
-        // What the stall caused keeps it open: a silence, a run of misses or a safe state
-        // that began in it (a stall stops both processes at once, so a silence that began
-        // just before the first evidence counts too), never one that was there before.
+        // What the stall caused keeps it open: a run of misses or a safe state that began in
+        // it (a stall stops both processes at once, so a run that began just before the
+        // first evidence counts too), never one that was there before.
         // Began while the stall was active (or just before its first evidence), not after it
         // ended: what starts in its recovery time is not its doing.
         let began_in = |since_s: f64| {
@@ -592,8 +592,9 @@ impl Analyzer {
             (t - self.last_ctrl.0) * 1e3
         };
         let misses_since_s = t - r.consecutive_misses as f64 * self.period_s;
+        // (A silent controller shows as a run of misses: its telemetry is not used here, since
+        // a `--controller-cmd` executable sends none.)
         let caused = (safe && (st.s.safe_state_entered_s.is_some() || began_in(t)))
-            || (!r.has_ctrl && began_in(self.last_ctrl.0))
             || (r.consecutive_misses > 0 && began_in(misses_since_s));
         if evidence || caused {
             st.s.end_s = None;
@@ -1246,9 +1247,14 @@ impl Analyzer {
                 let v = axes
                     .get(name.as_str())
                     .and_then(|a| a.max_tracking_error_deg);
+                let none = if v.is_none() {
+                    " (no period judged: all inside fault or stall windows, or before settle_s)"
+                } else {
+                    ""
+                };
                 push(
                     format!(
-                        "{} tracking error <= {bound} deg outside the faults",
+                        "{} tracking error <= {bound} deg outside the faults{none}",
                         name.as_str()
                     ),
                     v,
