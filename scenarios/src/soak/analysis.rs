@@ -132,8 +132,8 @@ const STALL_LEAD_S: f64 = 0.1;
 /// The analysis runs [`LAG_S`] behind the newest period, so evidence that shows only when the
 /// loop resumes still covers the periods it explains. A stall opens at the first period with
 /// evidence (never inside a fault's window) and stays open while the evidence lasts and
-/// while what it caused lasts (the safe state, a run of misses or a silence that began in
-/// it); `end_s` is the first period with none of these. Like a fault's, its window runs to `end_s + recovery_s`
+/// while what it caused lasts (the safe state or a run of misses that began in it); `end_s`
+/// is the first period with none of these. Like a fault's, its window runs to `end_s + recovery_s`
 /// and is excluded from the tracking, safe-state and consecutive-miss gates; the loop must be
 /// back within its bounds by the window's end. Only stalls that did what a gate judges (an
 /// error out of bounds, the safe state, a run of misses longer than
@@ -578,11 +578,9 @@ impl Analyzer {
             return false;
         }
         let st = self.stall.as_mut().expect("open");
-        // What the stall caused keeps it open: a run of misses or a safe state that began in
-        // it (a stall stops both processes at once, so a run that began just before the
-        // first evidence counts too), never one that was there before.
-        // Began while the stall was active (or just before its first evidence), not after it
-        // ended: what starts in its recovery time is not its doing.
+        // What the stall caused keeps it open: a run of misses or a safe state that began
+        // while it was active (or just before its first evidence: a stall stops both
+        // processes at once), never one that was there before or that began in its recovery.
         let began_in = |since_s: f64| {
             since_s >= st.s.start_s - STALL_LEAD_S && st.s.end_s.is_none_or(|e| since_s < e)
         };
