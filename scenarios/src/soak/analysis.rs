@@ -133,9 +133,9 @@ const STALL_LEAD_S: f64 = 0.1;
 /// loop resumes still covers the periods it explains. A stall opens at the first period with
 /// evidence (never inside a fault's window) and stays open while the evidence lasts and
 /// while what it caused lasts (the safe state or a run of misses that began in it); `end_s`
-/// is the first period with none of these. Like a fault's, its window runs to `end_s + recovery_s`
-/// and is excluded from the tracking, safe-state and consecutive-miss gates; the loop must be
-/// back within its bounds by the window's end. Only stalls that did what a gate judges (an
+/// is the first period with none of these. From the first period in which it does what a
+/// gate judges to `end_s + recovery_s`, its window is excluded from the tracking, safe-state
+/// and consecutive-miss gates, and the loop must be back within its bounds by then. Only stalls that did what a gate judges (an
 /// error out of bounds, the safe state, a run of misses longer than
 /// `timing_gates.max_consecutive_misses`) are listed and counted.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -536,7 +536,8 @@ impl Analyzer {
 
     /// Follows the harness stalls through period `r` (out of bounds: `bad`; the largest
     /// tracking error over the axes: `err_rad`; inside a fault's window: `in_fault`); true
-    /// when `r` is inside a stall's window. No stall opens inside a fault's window: the
+    /// when `r` is inside the window of a stall that has done what a gate judges (from that
+    /// period on). No stall opens inside a fault's window: the
     /// fault's own recovery judges that time.
     fn stall_step(&mut self, r: &PeriodRecord, bad: bool, err_rad: f64, in_fault: bool) -> bool {
         let t = r.t_s;
@@ -632,7 +633,9 @@ impl Analyzer {
             }
         }
         st.last_was_bad = bad;
-        true
+        // Excluded from the gates only once it did what a gate judges: before that its
+        // periods were within every bound, and judging them costs nothing.
+        st.touched
     }
 
     /// Looks for stall evidence in the newest period `r` (see [`HarnessStall`]).
