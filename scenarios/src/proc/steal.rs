@@ -55,8 +55,6 @@ pub struct StealWatch {
     prev: Option<(u64, Vec<u64>)>,
     last: Instant,
     ms_per_tick: f64,
-    /// Steal summed over the CPUs and the run so far, ms.
-    pub total_ms: f64,
 }
 
 impl StealWatch {
@@ -72,7 +70,6 @@ impl StealWatch {
             prev: read_ticks().map(|t| (bridge::rt::monotonic_ns(), t)),
             last: Instant::now(),
             ms_per_tick: 1000.0 / if hz > 0 { hz as f64 } else { 100.0 },
-            total_ms: 0.0,
         })
     }
 
@@ -97,7 +94,6 @@ impl StealWatch {
                 .map(|(a, b)| a.saturating_sub(*b) as f64 * self.ms_per_tick)
                 .collect(),
         };
-        self.total_ms += iv.steal_ms.iter().sum::<f64>();
         if let Some(f) = self.file.as_mut() {
             let line = serde_json::to_string(&iv).unwrap_or_default();
             if writeln!(f, "{line}").and_then(|()| f.flush()).is_err() {

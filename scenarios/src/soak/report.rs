@@ -155,7 +155,8 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         .map(|g| format!("gate failed: {}", g.name))
         .collect();
     failures.splice(0..0, gate_failures);
-    let plots = write_plots(dir, &a, &s.faults)?;
+    let (harness_stalls, harness_stall_count) = a.harness_stalls();
+    let plots = write_plots(dir, &a, &s.faults, &harness_stalls)?;
     let controller = match &cfg.controller_build {
         None => format!("builtin:{}", plan.controller.name()),
         Some(crate::proc::ControllerBuild::Library { path }) => {
@@ -179,8 +180,8 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         axes: a.axes(),
         faults,
         unexpected_safe_states: a.unexpected_safe_states().to_vec(),
-        harness_stall_count: a.harness_stalls().1,
-        harness_stalls: a.harness_stalls().0,
+        harness_stall_count,
+        harness_stalls,
         host_steal_ms,
         gates,
         memory: read_json(&cfg.file("memory.json")).unwrap_or_default(),
@@ -201,7 +202,12 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
     Ok(report)
 }
 
-fn write_plots(dir: &Path, a: &Analyzer, faults: &[faults::FaultEntry]) -> Result<Vec<String>> {
+fn write_plots(
+    dir: &Path,
+    a: &Analyzer,
+    faults: &[faults::FaultEntry],
+    stalls: &[super::analysis::HarnessStall],
+) -> Result<Vec<String>> {
     let pdir = dir.join("plots");
     std::fs::create_dir_all(&pdir).with_context(|| format!("cannot create {}", pdir.display()))?;
     // The faults, and the harness stalls (the machine stopped the loop) marked as such.
@@ -213,7 +219,7 @@ fn write_plots(dir: &Path, a: &Analyzer, faults: &[faults::FaultEntry]) -> Resul
             label: f.name(),
         })
         .collect();
-    spans.extend(a.harness_stalls().0.iter().map(|h| plots::Span {
+    spans.extend(stalls.iter().map(|h| plots::Span {
         start_s: h.start_s,
         end_s: h.end_s.unwrap_or(h.start_s).max(h.start_s + 0.05),
         label: "stall".into(),
