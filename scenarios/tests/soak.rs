@@ -192,7 +192,9 @@ fn soak_faults_passes_with_every_fault_listed_and_the_report_rebuilds_from_the_t
     ] {
         assert!(dir.join(f).is_file(), "{f} missing in {}", dir.display());
     }
-    // `hil report` rebuilds the same report from the folder alone.
+    // `hil report` rebuilds the same report from the folder alone, and exits with the same
+    // verdict (1 when a run the machine disturbed failed).
+    let soak_status = o.status.code();
     let again = tmp.path().join("again.json");
     let o = Command::new(hil_bin())
         .args([
@@ -204,7 +206,7 @@ fn soak_faults_passes_with_every_fault_listed_and_the_report_rebuilds_from_the_t
         .current_dir(root())
         .output()
         .expect("hil report");
-    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    assert_eq!(o.status.code(), soak_status, "{}", describe(&o));
     let b = json(&again);
     for key in ["verdict", "faults", "timing", "axes", "gates"] {
         assert_eq!(r[key], b[key], "{key} differs after the rebuild");
