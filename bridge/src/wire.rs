@@ -236,6 +236,9 @@ pub struct TruthMsg {
     /// What the injected link faults did in this period: bits of `LINK_*` in the `faults`
     /// crate (sample dropped, duplicated, ...).
     pub link_events: u64,
+    /// How many times each of those happened in this period: byte b counts the event of
+    /// bit b (saturating at 255), so that two commands corrupted in one period count two.
+    pub link_event_counts: u64,
     pub axes: [AxisTruth; AXES],
 }
 

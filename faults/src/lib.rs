@@ -593,6 +593,29 @@ pub mod link_events {
     pub const COMMAND_CORRUPTED: u64 = 1 << 5;
     /// A command was delayed.
     pub const COMMAND_DELAYED: u64 = 1 << 6;
+    /// How many kinds of event there are (bits 0 to `KINDS - 1`).
+    pub const KINDS: usize = 7;
+
+    /// How many times the event of bit `kind` (0 to [`KINDS`] - 1) happened, from the
+    /// packed counts of `TruthMsg::link_event_counts`: byte `kind` is that count, saturating
+    /// at 255.
+    ///
+    /// `bits` is the period's `link_events`: counts of 0 with bits set are a trace written
+    /// before the counts existed, read as one event per bit.
+    pub fn count(bits: u64, counts: u64, kind: usize) -> u64 {
+        if counts == 0 {
+            (bits >> kind) & 1
+        } else {
+            (counts >> (8 * kind)) & 0xff
+        }
+    }
+
+    /// The bits of the events that happened at least once, from packed counts.
+    pub fn bits_of(counts: u64) -> u64 {
+        (0..KINDS)
+            .filter(|k| (counts >> (8 * k)) & 0xff != 0)
+            .fold(0, |b, k| b | 1 << k)
+    }
 }
 
 /// Commands held back by a `link_delay` fault, at most this many (the rest are dropped,
@@ -614,7 +637,8 @@ pub struct FaultyPlantEnd<L> {
     /// Commands delayed by `link_delay`: (release time, command), oldest first.
     delayed: [(u64, CommandMsg); DELAY_SLOTS],
     delayed_len: usize,
-    /// `link_events` bits since the last [`FaultyPlantEnd::take_events`].
+    /// Counts of each [`link_events`] kind since the last [`FaultyPlantEnd::take_events`],
+    /// packed one byte per kind (saturating), so that two corruptions in one period count two.
     events: u64,
 }
 
@@ -639,9 +663,18 @@ impl<L: PlantEnd> FaultyPlantEnd<L> {
         }
     }
 
-    /// What the faults did since the last call (bits of [`link_events`]).
+    /// What the faults did since the last call: per kind of [`link_events`], how many
+    /// times, packed one byte per kind (read with [`link_events::count`]).
     pub fn take_events(&mut self) -> u64 {
         std::mem::take(&mut self.events)
+    }
+
+    /// Counts one event of `bit` (one of [`link_events`]), saturating at 255.
+    fn note(&mut self, bit: u64) {
+        let shift = 8 * bit.trailing_zeros();
+        if (self.events >> shift) & 0xff != 0xff {
+            self.events += 1 << shift;
+        }
     }
 
     /// Draws whether an active fault of this shape hits one message.
@@ -732,7 +765,7 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
             return self.inner.send_sample(sample);
         }
         if self.lost(Direction::samples) {
-            self.events |= link_events::SAMPLE_DROPPED;
+            self.note(link_events::SAMPLE_DROPPED);
             return Ok(());
         }
         let mut s = *sample;
@@ -745,7 +778,7 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
         }) {
             let r = self.corrupt_bit();
             corrupt_sample(&mut s, r);
-            self.events |= link_events::SAMPLE_CORRUPTED;
+            self.note(link_events::SAMPLE_CORRUPTED);
         }
         if self.held_sample.is_none()
             && self.hit(|f| match f {
@@ -754,7 +787,7 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
             })
         {
             self.held_sample = Some(s);
-            self.events |= link_events::SAMPLE_REORDERED;
+            self.note(link_events::SAMPLE_REORDERED);
             return Ok(());
         }
         self.inner.send_sample(&s)?;
@@ -766,7 +799,7 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
             _ => None,
         }) {
             self.inner.send_sample(&s)?;
-            self.events |= link_events::SAMPLE_DUPLICATED;
+            self.note(link_events::SAMPLE_DUPLICATED);
         }
         Ok(())
     }
@@ -793,7 +826,7 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
                 continue;
             };
             if self.lost(Direction::commands) {
-                self.events |= link_events::COMMAND_DROPPED;
+                self.note(link_events::COMMAND_DROPPED);
                 continue;
             }
             let mut c = c;
@@ -806,15 +839,15 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
             }) {
                 let r = self.corrupt_bit();
                 corrupt_command(&mut c, r);
-                self.events |= link_events::COMMAND_CORRUPTED;
+                self.note(link_events::COMMAND_CORRUPTED);
             }
             if let Some(d) = self.delay_ns() {
-                self.events |= link_events::COMMAND_DELAYED;
+                self.note(link_events::COMMAND_DELAYED);
                 if self.delayed_len < DELAY_SLOTS {
                     self.delayed[self.delayed_len] = (bridge::rt::monotonic_ns() + d, c);
                     self.delayed_len += 1;
                 } else {
-                    self.events |= link_events::COMMAND_DROPPED;
+                    self.note(link_events::COMMAND_DROPPED);
                 }
                 continue;
             }
@@ -1000,5 +1033,54 @@ mod tests {
         assert_eq!(m[2].inertia_scale, 1.5);
         assert_eq!(f.modifiers(1.5), None);
         assert_eq!(f.modifiers(2.0), Some([AxisModifiers::default(); 3]));
+    }
+
+    /// A test double for the transport: an in-memory queue of commands (the real ones are
+    /// exercised by the soak tests; this checks the counting alone).
+    #[derive(Default)]
+    struct QueuedCommandsDouble {
+        commands: std::collections::VecDeque<CommandMsg>,
+    }
+
+    impl PlantEnd for QueuedCommandsDouble {
+        fn send_sample(&mut self, _: &SampleMsg) -> Result<(), LinkError> {
+            Ok(())
+        }
+        fn recv_command(&mut self, _: u64) -> Result<Option<CommandMsg>, LinkError> {
+            Ok(self.commands.pop_front())
+        }
+    }
+
+    #[test]
+    fn link_events_count_every_message_not_one_per_period() {
+        let corrupt_all = entry(
+            0.0,
+            10.0,
+            Fault::LinkCorrupt {
+                direction: Direction::Both,
+                probability: 1.0,
+            },
+        );
+        let inner = QueuedCommandsDouble {
+            commands: (0..3).map(|_| CommandMsg::default()).collect(),
+        };
+        let mut end = FaultyPlantEnd::new(inner, &[corrupt_all], 7);
+        end.send_sample(&SampleMsg::default()).unwrap();
+        // Three commands arrive within one period (a late one and the catch-up), all corrupted.
+        for _ in 0..3 {
+            assert!(end.recv_command(0).unwrap().is_some());
+        }
+        let counts = end.take_events();
+        let n = |bit: u64| link_events::count(0, counts, bit.trailing_zeros() as usize);
+        assert_eq!(n(link_events::SAMPLE_CORRUPTED), 1);
+        assert_eq!(n(link_events::COMMAND_CORRUPTED), 3);
+        assert_eq!(n(link_events::COMMAND_DROPPED), 0);
+        assert_eq!(
+            link_events::bits_of(counts),
+            link_events::SAMPLE_CORRUPTED | link_events::COMMAND_CORRUPTED
+        );
+        assert_eq!(end.take_events(), 0, "taking the events clears them");
+        // A trace from before the counts: one event per bit set.
+        assert_eq!(link_events::count(link_events::COMMAND_CORRUPTED, 0, 5), 1);
     }
 }

@@ -278,6 +278,7 @@ fn run_loop<L: PlantEnd>(
         if !last && !aborting {
             plant.apply_u(u);
         }
+        let link_events = link.take_events();
         let record = TruthMsg {
             seq: k,
             plant_time_ns: sample.plant_time_ns,
@@ -301,7 +302,8 @@ fn run_loop<L: PlantEnd>(
             safe_state_entries: c.safe_state_entries,
             rejected_commands: rejected,
             safe_state_exits: exits,
-            link_events: link.take_events(),
+            link_events: faults::link_events::bits_of(link_events),
+            link_event_counts: link_events,
             axes: truth_axes(&truth),
         };
         allocs.link(|| truth_pub.send(&record))?;

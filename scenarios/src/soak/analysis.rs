@@ -210,7 +210,7 @@ struct FaultAcc {
     recovery_s: f64,
     first: Option<PeriodRecord>,
     last: Option<PeriodRecord>,
-    injected: [u64; 7],
+    injected: [u64; faults::link_events::KINDS],
     max_err: f64,
     max_err_before: f64,
     max_sensor: f64,
@@ -476,7 +476,7 @@ impl Analyzer {
                 index,
                 first: None,
                 last: None,
-                injected: [0; 7],
+                injected: [0; faults::link_events::KINDS],
                 max_err: 0.0,
                 max_err_before: 0.0,
                 max_sensor: 0.0,
@@ -895,9 +895,7 @@ impl Analyzer {
                     f.max_rt_ns = Some(f.max_rt_ns.map_or(rt, |m| m.max(rt)));
                 }
                 for (b, n) in f.injected.iter_mut().enumerate() {
-                    if r.link_events & (1 << b) != 0 {
-                        *n += 1;
-                    }
+                    *n += faults::link_events::count(r.link_events, r.link_event_counts, b);
                 }
             }
             if safe && f.safe_entered.is_none() {

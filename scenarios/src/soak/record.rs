@@ -52,6 +52,10 @@ pub struct PeriodRecord {
     pub faults_active: u32,
     /// What the link faults did (bits of `faults::link_events`).
     pub link_events: u64,
+    /// How many times each happened: byte b counts bit b's event (read with
+    /// `faults::link_events::count`). Absent (0) in traces written before it existed.
+    #[serde(default)]
+    pub link_event_counts: u64,
     /// The plant's cumulative counters.
     pub deadline_misses: u64,
     pub overruns: u64,
@@ -128,6 +132,7 @@ impl PeriodRecord {
             flags: t.flags,
             faults_active: t.faults_active,
             link_events: t.link_events,
+            link_event_counts: t.link_event_counts,
             deadline_misses: t.deadline_misses,
             overruns: t.overruns,
             late_commands: t.late_commands,
