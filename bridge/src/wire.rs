@@ -245,7 +245,9 @@ pub struct TruthMsg {
 impl TruthMsg {
     /// Command k did not arrive by its deadline: the previous command was held.
     pub const FLAG_MISS: u32 = 1 << 0;
-    /// The plant woke after the whole period had passed: advanced without waiting.
+    /// The plant woke after the whole period had passed (the harness was late, not the
+    /// controller): it catches up, sending the sample at once and waiting for its command a
+    /// deadline's budget after the send while the controller answers. Never also a miss.
     pub const FLAG_OVERRUN: u32 = 1 << 1;
     /// The plant was in its safe state (zero torque) over the period.
     pub const FLAG_SAFE_STATE: u32 = 1 << 2;

@@ -405,3 +405,111 @@ fn a_missing_controller_library_is_an_error_naming_the_file() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("/nonexistent/libnothing.so"), "{err}");
 }
+
+/// The pid of the `hil plant` process whose config lies under `out`, once it runs.
+fn plant_pid_under(out: &Path) -> Option<i32> {
+    let out = out.to_str()?;
+    std::fs::read_dir("/proc").ok()?.find_map(|e| {
+        let e = e.ok()?;
+        let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+        let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+        let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+        let is_plant = args.get(1) == Some(&&b"plant"[..])
+            && args
+                .iter()
+                .any(|a| std::str::from_utf8(a).is_ok_and(|a| a.starts_with(out)));
+        is_plant.then_some(pid)
+    })
+}
+
+/// A host stall of the emulator, made real: the plant process is stopped (SIGSTOP) for
+/// 150 ms and continued. The plant then catches up its periods, physics time never skipping,
+/// and the loop must stay closed in plant time: the controller answers each caught-up period,
+/// so the catch-up is not open loop with the command held.
+#[test]
+fn a_plant_stopped_by_the_host_catches_up_with_the_loop_closed() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().expect("tmp");
+    let out = tmp.path().join("out");
+    let rj = tmp.path().join("r.json");
+    let child = Command::new(hil_bin())
+        .args(["soak", "scenarios/soak-faults.json", "--duration", "4"])
+        .args([
+            "--json",
+            rj.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .current_dir(root())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn hil soak");
+    // Wait for the plant to start its loop (it writes plant-start.json), then 1.5 s more:
+    // past the settling second, before the first fault at 3 s.
+    let start = std::time::Instant::now();
+    let pid = loop {
+        let started = std::fs::read_dir(&out)
+            .ok()
+            .and_then(|mut d| d.next())
+            .and_then(|e| e.ok())
+            .is_some_and(|e| e.path().join("plant-start.json").exists());
+        if let (true, Some(pid)) = (started, plant_pid_under(&out)) {
+            break pid;
+        }
+        assert!(
+            start.elapsed().as_secs() < 30,
+            "the plant did not start within 30 s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let signal = |sig: &str| {
+        let st = Command::new("kill")
+            .args([sig, &pid.to_string()])
+            .status()
+            .expect("kill");
+        assert!(st.success(), "kill {sig} {pid}");
+    };
+    signal("-STOP");
+    std::thread::sleep(std::time::Duration::from_millis(150));
+    signal("-CONT");
+    let o = child.wait_with_output().expect("hil soak");
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let r = json(&rj);
+    // The stop made at least 140 periods late (noise only adds).
+    let overruns = r["timing"]["overruns"].as_u64().unwrap();
+    assert!(overruns >= 140, "{overruns} overruns: {:#}", r["timing"]);
+    // Each overrun period whose command came: the loop closed during the catch-up.
+    let dir = run_dir(&out);
+    let csv = tmp.path().join("trace.csv");
+    let rep = common::hil(&[
+        "report",
+        dir.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(
+        matches!(rep.status.code(), Some(0 | 1)),
+        "{}",
+        describe(&rep)
+    );
+    let text = std::fs::read_to_string(&csv).expect("csv");
+    let (mut overrun, mut answered) = (0u64, 0u64);
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let flags: u32 = f[3].parse().expect("flags");
+        if flags & 2 != 0 {
+            overrun += 1;
+            answered += u64::from(!f[2].is_empty());
+        }
+    }
+    assert!(overrun >= 140, "{overrun} overrun periods in the trace");
+    // Open-loop catch-up answers none; closed-loop answers nearly all (a few may miss their
+    // budget to noise).
+    assert!(
+        answered * 2 >= overrun,
+        "{answered} of {overrun} overrun periods were answered by the controller"
+    );
+    eprintln!("{answered} of {overrun} overrun periods answered during the catch-up");
+}

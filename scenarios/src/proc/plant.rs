@@ -127,6 +127,8 @@ fn run_loop<L: PlantEnd>(
     // period answers; the plant's own k stays its physics index.
     let mut bus_k: Option<u64> = None;
     let mut k: u64 = 0;
+    // Whether the last period's command came (a catch-up waits for commands only then).
+    let mut answered_last = true;
     while k < n {
         periods += 1;
         allocs.period(k);
@@ -195,7 +197,16 @@ fn run_loop<L: PlantEnd>(
         let deadline_ns = if cfg.lockstep {
             sample_sent_ns + peer_timeout_ns
         } else if overrun {
-            0 // poll once: the period is already over
+            // Catching up after the plant woke late (the host stopped it): physics time never
+            // skips, and the loop stays closed in plant time. Each period's sample is sent at
+            // once and its command waited for, a deadline's budget after the send, while the
+            // controller keeps answering; once it has not, the rest is polled once (a
+            // controller that stopped does not slow the catch-up down).
+            if answered_last {
+                sample_sent_ns + deadline_offset_ns
+            } else {
+                0
+            }
         } else {
             planned_ns + deadline_offset_ns
         };
@@ -215,6 +226,12 @@ fn run_loop<L: PlantEnd>(
             }
         }
         let mut flags = 0;
+        answered_last = got.is_some();
+        if overrun {
+            // The harness's failure, answered or not: never a controller's miss.
+            c.overruns += 1;
+            flags |= TruthMsg::FLAG_OVERRUN;
+        }
         let command_rx_ns = match got {
             Some((cmd, rx)) => {
                 h_rt.record(rx - sample_sent_ns);
@@ -232,10 +249,7 @@ fn run_loop<L: PlantEnd>(
             }
             None => {
                 on_time = 0;
-                if overrun {
-                    c.overruns += 1;
-                    flags |= TruthMsg::FLAG_OVERRUN;
-                } else {
+                if !overrun {
                     c.deadline_misses += 1;
                     c.consecutive_misses += 1;
                     flags |= TruthMsg::FLAG_MISS;
