@@ -127,7 +127,8 @@ fn run_loop<L: PlantEnd>(
     // period answers; the plant's own k stays its physics index.
     let mut bus_k: Option<u64> = None;
     let mut k: u64 = 0;
-    // Whether the last period's command came (a catch-up waits for commands only then).
+    // Whether the controller was heard from in the last period (a catch-up waits for
+    // commands only then).
     let mut answered_last = true;
     while k < n {
         periods += 1;
@@ -200,8 +201,8 @@ fn run_loop<L: PlantEnd>(
             // Catching up after the plant woke late (the host stopped it): physics time never
             // skips, and the loop stays closed in plant time. Each period's sample is sent at
             // once and its command waited for, a deadline's budget after the send, while the
-            // controller keeps answering; once it has not, the rest is polled once (a
-            // controller that stopped does not slow the catch-up down).
+            // controller is heard from; while it is not, each is polled once (a controller that
+            // stopped does not slow the catch-up down).
             if answered_last {
                 sample_sent_ns + deadline_offset_ns
             } else {
@@ -211,12 +212,14 @@ fn run_loop<L: PlantEnd>(
             planned_ns + deadline_offset_ns
         };
         let mut got: Option<(CommandMsg, u64)> = None;
+        let mut heard = false;
         while let Some(cmd) = allocs.link(|| link.recv_command(deadline_ns))? {
             let rx_ns = monotonic_ns();
             if !cmd.is_intact() {
                 rejected += 1; // corrupted on the way: never applied
                 continue;
             }
+            heard = true;
             if cmd.seq == sample.seq {
                 got = Some((cmd, rx_ns));
                 break;
@@ -226,7 +229,9 @@ fn run_loop<L: PlantEnd>(
             }
         }
         let mut flags = 0;
-        answered_last = got.is_some();
+        // Any command, even one for an older sample: the controller is back, so the
+        // catch-up waits for its commands again.
+        answered_last = heard;
         if overrun {
             // The harness's failure, answered or not: never a controller's miss.
             c.overruns += 1;

@@ -673,10 +673,18 @@ impl Analyzer {
             if let Some((t0, stale0, compute0)) = self.detect_last_ctrl {
                 let gap_ms = (t - t0) * 1e3;
                 let short = |ns: u64| (ns as f64) * 1e-6 < period_ms;
+                // A controller a fault stopped (hung, crashed, cut off) resumes exactly like
+                // an unscheduled one: that silence is the fault's, never evidence.
+                let stopped_by_fault = self.faults.iter().any(|f| {
+                    f.entry.fault.expects_safe_state()
+                        && t0 <= f.entry.end_s() + STALL_LEAD_S
+                        && t >= f.entry.start_s - STALL_LEAD_S
+                });
                 if gap_ms >= STALL_LATE_PERIODS as f64 * period_ms
                     && r.rx_stale > stale0
                     && short(compute0)
                     && short(r.ctrl_compute_ns)
+                    && !stopped_by_fault
                 {
                     Self::add_evidence(self, t0, t, EvidenceKind::ControllerUnscheduled, gap_ms);
                 }
@@ -1443,7 +1451,18 @@ mod tests {
         off_until_s: f64,
         tweak: impl Fn(u64, &mut PeriodRecord),
     ) -> Analyzer {
-        let (s, p) = setup();
+        run_in(setup(), steal, late_ms, off_rad, off_until_s, tweak)
+    }
+
+    /// [`run_with`] on a scenario of one's own.
+    fn run_in(
+        (s, p): (Scenario, RunPlan),
+        steal: Vec<StealInterval>,
+        late_ms: u64,
+        off_rad: f64,
+        off_until_s: f64,
+        tweak: impl Fn(u64, &mut PeriodRecord),
+    ) -> Analyzer {
         let mut a = Analyzer::new(&s, &p, 10.0).with_steal(steal);
         let (mut misses, mut consecutive, mut entries) = (0, 0, 0);
         for k in 0..10_000u64 {
@@ -1602,5 +1621,23 @@ mod tests {
         a.finish();
         assert_eq!(a.harness_stalls().1, 0);
         assert!(a.gates(&s, "x", 0, &[]).iter().all(|g| g.passed));
+    }
+
+    #[test]
+    fn a_controller_a_hang_fault_stopped_is_the_faults_not_a_harness_stall() {
+        // The same silence and resumption with stale samples, but a controller_hang fault
+        // stopped it (SIGSTOP at 5.000 s for 30 ms): the fault's, judged by its recovery.
+        let (mut s, p) = setup();
+        s.faults = vec![faults::FaultEntry {
+            start_s: 5.0,
+            duration_s: 0.03,
+            recovery_s: None,
+            label: None,
+            fault: faults::Fault::ControllerHang {},
+        }];
+        let a = run_in((s.clone(), p), Vec::new(), 0, 0.0, 0.0, resume(3_000));
+        assert_eq!(a.harness_stalls().1, 0, "{:?}", a.harness_stalls());
+        let g = a.gates(&s, "x", 0, &[]);
+        assert!(gate(&g, "no safe state").unwrap().passed, "{g:#?}");
     }
 }
