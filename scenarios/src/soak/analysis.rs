@@ -535,16 +535,24 @@ impl Analyzer {
     }
 
     /// Follows the harness stalls through period `r` (out of bounds: `bad`; the largest
-    /// tracking error over the axes: `err_rad`; inside a fault's window: `in_fault`); true
-    /// when `r` is inside the window of a stall that has done what a gate judges (from that
-    /// period on). No stall opens inside a fault's window: the
-    /// fault's own recovery judges that time.
-    fn stall_step(&mut self, r: &PeriodRecord, bad: bool, err_rad: f64, in_fault: bool) -> bool {
+    /// tracking error over the axes: `err_rad`; inside the window of a fault that stops the
+    /// loop: `in_stopping_fault`); true when `r` is inside the window of a stall that has done
+    /// what a gate judges (from that period on). No stall opens inside the window of a fault
+    /// that stops the loop (hang, crash, burst loss, bus-off): the loop is meant to be down
+    /// there, and that fault's own recovery judges the time. Inside any other fault's window
+    /// a stall opens, and the fault's recovery leaves the stall's periods to the stall.
+    fn stall_step(
+        &mut self,
+        r: &PeriodRecord,
+        bad: bool,
+        err_rad: f64,
+        in_stopping_fault: bool,
+    ) -> bool {
         let t = r.t_s;
         let safe = r.flags & TruthMsg::FLAG_SAFE_STATE != 0;
         let found = self.evidence_at(t);
         let evidence = found.is_some();
-        if evidence && self.stall.is_none() && !in_fault {
+        if evidence && self.stall.is_none() && !in_stopping_fault {
             self.stall = Some(StallAcc {
                 s: HarnessStall {
                     start_s: t,
@@ -845,6 +853,18 @@ impl Analyzer {
                 }
             }
         }
+        // A harness stall first: the periods of one that did what a gate judges are the
+        // stall's to judge, not the fault's whose window they fall in.
+        let err_max = err_rad
+            .iter()
+            .flatten()
+            .fold(0.0, |m: f64, e| m.max(e.abs()));
+        let in_stopping_fault = self.faults.iter().any(|f| {
+            f.entry.fault.expects_safe_state()
+                && t >= f.entry.start_s
+                && t <= f.entry.end_s() + f.recovery_s
+        });
+        let stalled = self.stall_step(&r, bad, err_max, in_stopping_fault);
         // Which faults' windows this period is in. A fault's recovery is judged until a later
         // fault starts: what that one does is its own.
         let spans: Vec<(f64, f64)> = self
@@ -918,17 +938,14 @@ impl Analyzer {
             if later_active {
                 continue;
             }
-            if t >= end && bad {
+            let bad_here = bad && !stalled;
+            if t >= end && bad_here {
                 f.last_bad_s = Some(t);
             }
             f.last_t = t;
-            f.last_was_bad = bad;
+            f.last_was_bad = bad_here;
         }
-        let err_max = err_rad
-            .iter()
-            .flatten()
-            .fold(0.0, |m: f64, e| m.max(e.abs()));
-        if self.stall_step(&r, bad, err_max, in_window) {
+        if stalled {
             in_window = true;
             in_safe_window = true;
         }
@@ -1639,5 +1656,38 @@ mod tests {
         assert_eq!(a.harness_stalls().1, 0, "{:?}", a.harness_stalls());
         let g = a.gates(&s, "x", 0, &[]);
         assert!(gate(&g, "no safe state").unwrap().passed, "{g:#?}");
+    }
+
+    #[test]
+    fn a_host_stall_inside_a_link_fault_is_the_stalls_to_judge_not_the_faults() {
+        // A link_delay from 4.9 s to 5.1 s (it stops nothing), and inside it the steal at 5 s
+        // that trips the watchdog; the loop is off by 10 deg until 6.5 s.
+        let (mut s, p) = setup();
+        s.faults = vec![faults::FaultEntry {
+            start_s: 4.9,
+            duration_s: 0.2,
+            recovery_s: None,
+            label: None,
+            fault: faults::Fault::LinkDelay { delay_us: 300.0 },
+        }];
+        let a = run_in(
+            (s.clone(), p),
+            steal_at_5s(30.0),
+            0,
+            10f64.to_radians(),
+            6.5,
+            |_, _| {},
+        );
+        let (stalls, n) = a.harness_stalls();
+        assert_eq!(n, 1, "{stalls:?}");
+        assert!(stalls[0].recovered, "{:?}", stalls[0]);
+        let g = a.gates(&s, "x", 0, &[]);
+        // The safe state is the stall's, not unexplained; the fault's recovery is not charged
+        // with the stall's periods.
+        assert!(gate(&g, "no safe state").unwrap().passed, "{g:#?}");
+        let f = &a.faults(&[], 20, 500)[0];
+        assert!(f.recovered, "{f:?}");
+        assert_eq!(f.recovery_time_s, Some(0.0), "{f:?}");
+        assert!(g.iter().all(|g| g.passed), "{g:#?}");
     }
 }
