@@ -217,7 +217,8 @@ pub struct TruthMsg {
     pub command_rx_ns: u64,
     /// Sequence number of the command applied over the period (held one on a miss).
     pub command_seq: u64,
-    /// The demands applied over `[t_k, t_k + Ts)` (0 in the safe state).
+    /// The demands applied over `[t_k, t_k + Ts)` (0 in the safe state), as the drives were
+    /// given them: after the actuator faults (a torque loss, a lower saturation).
     pub applied_u: [f64; AXES],
     /// Bits of `TruthMsg::FLAG_*`.
     pub flags: u32,

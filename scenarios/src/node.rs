@@ -107,17 +107,18 @@ impl PlantNode {
 
     /// Holds the command's demands over the next period.
     pub fn apply(&mut self, cmd: &CommandMsg) {
-        self.apply_u(cmd.u());
+        let _ = self.apply_u(cmd.u());
     }
 
     /// Holds `u` (per axis) over the next period: a held command, or zeros in the safe state;
-    /// through the actuator faults.
-    pub fn apply_u(&mut self, u: [f64; AXES]) {
+    /// through the actuator faults. Returns what the drives were given: `u` after the faults.
+    pub fn apply_u(&mut self, u: [f64; AXES]) -> [f64; AXES] {
         let u = match &self.faults {
             Some(f) => f.on_command(self.t_s(), u),
             None => u,
         };
         self.plant.step(u);
+        u
     }
 }
 

@@ -149,7 +149,7 @@ fn run_loop<L: PlantEnd>(
                         break;
                     }
                     let _ = plant.sample();
-                    plant.apply_u(if safe { [0.0; 3] } else { held.u() });
+                    let _ = plant.apply_u(if safe { [0.0; 3] } else { held.u() });
                     c.overruns += 1;
                     k += 1;
                 }
@@ -294,9 +294,11 @@ fn run_loop<L: PlantEnd>(
         if aborting {
             flags |= TruthMsg::FLAG_ABORT;
         }
-        if !last && !aborting {
-            plant.apply_u(u);
-        }
+        let applied_u = if !last && !aborting {
+            plant.apply_u(u)
+        } else {
+            u
+        };
         let link_events = link.take_events();
         let record = TruthMsg {
             seq: k,
@@ -311,7 +313,7 @@ fn run_loop<L: PlantEnd>(
             },
             command_rx_ns,
             command_seq: held.seq,
-            applied_u: u,
+            applied_u,
             flags,
             faults_active: plant.faults_active(),
             deadline_misses: c.deadline_misses,

@@ -218,6 +218,10 @@ struct FaultAcc {
     max_rate: f64,
     max_rate_before: f64,
     max_rt_ns: Option<u64>,
+    /// Over the fault (outside the safe state, with the controller's telemetry), on its
+    /// axis: `sum |u|` of the demands and `sum |u_applied|` of what the drive delivered.
+    sum_demand: f64,
+    sum_delivered: f64,
     safe_entered: Option<f64>,
     safe_left: Option<f64>,
     last_bad_s: Option<f64>,
@@ -484,6 +488,8 @@ impl Analyzer {
                 max_rate: 0.0,
                 max_rate_before: 0.0,
                 max_rt_ns: None,
+                sum_demand: 0.0,
+                sum_delivered: 0.0,
                 safe_entered: None,
                 safe_left: None,
                 last_bad_s: None,
@@ -922,6 +928,12 @@ impl Analyzer {
                 if let Some(rt) = r.round_trip_ns() {
                     f.max_rt_ns = Some(f.max_rt_ns.map_or(rt, |m| m.max(rt)));
                 }
+                if let (false, true, Some(a)) =
+                    (safe, r.has_ctrl, axis.and_then(|i| r.axes.get(NAMES[i])))
+                {
+                    f.sum_demand += a.u.abs();
+                    f.sum_delivered += a.applied_u.abs();
+                }
                 for (b, n) in f.injected.iter_mut().enumerate() {
                     *n += faults::link_events::count(r.link_events, r.link_event_counts, b);
                 }
@@ -1151,9 +1163,22 @@ impl Analyzer {
                             ),
                         )
                     }
-                    Fault::TorqueLoss { .. }
-                    | Fault::SaturationDrop { .. }
-                    | Fault::InertiaStep { .. }
+                    Fault::TorqueLoss { .. } | Fault::SaturationDrop { .. } => {
+                        // What the drive delivered of the demand (the truth's applied demand
+                        // is after the actuator faults), and what the loop showed of it.
+                        let delivered = (f.sum_demand > 0.0).then(|| f.sum_delivered / f.sum_demand);
+                        let grew = f.max_err > 1.5 * f.max_err_before + 1e-6;
+                        (
+                            delivered.is_some_and(|d| d < 0.99) || grew,
+                            format!(
+                                "the drive delivered {} of the demand; largest tracking error {:.4} deg (the second before: {:.4} deg)",
+                                delivered.map_or("-".into(), |d| format!("{:.1} %", d * 100.0)),
+                                deg(f.max_err),
+                                deg(f.max_err_before)
+                            ),
+                        )
+                    }
+                    Fault::InertiaStep { .. }
                     | Fault::FrictionIncrease { .. }
                     | Fault::TorquePulse { .. } => (
                         f.max_err > 1.5 * f.max_err_before + 1e-6,
@@ -1689,5 +1714,35 @@ mod tests {
         assert!(f.recovered, "{f:?}");
         assert_eq!(f.recovery_time_s, Some(0.0), "{f:?}");
         assert!(g.iter().all(|g| g.passed), "{g:#?}");
+    }
+
+    #[test]
+    fn a_torque_loss_is_seen_in_what_the_drive_delivered_of_the_demand() {
+        // A torque_loss of half on A from 4 s to 5 s: the truth's applied demand is half the
+        // controller's demand there, and the loop's tracking does not change.
+        let (mut s, p) = setup();
+        s.faults = vec![faults::FaultEntry {
+            start_s: 4.0,
+            duration_s: 1.0,
+            recovery_s: None,
+            label: None,
+            fault: faults::Fault::TorqueLoss {
+                axis: faults::FaultAxis::A,
+                fraction: 0.5,
+            },
+        }];
+        let mut a = Analyzer::new(&s, &p, 10.0);
+        for k in 0..8_000u64 {
+            let mut r = record(&p, k, 0.0);
+            let a_axis = r.axes.get_mut("A").expect("A");
+            a_axis.u = 0.8;
+            a_axis.applied_u = if (4000..5000).contains(&k) { 0.4 } else { 0.8 };
+            a.push(r);
+        }
+        a.finish();
+        let f = &a.faults(&[], 20, 500)[0];
+        assert!(f.detected, "{f:?}");
+        assert!(f.observed.contains("delivered 50.0 % of the demand"), "{f:?}");
+        assert!(f.recovered, "{f:?}");
     }
 }
