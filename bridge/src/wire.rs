@@ -228,6 +228,7 @@ pub struct TruthMsg {
     pub deadline_misses: u64,
     pub overruns: u64,
     pub late_commands: u64,
+    /// Periods in a row without their command: misses, and overrun periods left unanswered.
     pub consecutive_misses: u64,
     pub safe_state_entries: u64,
     /// Commands the plant dropped because their CRC did not match, cumulative.
@@ -248,7 +249,9 @@ impl TruthMsg {
     pub const FLAG_MISS: u32 = 1 << 0;
     /// The plant woke after the whole period had passed (the harness was late, not the
     /// controller): it catches up, sending the sample at once and waiting for its command a
-    /// deadline's budget after the send while the controller answers. Never also a miss.
+    /// deadline's budget after the send while the controller was heard from within the
+    /// watchdog's count of periods. Never also a miss (`FLAG_MISS`, `deadline_misses`); left
+    /// unanswered it still counts in `consecutive_misses`, which the watchdog reads.
     pub const FLAG_OVERRUN: u32 = 1 << 1;
     /// The plant was in its safe state (zero torque) over the period.
     pub const FLAG_SAFE_STATE: u32 = 1 << 2;

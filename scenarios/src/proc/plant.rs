@@ -127,9 +127,9 @@ fn run_loop<L: PlantEnd>(
     // period answers; the plant's own k stays its physics index.
     let mut bus_k: Option<u64> = None;
     let mut k: u64 = 0;
-    // Whether the controller was heard from in the last period (a catch-up waits for
-    // commands only then).
-    let mut answered_last = true;
+    // The last period in which the controller was heard from: a catch-up waits for its
+    // commands while that is less than the watchdog's count of periods ago.
+    let mut last_heard_k: u64 = 0;
     while k < n {
         periods += 1;
         allocs.period(k);
@@ -200,10 +200,11 @@ fn run_loop<L: PlantEnd>(
         } else if overrun {
             // Catching up after the plant woke late (the host stopped it): physics time never
             // skips, and the loop stays closed in plant time. Each period's sample is sent at
-            // once and its command waited for, a deadline's budget after the send, while the
-            // controller is heard from; while it is not, each is polled once (a controller that
-            // stopped does not slow the catch-up down).
-            if answered_last {
+            // once and its command waited for, a deadline's budget after the send, as long as
+            // the controller was heard from within the watchdog's count of periods (a host
+            // stall stops it too, and it may resume a little after the plant); after that each
+            // is polled once, so a stopped controller does not slow the catch-up down.
+            if k.saturating_sub(last_heard_k) < cfg.safe_after_misses {
                 sample_sent_ns + deadline_offset_ns
             } else {
                 0
@@ -231,9 +232,11 @@ fn run_loop<L: PlantEnd>(
         let mut flags = 0;
         // Any command, even one for an older sample: the controller is back, so the
         // catch-up waits for its commands again.
-        answered_last = heard;
+        if heard {
+            last_heard_k = k;
+        }
         if overrun {
-            // The harness's failure, answered or not: never a controller's miss.
+            // The harness's failure, answered or not: never a controller's deadline miss.
             c.overruns += 1;
             flags |= TruthMsg::FLAG_OVERRUN;
         }
@@ -254,9 +257,11 @@ fn run_loop<L: PlantEnd>(
             }
             None => {
                 on_time = 0;
+                // The watchdog counts every period without its command, late or not: a drive
+                // whose controller is silent for that long stops, however the time passed.
+                c.consecutive_misses += 1;
                 if !overrun {
                     c.deadline_misses += 1;
-                    c.consecutive_misses += 1;
                     flags |= TruthMsg::FLAG_MISS;
                 }
                 0

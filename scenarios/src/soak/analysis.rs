@@ -1742,7 +1742,10 @@ mod tests {
         a.finish();
         let f = &a.faults(&[], 20, 500)[0];
         assert!(f.detected, "{f:?}");
-        assert!(f.observed.contains("delivered 50.0 % of the demand"), "{f:?}");
+        assert!(
+            f.observed.contains("delivered 50.0 % of the demand"),
+            "{f:?}"
+        );
         assert!(f.recovered, "{f:?}");
     }
 }
