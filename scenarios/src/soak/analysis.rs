@@ -1543,6 +1543,17 @@ mod tests {
         a
     }
 
+    /// One scheduled fault with the scenario's default recovery.
+    fn fault_entry(start_s: f64, duration_s: f64, fault: faults::Fault) -> faults::FaultEntry {
+        faults::FaultEntry {
+            start_s,
+            duration_s,
+            recovery_s: None,
+            label: None,
+            fault,
+        }
+    }
+
     fn gate<'a>(g: &'a [GateResult], starts: &str) -> Option<&'a GateResult> {
         g.iter().find(|g| g.name.starts_with(starts))
     }
@@ -1670,13 +1681,7 @@ mod tests {
         // The same silence and resumption with stale samples, but a controller_hang fault
         // stopped it (SIGSTOP at 5.000 s for 30 ms): the fault's, judged by its recovery.
         let (mut s, p) = setup();
-        s.faults = vec![faults::FaultEntry {
-            start_s: 5.0,
-            duration_s: 0.03,
-            recovery_s: None,
-            label: None,
-            fault: faults::Fault::ControllerHang {},
-        }];
+        s.faults = vec![fault_entry(5.0, 0.03, faults::Fault::ControllerHang {})];
         let a = run_in((s.clone(), p), Vec::new(), 0, 0.0, 0.0, resume(3_000));
         assert_eq!(a.harness_stalls().1, 0, "{:?}", a.harness_stalls());
         let g = a.gates(&s, "x", 0, &[]);
@@ -1688,13 +1693,11 @@ mod tests {
         // A link_delay from 4.9 s to 5.1 s (it stops nothing), and inside it the steal at 5 s
         // that trips the watchdog; the loop is off by 10 deg until 6.5 s.
         let (mut s, p) = setup();
-        s.faults = vec![faults::FaultEntry {
-            start_s: 4.9,
-            duration_s: 0.2,
-            recovery_s: None,
-            label: None,
-            fault: faults::Fault::LinkDelay { delay_us: 300.0 },
-        }];
+        s.faults = vec![fault_entry(
+            4.9,
+            0.2,
+            faults::Fault::LinkDelay { delay_us: 300.0 },
+        )];
         let a = run_in(
             (s.clone(), p),
             steal_at_5s(30.0),
@@ -1721,16 +1724,14 @@ mod tests {
         // A torque_loss of half on A from 4 s to 5 s: the truth's applied demand is half the
         // controller's demand there, and the loop's tracking does not change.
         let (mut s, p) = setup();
-        s.faults = vec![faults::FaultEntry {
-            start_s: 4.0,
-            duration_s: 1.0,
-            recovery_s: None,
-            label: None,
-            fault: faults::Fault::TorqueLoss {
+        s.faults = vec![fault_entry(
+            4.0,
+            1.0,
+            faults::Fault::TorqueLoss {
                 axis: faults::FaultAxis::A,
                 fraction: 0.5,
             },
-        }];
+        )];
         let mut a = Analyzer::new(&s, &p, 10.0);
         for k in 0..8_000u64 {
             let mut r = record(&p, k, 0.0);
