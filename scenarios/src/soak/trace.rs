@@ -69,7 +69,10 @@ impl TraceWriter {
     pub fn write(&mut self, r: &PeriodRecord) -> Result<()> {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, r)?;
-        let t_ns = r.k.saturating_mul(1_000_000);
+        // The message's time is the period's plant time `t_k` (whatever `period_ns` is), so a
+        // viewer's time axis is the run's: `t_s` is `plant_time_ns * 1e-9`, which rounds back to
+        // the nanosecond exactly for any run shorter than about a hundred days.
+        let t_ns = log_time_ns(r.t_s);
         self.w
             .write_to_known_channel(
                 &mcap::records::MessageHeader {
@@ -98,6 +101,17 @@ impl TraceWriter {
             .finish()
             .with_context(|| format!("cannot finish {}", self.path.display()))?;
         Ok(self.written)
+    }
+}
+
+/// The MCAP log time of a period at plant time `t_s`, ns: `round(t_s * 1e9)`, 0 for a
+/// negative or non-finite time.
+fn log_time_ns(t_s: f64) -> u64 {
+    let ns = (t_s * 1e9).round();
+    if ns.is_finite() && ns > 0.0 {
+        ns as u64
+    } else {
+        0
     }
 }
 
@@ -143,4 +157,48 @@ pub fn read(path: &Path, mut f: impl FnMut(PeriodRecord) -> Result<()>) -> Resul
         st.records += 1;
     }
     Ok(st)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The log time is the plant time, not `k x 1 ms`: a 2 ms run's 16 s read as 16 s.
+    #[test]
+    fn log_time_is_the_period_plant_time_at_any_period() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("trace.mcap");
+        let period_ns: u64 = 2_000_000;
+        let n: u64 = 8_001;
+        let mut w = TraceWriter::create(&path, &[]).unwrap();
+        for k in 0..n {
+            let plant_time_ns = k * period_ns;
+            let r = PeriodRecord {
+                k,
+                t_s: plant_time_ns as f64 * 1e-9,
+                ..PeriodRecord::default()
+            };
+            w.write(&r).unwrap();
+        }
+        assert_eq!(w.finish().unwrap(), n);
+        let bytes = std::fs::read(&path).unwrap();
+        let mut seen = 0u64;
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            let k = u64::from(m.sequence);
+            assert_eq!(m.log_time, k * period_ns, "log time of k = {k}");
+            assert_eq!(m.publish_time, k * period_ns, "publish time of k = {k}");
+            seen += 1;
+        }
+        assert_eq!(seen, n);
+        // The last message is at 16 s of plant time.
+        assert_eq!((n - 1) * period_ns, 16_000_000_000);
+    }
+
+    #[test]
+    fn log_time_of_odd_times_is_zero_not_a_wrap() {
+        assert_eq!(log_time_ns(-1.0), 0);
+        assert_eq!(log_time_ns(f64::NAN), 0);
+        assert_eq!(log_time_ns(0.001), 1_000_000);
+    }
 }
