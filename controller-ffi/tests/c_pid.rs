@@ -3,6 +3,7 @@
 //! every failure must come out as the right [`FfiError`] naming the library.
 //!
 //! A missing C compiler fails these tests (it is not a reason to skip them).
+#![allow(clippy::disallowed_methods)] // expected values in std maths: tolerances, not seeded results
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

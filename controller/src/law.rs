@@ -86,7 +86,7 @@ fn abs_pow(x: f64, p: f64) -> f64 {
     } else if p == 2.0 {
         a * a
     } else {
-        a.powf(p)
+        libm::pow(a, p)
     }
 }
 
@@ -120,7 +120,7 @@ pub fn switching_gain(gain: &SwitchingGain, e1_rad: f64, e2_rad_s: f64) -> f64 {
             if e1_rad.abs() >= sigma1 || e2_rad_s.abs() >= sigma2 {
                 lambda * ka
             } else {
-                -ka * (-(e1_rad * e1_rad) / sigma).exp_m1()
+                -ka * libm::expm1(-(e1_rad * e1_rad) / sigma)
             }
         }
     }
@@ -136,7 +136,7 @@ pub fn sliding_variable(p: &SmcParams, e1_rad: f64, e2_rad_s: f64) -> f64 {
     let abs_e2 = e2_rad_s.abs();
     p.k0 * e1_rad
         + p.k1 * (abs_e1 * abs_pow(e1_rad, p.alpha - 1.0) * sgn(e1_rad))
-        + p.k2 * (abs_e2 * abs_e2.powf(p.beta - 1.0) * sgn(e2_rad_s))
+        + p.k2 * (abs_e2 * libm::pow(abs_e2, p.beta - 1.0) * sgn(e2_rad_s))
 }
 
 impl Law {
@@ -307,8 +307,8 @@ fn smc_step(
     // |e1|^(alpha-1) (alpha >= 1), so sig(e1, alpha) = |e1| |e1|^(alpha-1) sgn(e1).
     let e1_pow_am1 = abs_pow(e1_rad, p.alpha - 1.0);
     // |e2|^(beta-1) and |e2|^(2-beta), both with 0^p = 0 since 1 < beta < 2.
-    let e2_pow_bm1 = abs_e2.powf(p.beta - 1.0);
-    let e2_pow_2mb = abs_e2.powf(2.0 - p.beta);
+    let e2_pow_bm1 = libm::pow(abs_e2, p.beta - 1.0);
+    let e2_pow_2mb = libm::pow(abs_e2, 2.0 - p.beta);
 
     let s = p.k0 * e1_rad
         + p.k1 * (abs_e1 * e1_pow_am1 * sgn_e1)
@@ -353,6 +353,7 @@ fn smc_step(
 }
 
 #[cfg(test)]
+#[allow(clippy::disallowed_methods)] // expected values in std maths, with tolerances
 mod tests {
     use super::*;
 

@@ -99,7 +99,7 @@ impl Reference {
             } => {
                 let a_rad = amplitude_deg.to_radians();
                 let w_rad_s = 2.0 * std::f64::consts::PI * freq_hz;
-                let (sin, cos) = (w_rad_s * t_s + phase_rad).sin_cos();
+                let (sin, cos) = libm::sincos(w_rad_s * t_s + phase_rad);
                 RefSample {
                     pos_rad: offset_deg.to_radians() + a_rad * sin,
                     vel_rad_s: a_rad * w_rad_s * cos,

@@ -1,6 +1,7 @@
 //! Spec section 9: kinematics on the ideal sliding surface s = 0,
 //! `e1' = -((k0 |e1| + k1 e1^2)/k2)^(1/beta) sgn(e1)`, and a sampled SMC step response
 //! that must sit close to it.
+#![allow(clippy::disallowed_methods)] // expected values in std maths: tolerances, not seeded results
 
 use controller::{
     Law, LawInput, LawKind, LawParams, NominalModel, Preset, Reference, SmcParams, StepPlateau,

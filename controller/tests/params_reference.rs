@@ -1,5 +1,6 @@
 //! Presets (spec sections 5.6 and 11), parameter validation with JSON field names, and the
 //! references (section 3).
+#![allow(clippy::disallowed_methods)] // expected values in std maths: tolerances, not seeded results
 
 use controller::{
     LawKind, LawParams, NominalModel, ParamError, PidParams, Preset, Reference, SmcParams,

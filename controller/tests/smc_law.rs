@@ -1,5 +1,6 @@
 //! Spec sections 5.2-5.5 and 9: the SMC control-law identity, sgn(0) = 0, and the
 //! forward-Euler order of the controller states (section 4).
+#![allow(clippy::disallowed_methods)] // expected values in std maths: tolerances, not seeded results
 
 use controller::{
     Law, LawInput, LawKind, LawParams, NominalModel, Preset, RefSample, SmcParams, SwitchingGain,

@@ -387,11 +387,9 @@ fn stream(seed: u64, index: usize) -> ChaCha8Rng {
     rng
 }
 
-/// A standard normal draw (Box-Muller on two uniform draws of the stream).
+/// A standard normal draw: the plant's Box-Muller ([`plant_emulator::standard_normal`]).
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]
-    let u2: f64 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    plant_emulator::standard_normal(rng)
 }
 
 /// The plant, sensor and actuator faults of a run, applied around the pure plant.

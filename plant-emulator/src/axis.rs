@@ -81,7 +81,7 @@ impl Sat {
     #[inline]
     fn apply(&self, u: f64) -> f64 {
         match self.shape {
-            Saturation::Tanh => self.phi_max * (u / self.phi_max).tanh(),
+            Saturation::Tanh => self.phi_max * libm::tanh(u / self.phi_max),
             Saturation::Clip => u.clamp(-self.phi_max, self.phi_max),
         }
     }
@@ -111,14 +111,14 @@ impl Oscillator {
             phase_rad,
             rot_cos: 1.0,
             rot_sin: 0.0,
-            sin: phase_rad.sin(),
-            cos: phase_rad.cos(),
+            sin: libm::sin(phase_rad),
+            cos: libm::cos(phase_rad),
         }
     }
 
     /// Sets the rotation `(cos, sin)(w dt)` of one half step `dt = h/2`.
     fn set_half_step(&mut self, half_h_s: f64) {
-        let (s, c) = (self.omega_rad_s * half_h_s).sin_cos();
+        let (s, c) = libm::sincos(self.omega_rad_s * half_h_s);
         self.rot_sin = s;
         self.rot_cos = c;
     }
@@ -126,7 +126,7 @@ impl Oscillator {
     /// `(sin, cos) = sin_cos(w t + phi)`, exactly.
     #[inline]
     fn seed(&mut self, t_s: f64) {
-        let (s, c) = (self.omega_rad_s * t_s + self.phase_rad).sin_cos();
+        let (s, c) = libm::sincos(self.omega_rad_s * t_s + self.phase_rad);
         self.sin = s;
         self.cos = c;
     }
@@ -219,7 +219,7 @@ fn sin_cos_offset(x0: f64, s0: f64, c0: f64, d: f64) -> (f64, f64) {
         let cos_d = 1.0 + d2 * (C2 + d2 * (C4 + d2 * C6));
         (s0 * cos_d + c0 * sin_d, c0 * cos_d - s0 * sin_d)
     } else {
-        (x0 + d).sin_cos()
+        libm::sincos(x0 + d)
     }
 }
 
@@ -670,7 +670,7 @@ impl PhysicalModel {
                     theta0_deg,
                 )?;
                 (
-                    m_lc_kg_m * STANDARD_GRAVITY_M_S2 * gamma_base_deg.to_radians().sin(),
+                    m_lc_kg_m * STANDARD_GRAVITY_M_S2 * libm::sin(gamma_base_deg.to_radians()),
                     -theta0_deg.to_radians(),
                     m_lc_kg_m,
                 )
@@ -882,7 +882,7 @@ impl PhysicalModel {
             let x = w_rel_rad_s * self.inv_stribeck_s_per_rad;
             let x2 = x * x;
             let stribeck = if x2 < STRIBECK_CUTOFF_X2 {
-                (f.static_nm - f.coulomb_nm) * (-x2).exp()
+                (f.static_nm - f.coulomb_nm) * libm::exp(-x2)
             } else {
                 0.0
             };
@@ -1018,7 +1018,7 @@ impl PhysicalModel {
         self.seed(g.time_s(n0));
         let td_windows =
             self.td_windows_constant_nm(g.time_s(n0), g.time_s(n0 + 2 * u64::from(g.substeps)), g);
-        let (s0, c0) = (st.theta_rad + self.tg_phase_rad).sin_cos();
+        let (s0, c0) = libm::sincos(st.theta_rad + self.tg_phase_rad);
         let idle = Oscillator::new(0.0, 0.0);
         let base = self.base.unwrap_or(Base {
             rate_amplitude_rad_s: 0.0,
@@ -1243,7 +1243,7 @@ impl PhysicalModel {
     fn initially_stuck(&self, st: &State) -> bool {
         let e = self.exo(0.0, Side::Right, 0.0);
         let w_rel = st.omega_rad_s - e.w_base_rad_s;
-        let tg = self.tg_gain_nm * (st.theta_rad + self.tg_phase_rad).sin();
+        let tg = self.tg_gain_nm * libm::sin(st.theta_rad + self.tg_phase_rad);
         w_rel.abs() <= self.friction.stick_band_rad_s
             && self.net_torque_nm(st.current_a, tg, &e).abs() <= self.friction.static_nm
     }
@@ -1487,6 +1487,7 @@ pub(crate) fn step_axes(
 }
 
 #[cfg(test)]
+#[allow(clippy::disallowed_methods)] // expected values in std maths, with tolerances
 mod tests {
     use super::*;
 

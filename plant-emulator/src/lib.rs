@@ -16,6 +16,7 @@ mod rng;
 mod sensors;
 
 pub use params::*;
+pub use rng::standard_normal;
 
 use thiserror::Error;
 

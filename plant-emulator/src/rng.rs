@@ -4,13 +4,15 @@
 //! (`ChaCha8Rng::seed_from_u64(seed)`) and selected by a stream number
 //! `stream = 8 * axis_index + purpose`, so each (axis, purpose) pair is independent of the
 //! others: enabling the gyro noise of one axis does not shift the disturbance draws of any axis.
-//! ChaCha8 and the `rand_distr` ziggurat (with `libm` maths) are specified bit for bit, so the
-//! same seed gives the same sequence on every platform.
+//! ChaCha8 is specified bit for bit, and the normal draws are Box-Muller with the pure-Rust
+//! `libm` crate's `log`, `sqrt` and `cos` (never the system's maths library, whose results
+//! depend on the CPU it runs on: glibc picks FMA code paths at run time), so the same seed
+//! gives the same sequence on every CPU. (Until 2026-12 the draws were `rand_distr`'s
+//! ziggurat, which calls the system `exp`/`ln` through `num-traits`.)
 
 use crate::Axis;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 
 /// What a stream is used for; the value is the low 3 bits of the stream number.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -43,10 +45,20 @@ impl Stream {
         self.rng.random::<f64>()
     }
 
-    /// `z ~ N(0, 1)`.
+    /// `z ~ N(0, 1)`: [`standard_normal`] on this stream.
     pub(crate) fn standard_normal(&mut self) -> f64 {
-        self.rng.sample(StandardNormal)
+        standard_normal(&mut self.rng)
     }
+}
+
+/// A standard normal draw by Box-Muller on two uniform draws `u1, u2` of `rng`:
+/// `z = sqrt(-2 ln(1 - u1)) cos(2 pi u2)`, `u1, u2 ~ U[0, 1)` (so `1 - u1` is in `(0, 1]`).
+///
+/// Portable bit for bit: the maths is the pure-Rust `libm` crate's, the same on every CPU.
+pub fn standard_normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random::<f64>();
+    libm::sqrt(-2.0 * libm::log(u1)) * libm::cos(2.0 * std::f64::consts::PI * u2)
 }
 
 #[cfg(test)]

@@ -1,4 +1,5 @@
 //! Behavioural tests of the plant through its public API (spec sections 2, 4, 9, 10).
+#![allow(clippy::disallowed_methods)] // expected values in std maths: tolerances, not seeded results
 
 use plant_emulator::*;
 use std::f64::consts::PI;

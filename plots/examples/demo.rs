@@ -1,5 +1,6 @@
 //! Writes demo charts, a histogram and a summary page into a directory
 //! (default `target/plots-demo`), for looking at the output by eye.
+#![allow(clippy::disallowed_methods)] // expected values in std maths: tolerances, not seeded results
 
 use std::path::PathBuf;
 

@@ -297,7 +297,7 @@ fn fmt_sig(v: f64) -> String {
     if a == 0.0 || !(1e-3..1e6).contains(&a) {
         return fmt_num(v);
     }
-    let decimals = (3 - a.log10().floor() as i32).max(0) as usize;
+    let decimals = (3 - libm::log10(a).floor() as i32).max(0) as usize;
     let s = format!("{v:.decimals$}");
     if s.contains('.') {
         s.trim_end_matches('0').trim_end_matches('.').to_owned()

@@ -127,6 +127,7 @@ impl Decimator {
 }
 
 #[cfg(test)]
+#[allow(clippy::disallowed_methods)] // expected values in std maths, with tolerances
 mod tests {
     use super::*;
 

@@ -1,4 +1,5 @@
 //! Property tests of the min/max envelope.
+#![allow(clippy::disallowed_methods)] // expected values in std maths: tolerances, not seeded results
 
 use plots::Decimator;
 use proptest::prelude::*;

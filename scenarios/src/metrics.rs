@@ -175,14 +175,14 @@ fn fitted_phase(w: &[MetricSample], omega: f64, y: impl Fn(&MetricSample) -> f64
     let mut aty = Vector3::<f64>::zeros();
     for s in w {
         let t = s.t_s();
-        let row = Vector3::new((omega * t).sin(), (omega * t).cos(), 1.0);
+        let row = Vector3::new(libm::sin(omega * t), libm::cos(omega * t), 1.0);
         ata += row * row.transpose();
         aty += row * y(s);
     }
     match ata.cholesky() {
         Some(ch) => {
             let c = ch.solve(&aty);
-            c[1].atan2(c[0])
+            libm::atan2(c[1], c[0])
         }
         None => f64::NAN,
     }
@@ -317,6 +317,7 @@ pub fn axis_metrics(
 }
 
 #[cfg(test)]
+#[allow(clippy::disallowed_methods)] // expected values in std maths, with tolerances
 mod tests {
     use super::*;
 
