@@ -6,6 +6,7 @@ pub mod bench_link;
 pub mod can_tools;
 pub mod doc;
 pub mod junit;
+pub mod limits;
 pub mod load;
 pub mod locate;
 pub mod metrics;
@@ -13,6 +14,7 @@ pub mod node;
 pub mod proc;
 pub mod report;
 pub mod runner;
+pub mod schema;
 pub mod soak;
 pub mod table;
 pub mod trace;
@@ -21,10 +23,8 @@ pub mod validate;
 pub use doc::Scenario;
 pub use load::{load, parse_str, LoadedScenario, ScenarioError};
 
-/// The JSON Schema of the scenario document, pretty-printed.
+/// The JSON Schema of the scenario document, pretty-printed (with the constraints of
+/// [`schema`]).
 pub fn schema_json() -> String {
-    let schema = schemars::schema_for!(doc::Scenario);
-    let mut s = serde_json::to_string_pretty(&schema).unwrap_or_default();
-    s.push('\n');
-    s
+    schema::schema_json()
 }

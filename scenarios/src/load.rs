@@ -79,6 +79,22 @@ pub fn load(file: &Path) -> Result<LoadedScenario, ScenarioError> {
 
 /// Parses and validates scenario text; `file` is used in messages only.
 pub fn parse_str(text: &str, file: &Path) -> Result<Scenario, ScenarioError> {
+    // serde_json keeps the last of two equal map keys: find duplicates in the text first.
+    if let Some(d) = crate::locate::find_duplicate_key(text) {
+        let (line, column) = line_column(text, d.second_at);
+        let (l1, c1) = line_column(text, d.first_at);
+        let key = match d.path.0.last() {
+            Some(Segment::Key(k)) => k.clone(),
+            _ => String::new(),
+        };
+        return Err(ScenarioError::Parse {
+            file: file.to_path_buf(),
+            line,
+            column,
+            path: d.path.to_string(),
+            message: format!("duplicate key `{key}` (first at line {l1} column {c1})"),
+        });
+    }
     let mut de = serde_json::Deserializer::from_str(text);
     let scenario: Scenario = match serde_path_to_error::deserialize(&mut de) {
         Ok(s) => s,

@@ -107,6 +107,33 @@ pub fn locate(text: &str, path: &FieldPath) -> usize {
     found
 }
 
+/// A key that appears twice in one JSON object.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DuplicateKey {
+    /// The path of the second occurrence (the object's path and the key).
+    pub path: FieldPath,
+    /// Byte offset of the first occurrence's key.
+    pub first_at: usize,
+    /// Byte offset of the second occurrence's key.
+    pub second_at: usize,
+}
+
+/// The first key that appears twice in one object, at any depth, in document order.
+///
+/// serde_json keeps the last of two equal keys of a map (and a `Value` does the same), so a
+/// duplicate is invisible after parsing: this scans the text itself. Keys are compared
+/// decoded (`"a\u0062"` equals `"ab"`). The scan stops quietly at the first malformed
+/// token: the parser reports those.
+pub fn find_duplicate_key(text: &str) -> Option<DuplicateKey> {
+    let mut c = Cursor {
+        s: text.as_bytes(),
+        i: 0,
+    };
+    let mut found = None;
+    c.dup_value(&FieldPath::root(), &mut found);
+    found
+}
+
 struct Cursor<'a> {
     s: &'a [u8],
     i: usize,
@@ -176,6 +203,66 @@ impl Cursor<'_> {
         }
     }
 
+    /// Walks the value at the cursor, recording the first duplicate key in `found`; `None`
+    /// when the text is malformed or a duplicate was found (the walk then stops).
+    fn dup_value(&mut self, path: &FieldPath, found: &mut Option<DuplicateKey>) -> Option<()> {
+        self.ws();
+        match self.peek()? {
+            b'{' => {
+                self.i += 1;
+                let mut seen: Vec<(String, usize)> = Vec::new();
+                loop {
+                    self.ws();
+                    if self.peek()? == b'}' {
+                        self.i += 1;
+                        return Some(());
+                    }
+                    let key_at = self.i;
+                    let raw = self.string()?;
+                    let raw = std::str::from_utf8(raw).ok()?;
+                    let key: String = serde_json::from_str(&format!("\"{raw}\"")).ok()?;
+                    if let Some((_, first_at)) = seen.iter().find(|(k, _)| *k == key) {
+                        *found = Some(DuplicateKey {
+                            path: path.key(key),
+                            first_at: *first_at,
+                            second_at: key_at,
+                        });
+                        return None;
+                    }
+                    self.eat(b':')?;
+                    self.dup_value(&path.key(key.clone()), found)?;
+                    seen.push((key, key_at));
+                    self.ws();
+                    match self.peek()? {
+                        b',' => self.i += 1,
+                        b'}' => {}
+                        _ => return None,
+                    }
+                }
+            }
+            b'[' => {
+                self.i += 1;
+                let mut n = 0;
+                loop {
+                    self.ws();
+                    if self.peek()? == b']' {
+                        self.i += 1;
+                        return Some(());
+                    }
+                    self.dup_value(&path.index(n), found)?;
+                    n += 1;
+                    self.ws();
+                    match self.peek()? {
+                        b',' => self.i += 1,
+                        b']' => {}
+                        _ => return None,
+                    }
+                }
+            }
+            _ => self.skip_value(),
+        }
+    }
+
     /// Moves to the value of member `key` of the object at the cursor; returns the key's offset.
     fn member(&mut self, key: &str) -> Option<usize> {
         self.eat(b'{')?;
@@ -235,6 +322,25 @@ mod tests {
         let at = locate(DOC, &FieldPath::root().key("b").key("zzz"));
         assert_eq!(line_column(DOC, at), (3, 3));
         assert_eq!(locate(DOC, &FieldPath::root()), 0);
+    }
+
+    #[test]
+    fn finds_duplicate_keys_at_any_depth() {
+        assert_eq!(find_duplicate_key(DOC), None);
+        let t = "{\"a\": 1, \"b\": [{\"c\": 1, \"d\": {}, \"c\": 2}]}";
+        let d = find_duplicate_key(t).unwrap();
+        assert_eq!(d.path.to_string(), "b[0].c");
+        assert_eq!(&t[d.first_at..d.first_at + 3], "\"c\"");
+        assert_eq!(&t[d.second_at..d.second_at + 7], "\"c\": 2}");
+        // Compared decoded: an escaped key equals its plain spelling.
+        let d = find_duplicate_key("{\"ab\": 1, \"a\\u0062\": 2}").unwrap();
+        assert_eq!(d.path.to_string(), "ab");
+        // The same key in two objects is no duplicate; malformed text is left to the parser.
+        assert_eq!(
+            find_duplicate_key("{\"x\": {\"a\": 1}, \"y\": {\"a\": 1}}"),
+            None
+        );
+        assert_eq!(find_duplicate_key("{\"a\": 1,, \"a\": 2}"), None);
     }
 
     #[test]

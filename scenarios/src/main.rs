@@ -79,8 +79,9 @@ enum Command {
         /// Run with this seed instead of the scenario's seeds; repeatable.
         #[arg(long = "seed", value_name = "N")]
         seeds: Vec<u64>,
-        /// Run for this long instead of the scenario's duration, s.
-        #[arg(long, value_name = "S")]
+        /// Run for this long instead of the scenario's duration: `90` (s), `90s`, `30m`, `2h`,
+        /// `1h30m` (at least one period, at most 1e7 s).
+        #[arg(long, value_name = "D", value_parser = parse_duration)]
         duration: Option<f64>,
         /// The plant advances only when the command for the current sample has arrived, as
         /// fast as possible (the trace then equals `hil sim`'s).
@@ -147,8 +148,8 @@ enum Command {
     Soak {
         /// The scenario file (scenarios/soak-*.json).
         scenario: PathBuf,
-        /// How long: `90` (s), `90s`, `30m`, `2h` [default: the scenario's soak.duration_s,
-        /// else its duration_s].
+        /// How long: `90` (s), `90s`, `30m`, `2h`, `1h30m` [default: the scenario's
+        /// soak.duration_s, else its duration_s] (at least one period, at most 1e7 s).
         #[arg(long, value_name = "D", value_parser = parse_duration)]
         duration: Option<f64>,
         /// The link: `iceoryx2` or `can:IFACE`.
@@ -227,8 +228,9 @@ enum Command {
         controller: Option<LawKind>,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Stop after this long, s [default: the scenario's duration].
-        #[arg(long, value_name = "S")]
+        /// Stop after this long: `90` (s), `90s`, `30m`, `2h` [default: the scenario's
+        /// duration].
+        #[arg(long, value_name = "D", value_parser = parse_duration)]
         duration: Option<f64>,
     },
     /// (internal) The plant-emulator process of a run.
@@ -251,7 +253,7 @@ enum Command {
     },
     /// Check scenario files without running them.
     Check {
-        /// Scenario files.
+        /// Scenario files (all are checked; each error names its file).
         #[arg(required = true)]
         scenarios: Vec<PathBuf>,
     },
@@ -393,14 +395,22 @@ fn run(cli: Cli) -> Result<bool> {
             out,
             quiet,
         } => {
-            if !(1..=99).contains(&priority) {
-                bail!("--priority must be in 1..=99, got {priority}");
-            }
+            scenarios::limits::check_priority(priority).map_err(anyhow::Error::msg)?;
             let link = scenarios::proc::LinkSpec::parse(&link, can_fd)?;
             let deadline_us = deadline_us.unwrap_or(match &link {
                 scenarios::proc::LinkSpec::Can { fd: false, .. } => 800,
                 _ => 500,
             });
+            if let Some(u) = max_demand {
+                scenarios::limits::check_max_demand(u).map_err(anyhow::Error::msg)?;
+            }
+            let loaded = scenarios::load(&scenario)?;
+            check_run_values(
+                &loaded,
+                duration,
+                Some(deadline_us),
+                Some(safe_after_misses),
+            )?;
             let opts = RunOptions {
                 link,
                 scenario,
@@ -453,6 +463,12 @@ fn run(cli: Cli) -> Result<bool> {
                 scenarios::proc::LinkSpec::Can { fd: false, .. } => 800,
                 _ => 500,
             });
+            check_run_values(
+                &loaded,
+                Some(duration_s),
+                Some(deadline_us),
+                Some(safe_after_misses),
+            )?;
             let controller = controller.unwrap_or_else(|| s.runs[0].controller);
             let seed = seed.unwrap_or(s.seeds[0]);
             let controller_build = match (controller_lib, controller_cmd) {
@@ -519,6 +535,10 @@ fn run(cli: Cli) -> Result<bool> {
                 matches!(link, scenarios::proc::LinkSpec::Can { .. }),
                 "a drive emulator lives on a CAN bus: --link can:IFACE"
             );
+            if let Some(d) = duration {
+                let loaded = scenarios::load(&scenario)?;
+                check_run_values(&loaded, Some(d), None, None)?;
+            }
             let stop = stop_flag()?;
             let cfg = scenarios::proc::drive_emulator_config(
                 &scenario, link, controller, seed, duration,
@@ -535,13 +555,7 @@ fn run(cli: Cli) -> Result<bool> {
             process("controller", &config, scenarios::proc::controller::run)
         }
         Command::Bridge { config } => process("bridge", &config, scenarios::proc::bridge::run),
-        Command::Check { scenarios } => {
-            for f in &scenarios {
-                let s = scenarios::load(f)?;
-                println!("{}: ok ({} runs)", f.display(), s.scenario.runs.len());
-            }
-            Ok(true)
-        }
+        Command::Check { scenarios } => check(&scenarios),
         Command::Dbc { fd, out } => {
             let text = scenarios::can_tools::dbc_text(fd);
             match out {
@@ -772,21 +786,69 @@ fn sim(file: &Path, o: SimOptions) -> Result<bool> {
     Ok(passed)
 }
 
-/// `90`, `90s`, `30m`, `2h`, `1.5h` -> seconds.
+/// `90`, `90s`, `30m`, `2h`, `1.5h`, `1h30m` -> seconds: one parser for every command.
 fn parse_duration(s: &str) -> Result<f64, String> {
-    let t = s.trim();
-    let (num, mult) = match t.chars().last() {
-        Some('s') => (&t[..t.len() - 1], 1.0),
-        Some('m') => (&t[..t.len() - 1], 60.0),
-        Some('h') => (&t[..t.len() - 1], 3600.0),
-        _ => (t, 1.0),
-    };
-    match num.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v * mult),
-        _ => Err(format!(
-            "`{s}`: expected a duration > 0 such as 90, 90s, 30m or 2h"
-        )),
+    scenarios::limits::parse_duration(s)
+}
+
+/// The checks of a real-time run's values against its scenario, before any work starts:
+/// the same rules for `hil run`, `hil soak` and `hil drive-emulator`.
+fn check_run_values(
+    loaded: &scenarios::LoadedScenario,
+    duration_s: Option<f64>,
+    deadline_us: Option<u64>,
+    safe_after_misses: Option<u64>,
+) -> Result<()> {
+    let period_ns = loaded.scenario.period_ns;
+    let file = loaded.file.display();
+    if let Some(d) = duration_s {
+        scenarios::limits::check_duration(d, period_ns)
+            .map_err(|e| anyhow::anyhow!("--duration: expected {e} for {file}, got {d} s"))?;
     }
+    if let Some(us) = deadline_us {
+        scenarios::limits::check_deadline_us(us, period_ns)
+            .map_err(|e| anyhow::anyhow!("{e} ({file})"))?;
+    }
+    if let Some(n) = safe_after_misses {
+        scenarios::limits::check_safe_after_misses(n).map_err(anyhow::Error::msg)?;
+    }
+    Ok(())
+}
+
+/// One file of `hil check`: loads and validates it; returns the line to print. Per-file
+/// checks beyond the document's own (warnings, link-specific checks) belong here.
+fn check_one(file: &Path) -> Result<String> {
+    let s = scenarios::load(file)?;
+    Ok(format!(
+        "{}: ok ({} runs)",
+        file.display(),
+        s.scenario.runs.len()
+    ))
+}
+
+/// `hil check`: every file, each error with its file, a summary line; fails if any failed.
+fn check(files: &[PathBuf]) -> Result<bool> {
+    let mut failed = 0usize;
+    for f in files {
+        match check_one(f) {
+            Ok(line) => println!("{line}"),
+            Err(e) => {
+                failed += 1;
+                eprintln!("error: {e:#}");
+            }
+        }
+    }
+    let summary = format!(
+        "checked {} files: {} ok, {} invalid",
+        files.len(),
+        files.len() - failed,
+        failed
+    );
+    if failed > 0 {
+        bail!("{summary}");
+    }
+    println!("{summary}");
+    Ok(true)
 }
 
 fn soak(

@@ -301,7 +301,8 @@ pub fn run_lockstep_with(
     };
     let mut plant = PlantNode::of_plan(plan)?;
     let n = plan.sample_count();
-    let mut rows = Vec::with_capacity(n as usize);
+    // Grown as the run goes: a long duration must not reserve memory per period up front.
+    let mut rows = Vec::with_capacity(n.min(1 << 16) as usize);
     let mut can = match wire {
         Wire::Direct => None,
         Wire::Can(v) => {

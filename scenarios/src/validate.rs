@@ -25,13 +25,20 @@ fn finite_positive(path: FieldPath, v: f64) -> Result<(), Invalid> {
 /// Checks every range the types cannot express.
 pub fn validate(s: &Scenario) -> Result<(), Invalid> {
     let root = FieldPath::root();
-    if s.name.trim().is_empty() {
-        return Err(Invalid::new(root.key("name"), "a non-empty name", "\"\""));
+    if !crate::limits::is_plain_name(&s.name) {
+        return Err(Invalid::new(
+            root.key("name"),
+            "a plain file name of letters, digits, `.`, `_` and `-` (not `.` or `..`: it names \
+             the output folder)",
+            format!("{:?}", s.name),
+        ));
     }
     finite_positive(root.key("duration_s"), s.duration_s)?;
     if s.period_ns == 0 {
         return Err(Invalid::new(root.key("period_ns"), "an integer > 0", 0));
     }
+    crate::limits::check_duration(s.duration_s, s.period_ns)
+        .map_err(|e| Invalid::new(root.key("duration_s"), e, s.duration_s))?;
     if s.rk4_step_ns == 0 || s.period_ns % s.rk4_step_ns != 0 {
         return Err(Invalid::new(
             root.key("rk4_step_ns"),
@@ -200,8 +207,16 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
         let sp = root.key("soak");
         if let Some(d) = sk.duration_s {
             finite_positive(sp.key("duration_s"), d)?;
+            crate::limits::check_duration(d, s.period_ns)
+                .map_err(|e| Invalid::new(sp.key("duration_s"), e, d))?;
         }
-        finite_positive(sp.key("fault_recovery_s"), sk.fault_recovery_s.max(1e-300))?;
+        if !(sk.fault_recovery_s.is_finite() && sk.fault_recovery_s >= 0.0) {
+            return Err(Invalid::new(
+                sp.key("fault_recovery_s"),
+                "a time >= 0 s",
+                sk.fault_recovery_s,
+            ));
+        }
         if !(sk.settle_s.is_finite() && sk.settle_s >= 0.0) {
             return Err(Invalid::new(
                 sp.key("settle_s"),

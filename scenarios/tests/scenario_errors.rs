@@ -157,3 +157,69 @@ fn the_cli_exits_2_and_prints_the_error() {
     assert!(String::from_utf8_lossy(&o.stderr)
         .contains("does-not-exist.json: cannot read the scenario"));
 }
+
+#[test]
+fn a_duplicate_key_names_both_places_at_any_depth() {
+    // serde_json keeps the last of two keys: the first `axes` would be silently dropped.
+    let text = shipped("paper-steps.json");
+    let (text, line) = edit(&text, "  \"runs\": [", "  \"axes\": {},\n  \"runs\": [");
+    let e = error_of(&text);
+    assert!(e.starts_with(&format!("scenarios/x.json:{line}:3:")), "{e}");
+    assert!(
+        e.contains("at `axes`: duplicate key `axes` (first at line 9 column 3)"),
+        "{e}"
+    );
+
+    // Deep inside: a second `j0_kg_m2` in the plant.
+    let (text, line) = edit(
+        &shipped("paper-sine.json"),
+        "\"j0_kg_m2\": 0.255,",
+        "\"j0_kg_m2\": 0.255, \"j0_kg_m2\": 0.3,",
+    );
+    let e = error_of(&text);
+    assert!(e.starts_with(&format!("scenarios/x.json:{line}:")), "{e}");
+    assert!(
+        e.contains("at `axes.A.plant.dynamics.reference.j0_kg_m2`: duplicate key"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_name_is_one_plain_path_component() {
+    for bad in ["/tmp/evil", "../up", "a/b", "..", ".", "", "sp ace"] {
+        let (text, line) = edit(
+            &shipped("paper-sine.json"),
+            "\"name\": \"paper-sine\"",
+            &format!("\"name\": {bad:?}"),
+        );
+        let e = error_of(&text);
+        assert!(
+            e.starts_with(&format!("scenarios/x.json:{line}:")),
+            "{bad}: {e}"
+        );
+        assert!(
+            e.contains("at `name`: expected a plain file name"),
+            "{bad}: {e}"
+        );
+    }
+}
+
+#[test]
+fn a_duration_is_at_least_one_period_and_at_most_1e7_s() {
+    for bad in ["1e-9", "1e12", "1e308"] {
+        let (text, line) = edit(
+            &shipped("paper-sine.json"),
+            "\"duration_s\": 2.0",
+            &format!("\"duration_s\": {bad}"),
+        );
+        let e = error_of(&text);
+        assert!(
+            e.starts_with(&format!("scenarios/x.json:{line}:")),
+            "{bad}: {e}"
+        );
+        assert!(
+            e.contains("at `duration_s`: expected a duration in [0.001 s (one period), 1e7 s]"),
+            "{bad}: {e}"
+        );
+    }
+}

@@ -316,3 +316,159 @@ fn sim_over_the_can_wire_needs_the_protocol_s_sensors() {
     ]);
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
 }
+
+#[test]
+fn check_reports_every_invalid_file_and_a_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = root().join("scenarios/paper-steps.json");
+    let text = std::fs::read_to_string(&good).unwrap();
+    let bad1 = dir.path().join("bad1.json");
+    std::fs::write(
+        &bad1,
+        text.replace("\"duration_s\": 3.0", "\"duration_s\": -1"),
+    )
+    .unwrap();
+    let bad2 = dir.path().join("bad2.json");
+    std::fs::write(
+        &bad2,
+        text.replace("\"period_ns\"", "\"period_nss\"").replace(
+            "\"duration_s\": 3.0",
+            "\"duration_s\": 3.0, \"period_ns\": 0",
+        ),
+    )
+    .unwrap();
+    let o = hil(&[
+        "check",
+        bad1.to_str().unwrap(),
+        good.to_str().unwrap(),
+        bad2.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        err.contains("bad1.json:") && err.contains("at `duration_s`"),
+        "{err}"
+    );
+    assert!(
+        err.contains("bad2.json:") && err.contains("at `period_ns`"),
+        "{err}"
+    );
+    assert!(out.contains("paper-steps.json: ok"), "{out}");
+    assert!(err.contains("checked 3 files: 1 ok, 2 invalid"), "{err}");
+    let o = hil(&["check", good.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", describe(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("checked 1 files: 1 ok, 0 invalid"));
+}
+
+/// Every flag's value is checked before any work starts: exit 2 with the flag, what was
+/// expected and the value (no process is started, no folder written).
+#[test]
+fn out_of_range_flags_are_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o_ = out.to_str().unwrap();
+    let sc = "scenarios/three-axis-scan.json";
+    for (args, says) in [
+        (
+            vec!["run", sc, "--deadline-us", "0"],
+            "--deadline-us: expected a deadline > 0 and < the period (1000 us), got 0",
+        ),
+        (
+            vec!["run", sc, "--deadline-us", "1000"],
+            "--deadline-us: expected a deadline > 0",
+        ),
+        (
+            vec!["soak", "scenarios/soak-faults.json", "--deadline-us", "0"],
+            "--deadline-us: expected",
+        ),
+        (
+            vec!["run", sc, "--duration", "1e-9"],
+            "--duration: expected a duration in [0.001 s (one period), 1e7 s]",
+        ),
+        (
+            vec!["soak", "scenarios/soak-faults.json", "--duration", "1e-9"],
+            "--duration: expected a duration in",
+        ),
+        (
+            vec!["run", sc, "--duration", "1e12"],
+            "expected a duration > 0",
+        ),
+        (
+            vec!["run", sc, "--duration", "1e308"],
+            "expected a duration > 0",
+        ),
+        (
+            vec!["run", sc, "--duration", "nan"],
+            "expected a duration > 0",
+        ),
+        (
+            vec!["soak", "scenarios/soak-faults.json", "--duration", "1e12"],
+            "expected a duration > 0",
+        ),
+        (
+            vec!["run", sc, "--safe-after-misses", "0"],
+            "--safe-after-misses: expected at least 1",
+        ),
+        (
+            vec![
+                "soak",
+                "scenarios/soak-faults.json",
+                "--safe-after-misses",
+                "0",
+            ],
+            "--safe-after-misses",
+        ),
+        (
+            vec!["run", sc, "--priority", "0"],
+            "--priority: expected a SCHED_FIFO priority in 1..=99, got 0",
+        ),
+        (
+            vec!["run", sc, "--max-demand", "NaN"],
+            "--max-demand: expected a finite demand limit > 0",
+        ),
+        (vec!["run", sc, "--max-demand=-1"], "--max-demand: expected"),
+        (vec!["busload", "--period-us", "0"], "--period-us"),
+    ] {
+        let mut a = args.clone();
+        a.extend(["--out", o_].iter().filter(|_| args[0] != "busload"));
+        let o = hil(&a);
+        assert_eq!(o.status.code(), Some(2), "{args:?}\n{}", describe(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} started work");
+    }
+    // One duration parser: `run` takes what `soak` takes (here refused for the deadline, so
+    // that nothing runs; the duration parsed).
+    let o = hil(&[
+        "run",
+        sc,
+        "--duration",
+        "2h",
+        "--deadline-us",
+        "0",
+        "--out",
+        o_,
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--deadline-us") && !err.contains("--duration"),
+        "{err}"
+    );
+    let o = hil(&[
+        "run",
+        sc,
+        "--duration",
+        "1h30m",
+        "--deadline-us",
+        "0",
+        "--out",
+        o_,
+    ]);
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--deadline-us"),
+        "{}",
+        describe(&o)
+    );
+}
