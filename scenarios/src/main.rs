@@ -766,7 +766,12 @@ fn sim(file: &Path, o: SimOptions) -> Result<bool> {
     }
     let failed: Vec<_> = report.gates.iter().filter(|g| !g.passed).collect();
     for g in &failed {
-        writeln!(out, "FAILED gate: {} (value {:?})", g.name, g.value)?;
+        writeln!(
+            out,
+            "FAILED gate: {} ({})",
+            g.name,
+            scenarios::junit::gate_message(g)
+        )?;
     }
     writeln!(
         out,

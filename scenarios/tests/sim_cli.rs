@@ -220,6 +220,11 @@ fn a_failing_gate_exits_1_and_says_which() {
         stdout.contains("FAILED gate: A pos_mae_deg <= 0.000000001 (pid"),
         "{stdout}"
     );
+    // The comparison that failed, the value in full.
+    assert!(
+        stdout.contains("(value ") && stdout.contains(" > max 0.000000001 (expected"),
+        "{stdout}"
+    );
     let r = read_json(&out);
     assert_eq!(r["verdict"], "fail");
     // The same verdict as JUnit: one case per gate, the failed one with its value.
