@@ -76,6 +76,10 @@ pub enum SeqEvent {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct SeqTracker {
     last: Option<u64>,
+    /// The number expected first, for a stream that starts at a known number (the bridge's
+    /// records start at k = 0): numbers before the first one received are gaps too.
+    /// `None` (the default): counting starts at the first number received.
+    first: Option<u64>,
     /// Numbers never seen between two received ones, cumulative.
     pub gaps: u64,
     /// Numbers received again or out of order, cumulative.
@@ -85,8 +89,36 @@ pub struct SeqTracker {
 }
 
 impl SeqTracker {
+    /// A tracker of a stream that starts at `first`: a stream whose first message received is
+    /// `first + n` has lost `n` (counted in `gaps`), which the default tracker cannot know.
+    pub fn starting_at(first: u64) -> Self {
+        SeqTracker {
+            first: Some(first),
+            ..SeqTracker::default()
+        }
+    }
+
+    /// The numbers missing from a stream that should have carried every number before `end`:
+    /// `gaps` plus those before the first received (with [`SeqTracker::starting_at`]) and those
+    /// after the newest received. Everything, when nothing was received.
+    pub fn missing_before(&self, end: u64) -> u64 {
+        match self.last {
+            None => end.saturating_sub(self.first.unwrap_or(0)),
+            Some(last) => self.gaps + end.saturating_sub(last + 1),
+        }
+    }
+
     /// Accounts for `seq`.
     pub fn observe(&mut self, seq: u64) -> SeqEvent {
+        if self.last.is_none() {
+            if let Some(first) = self.first.filter(|&f| seq > f) {
+                let missing = seq - first;
+                self.gaps += missing;
+                self.received += 1;
+                self.last = Some(seq);
+                return SeqEvent::Gap { missing };
+            }
+        }
         match self.last {
             Some(last) if seq <= last => {
                 self.duplicates += 1;
@@ -342,5 +374,24 @@ mod tests {
             (t.gaps, t.duplicates, t.received, t.last()),
             (3, 2, 3, Some(15))
         );
+    }
+
+    #[test]
+    fn a_tracker_from_zero_counts_the_loss_before_the_first_and_after_the_last() {
+        // The bridge's case: the first truth it got was k = 905 of a 5,001-period run.
+        let mut t = SeqTracker::starting_at(0);
+        assert_eq!(t.observe(905), SeqEvent::Gap { missing: 905 });
+        assert_eq!(t.observe(906), SeqEvent::InOrder);
+        assert_eq!(t.observe(910), SeqEvent::Gap { missing: 3 });
+        assert_eq!((t.gaps, t.received), (908, 3));
+        assert_eq!(t.missing_before(5001), 908 + 4090);
+        assert_eq!(SeqTracker::starting_at(0).missing_before(5001), 5001);
+        // Starting at the expected number is no gap; the default tracker counts none before
+        // its first number, as before.
+        let mut t = SeqTracker::starting_at(0);
+        assert_eq!(t.observe(0), SeqEvent::InOrder);
+        let mut d = SeqTracker::default();
+        assert_eq!(d.observe(905), SeqEvent::InOrder);
+        assert_eq!(d.gaps, 0);
     }
 }

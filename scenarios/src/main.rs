@@ -1003,6 +1003,12 @@ fn rt_run(
                     t.deadline_misses, mn.misses_explained, t.overruns, mn.overruns_explained,
                     t.late_commands, t.lost_samples, t.duplicate_samples, t.stale_samples, t.safe_state_entries
                 )?;
+                let plant = t.plant_periods.map_or("?".to_string(), |p| p.to_string());
+                writeln!(
+                    out,
+                    "records: the plant ran {plant} of {} periods; the bridge lost {} truth and {} telemetry records; trace rows without truth {}, without telemetry {} (missing, left out of the metrics)",
+                    t.periods_planned, t.lost_truth, t.lost_telemetry, t.missing_truth, t.missing_telemetry
+                )?;
             }
             if let (None, Some(pt)) = (&r.timing, &r.plant_timing) {
                 writeln!(

@@ -130,61 +130,193 @@ fn ns(t_s: f64) -> u64 {
     (t_s * 1e9).round().max(0.0) as u64
 }
 
+/// A window of sample times: `from <= t <= to` (`to_inclusive`) or `from <= t < to`.
+#[derive(Debug, Clone, Copy)]
+struct Window {
+    from_ns: u64,
+    to_ns: u64,
+    to_inclusive: bool,
+}
+
+impl Window {
+    fn new(from_s: f64, to_s: f64, to_inclusive: bool) -> Self {
+        Window {
+            from_ns: ns(from_s),
+            to_ns: ns(to_s),
+            to_inclusive,
+        }
+    }
+    fn contains(&self, t_ns: u64) -> bool {
+        t_ns >= self.from_ns
+            && if self.to_inclusive {
+                t_ns <= self.to_ns
+            } else {
+                t_ns < self.to_ns
+            }
+    }
+}
+
 /// Samples with `from <= t <= to` (`to_inclusive`) or `from <= t < to`.
+#[cfg(test)]
 fn window(samples: &[MetricSample], from_s: f64, to_s: f64, to_inclusive: bool) -> &[MetricSample] {
-    let (from, to) = (ns(from_s), ns(to_s));
-    let lo = samples.partition_point(|s| s.t_ns < from);
+    let w = Window::new(from_s, to_s, to_inclusive);
+    let lo = samples.partition_point(|s| s.t_ns < w.from_ns);
     let hi = if to_inclusive {
-        samples.partition_point(|s| s.t_ns <= to)
+        samples.partition_point(|s| s.t_ns <= w.to_ns)
     } else {
-        samples.partition_point(|s| s.t_ns < to)
+        samples.partition_point(|s| s.t_ns < w.to_ns)
     };
     &samples[lo..hi.max(lo)]
 }
 
-/// Sample standard deviation with the n-1 denominator; `None` under two samples.
-fn std_n1(xs: impl Iterator<Item = f64> + Clone) -> Option<f64> {
-    let n = xs.clone().count();
-    if n < 2 {
-        return None;
-    }
-    let mean = xs.clone().sum::<f64>() / n as f64;
-    let ss: f64 = xs.map(|x| (x - mean) * (x - mean)).sum();
-    Some((ss / (n - 1) as f64).sqrt())
+/// The sample standard deviation (n-1, mean removed) folded in two passes over the same
+/// values in the same order: the sum in the first, the squared deviations from the mean in
+/// the second, exactly as a sum over a slice and then over it again would compute them.
+#[derive(Debug, Clone, Copy)]
+struct StdAcc {
+    n: u64,
+    sum: f64,
+    mean: f64,
+    ss: f64,
 }
 
-fn max_abs(xs: impl Iterator<Item = f64>) -> f64 {
-    xs.fold(0.0, |m, x| m.max(x.abs()))
-}
-
-/// The four error figures over `w` (NaN for a window of fewer than two samples).
-pub fn error_figures(w: &[MetricSample]) -> ErrorFigures {
-    let e1 = w.iter().map(MetricSample::e1_deg);
-    let e2 = w.iter().map(MetricSample::e2_dps);
-    ErrorFigures {
-        pos_mae_deg: max_abs(e1.clone()),
-        pos_rms_deg: std_n1(e1).unwrap_or(f64::NAN),
-        spd_mae_dps: max_abs(e2.clone()),
-        spd_rms_dps: std_n1(e2).unwrap_or(f64::NAN),
-    }
-}
-
-/// Phase of `c_s sin(w t) + c_c cos(w t) + c_0` fitted by least squares: `atan2(c_c, c_s)`.
-fn fitted_phase(w: &[MetricSample], omega: f64, y: impl Fn(&MetricSample) -> f64) -> f64 {
-    let mut ata = Matrix3::<f64>::zeros();
-    let mut aty = Vector3::<f64>::zeros();
-    for s in w {
-        let t = s.t_s();
-        let row = Vector3::new((omega * t).sin(), (omega * t).cos(), 1.0);
-        ata += row * row.transpose();
-        aty += row * y(s);
-    }
-    match ata.cholesky() {
-        Some(ch) => {
-            let c = ch.solve(&aty);
-            c[1].atan2(c[0])
+impl Default for StdAcc {
+    fn default() -> Self {
+        StdAcc {
+            n: 0,
+            sum: -0.0,
+            mean: f64::NAN,
+            ss: -0.0,
         }
-        None => f64::NAN,
+    }
+}
+
+impl StdAcc {
+    fn push(&mut self, pass: Pass, x: f64) {
+        match pass {
+            Pass::First => {
+                self.n += 1;
+                self.sum += x;
+            }
+            Pass::Second => self.ss += (x - self.mean) * (x - self.mean),
+        }
+    }
+    fn end_first(&mut self) {
+        self.mean = self.sum / self.n as f64;
+    }
+    /// `None` under two samples.
+    fn value(&self) -> Option<f64> {
+        (self.n >= 2).then(|| (self.ss / (self.n - 1) as f64).sqrt())
+    }
+}
+
+/// Sample standard deviation with the n-1 denominator; `None` under two samples.
+#[cfg(test)]
+fn std_n1(xs: impl Iterator<Item = f64> + Clone) -> Option<f64> {
+    let mut a = StdAcc::default();
+    xs.clone().for_each(|x| a.push(Pass::First, x));
+    a.end_first();
+    xs.for_each(|x| a.push(Pass::Second, x));
+    a.value()
+}
+
+/// Which of the two passes over the samples an accumulator is in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pass {
+    First,
+    Second,
+}
+
+/// The four error figures over a window, folded.
+#[derive(Debug, Clone, Copy)]
+struct FiguresAcc {
+    window: Window,
+    e1_max: f64,
+    e2_max: f64,
+    e1: StdAcc,
+    e2: StdAcc,
+}
+
+impl FiguresAcc {
+    fn new(window: Window) -> Self {
+        FiguresAcc {
+            window,
+            e1_max: 0.0,
+            e2_max: 0.0,
+            e1: StdAcc::default(),
+            e2: StdAcc::default(),
+        }
+    }
+    fn push(&mut self, pass: Pass, s: &MetricSample) {
+        if !self.window.contains(s.t_ns) {
+            return;
+        }
+        let (e1, e2) = (s.e1_deg(), s.e2_dps());
+        if pass == Pass::First {
+            self.e1_max = self.e1_max.max(e1.abs());
+            self.e2_max = self.e2_max.max(e2.abs());
+        }
+        self.e1.push(pass, e1);
+        self.e2.push(pass, e2);
+    }
+    fn end_first(&mut self) {
+        self.e1.end_first();
+        self.e2.end_first();
+    }
+    /// NaN (JSON `null`) for what a window without samples cannot define: every figure when
+    /// it is empty, the standard deviations under two samples.
+    fn value(&self) -> ErrorFigures {
+        let none = self.e1.n == 0;
+        ErrorFigures {
+            pos_mae_deg: if none { f64::NAN } else { self.e1_max },
+            pos_rms_deg: self.e1.value().unwrap_or(f64::NAN),
+            spd_mae_dps: if none { f64::NAN } else { self.e2_max },
+            spd_rms_dps: self.e2.value().unwrap_or(f64::NAN),
+        }
+    }
+}
+
+/// The four error figures over `w` (NaN for a window of fewer than two samples; every figure
+/// NaN for an empty one).
+pub fn error_figures(w: &[MetricSample]) -> ErrorFigures {
+    let mut a = FiguresAcc::new(Window {
+        from_ns: 0,
+        to_ns: u64::MAX,
+        to_inclusive: true,
+    });
+    w.iter().for_each(|s| a.push(Pass::First, s));
+    a.end_first();
+    w.iter().for_each(|s| a.push(Pass::Second, s));
+    a.value()
+}
+
+/// The least-squares fit of `c_s sin(w t) + c_c cos(w t) + c_0` to the reference and to the
+/// angle, folded.
+#[derive(Debug, Clone, Copy)]
+struct PhaseAcc {
+    omega: f64,
+    ata: Matrix3<f64>,
+    aty_ref: Vector3<f64>,
+    aty_angle: Vector3<f64>,
+}
+
+impl PhaseAcc {
+    fn push(&mut self, s: &MetricSample) {
+        let t = s.t_s();
+        let row = Vector3::new((self.omega * t).sin(), (self.omega * t).cos(), 1.0);
+        self.ata += row * row.transpose();
+        self.aty_ref += row * s.ref_rad;
+        self.aty_angle += row * s.angle_rad;
+    }
+    /// Phase of a fit: `atan2(c_c, c_s)`.
+    fn phase(&self, aty: &Vector3<f64>) -> f64 {
+        match self.ata.cholesky() {
+            Some(ch) => {
+                let c = ch.solve(aty);
+                c[1].atan2(c[0])
+            }
+            None => f64::NAN,
+        }
     }
 }
 
@@ -199,6 +331,247 @@ fn wrap_pi(x: f64) -> f64 {
     y
 }
 
+/// Sine metrics folded (spec section 6, Case 1).
+#[derive(Debug, Clone, Copy)]
+struct SineAcc {
+    w: FiguresAcc,
+    pre: FiguresAcc,
+    fit: PhaseAcc,
+    search: Window,
+    band_deg: f64,
+    /// The first sample time after the last one outside the band (so far).
+    converged_since_ns: Option<u64>,
+}
+
+impl SineAcc {
+    fn new(omega_rad_s: f64, duration_s: f64, windows: &MetricWindows) -> Self {
+        SineAcc {
+            w: FiguresAcc::new(Window::new(windows.window_start_s, duration_s, true)),
+            pre: FiguresAcc::new(Window::new(
+                windows.window_start_s,
+                windows.pre_disturbance_end_s,
+                false,
+            )),
+            fit: PhaseAcc {
+                omega: omega_rad_s,
+                ata: Matrix3::zeros(),
+                aty_ref: Vector3::zeros(),
+                aty_angle: Vector3::zeros(),
+            },
+            search: Window::new(0.0, windows.pre_disturbance_end_s, false),
+            band_deg: windows.convergence_band_deg,
+            converged_since_ns: None,
+        }
+    }
+    fn push(&mut self, pass: Pass, s: &MetricSample) {
+        self.w.push(pass, s);
+        self.pre.push(pass, s);
+        if pass != Pass::First {
+            return;
+        }
+        if self.w.window.contains(s.t_ns) {
+            self.fit.push(s);
+        }
+        if self.search.contains(s.t_ns) {
+            if s.e1_deg().abs() > self.band_deg {
+                self.converged_since_ns = None;
+            } else if self.converged_since_ns.is_none() {
+                self.converged_since_ns = Some(s.t_ns);
+            }
+        }
+    }
+    fn end_first(&mut self) {
+        self.w.end_first();
+        self.pre.end_first();
+    }
+    fn value(&self) -> SineMetrics {
+        SineMetrics {
+            window: self.w.value(),
+            convergence_s: self.converged_since_ns.map(|t| t as f64 * 1e-9),
+            phase_lag_rad: wrap_pi(
+                self.fit.phase(&self.fit.aty_ref) - self.fit.phase(&self.fit.aty_angle),
+            ),
+            pre_disturbance: self.pre.value(),
+        }
+    }
+}
+
+/// Step metrics of one plateau folded (spec section 6, Case 2).
+#[derive(Debug, Clone, Copy)]
+struct PlateauAcc {
+    p: StepPlateau,
+    sign: f64,
+    a: f64,
+    a_rad: f64,
+    w: Window,
+    n: u64,
+    t10_ns: Option<u64>,
+    t90_ns: Option<u64>,
+    peak: f64,
+    /// The first sample time after the last one outside the 2 % band, and the e1 from there.
+    settled_since_ns: Option<u64>,
+    from_settle: StdAcc,
+    last: Window,
+    last_std: StdAcc,
+}
+
+impl PlateauAcc {
+    fn new(p: &StepPlateau) -> Self {
+        let a_rad = p.amplitude_deg / DEG;
+        PlateauAcc {
+            p: *p,
+            sign: if a_rad < 0.0 { -1.0 } else { 1.0 },
+            a: a_rad.abs(),
+            a_rad,
+            w: Window::new(p.start_s, p.end_s, true),
+            n: 0,
+            t10_ns: None,
+            t90_ns: None,
+            peak: f64::NEG_INFINITY,
+            settled_since_ns: None,
+            from_settle: StdAcc::default(),
+            last: Window::new(p.end_s - 0.1, p.end_s, true),
+            last_std: StdAcc::default(),
+        }
+    }
+    fn push(&mut self, pass: Pass, s: &MetricSample) {
+        if self.last.contains(s.t_ns) {
+            self.last_std.push(pass, s.e1_deg());
+        }
+        if !self.w.contains(s.t_ns) {
+            return;
+        }
+        match pass {
+            Pass::First => {
+                self.n += 1;
+                let y = s.angle_rad * self.sign;
+                if self.t10_ns.is_none() && y >= 0.1 * self.a {
+                    self.t10_ns = Some(s.t_ns);
+                }
+                if self.t90_ns.is_none() && y >= 0.9 * self.a {
+                    self.t90_ns = Some(s.t_ns);
+                }
+                self.peak = self.peak.max(y);
+                if (s.angle_rad - self.a_rad).abs() > 0.02 * self.a {
+                    self.settled_since_ns = None;
+                    self.from_settle = StdAcc::default();
+                } else {
+                    if self.settled_since_ns.is_none() {
+                        self.settled_since_ns = Some(s.t_ns);
+                    }
+                    self.from_settle.push(pass, s.e1_deg());
+                }
+            }
+            Pass::Second => {
+                if self.settled_since_ns.is_some_and(|t| s.t_ns >= t) {
+                    self.from_settle.push(pass, s.e1_deg());
+                }
+            }
+        }
+    }
+    fn end_first(&mut self) {
+        self.from_settle.end_first();
+        self.last_std.end_first();
+    }
+    fn value(&self) -> PlateauMetrics {
+        let p = &self.p;
+        if self.n == 0 {
+            // The run ended before the plateau (a shortened or interrupted run).
+            return PlateauMetrics {
+                amplitude_deg: p.amplitude_deg,
+                rise_s: None,
+                settling_s: None,
+                overshoot_pct: f64::NAN,
+                ss_rms_deg: None,
+                ss_rms_from_settle_deg: None,
+            };
+        }
+        let t_s = |t: u64| t as f64 * 1e-9;
+        let rise_s = match (self.t10_ns, self.t90_ns) {
+            (Some(t10), Some(t90)) => Some(t_s(t90) - t_s(t10)),
+            _ => None,
+        };
+        let overshoot_pct = if self.a > 0.0 && self.peak.is_finite() {
+            ((self.peak - self.a) / self.a).max(0.0) * 100.0
+        } else {
+            0.0
+        };
+        PlateauMetrics {
+            amplitude_deg: p.amplitude_deg,
+            rise_s,
+            settling_s: self.settled_since_ns.map(|t| t_s(t) - p.start_s),
+            overshoot_pct,
+            ss_rms_deg: self.last_std.value(),
+            ss_rms_from_settle_deg: self.settled_since_ns.and_then(|_| self.from_settle.value()),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Kind {
+    Sine(Box<SineAcc>),
+    Steps(Vec<PlateauAcc>),
+    Hold(FiguresAcc),
+}
+
+/// The metrics of one axis folded from its samples in constant memory (whatever the run's
+/// length): feed every sample in time order with [`Pass::First`], call
+/// [`MetricsAccumulator::end_first_pass`], feed the same samples again with
+/// [`Pass::Second`] (the standard deviations remove a mean known only after the first pass),
+/// then [`MetricsAccumulator::finish`]. The result equals [`axis_metrics`] over the same
+/// samples bit for bit (it is what `axis_metrics` runs).
+#[derive(Debug, Clone)]
+pub struct MetricsAccumulator {
+    kind: Kind,
+}
+
+impl MetricsAccumulator {
+    pub fn new(reference: &Reference, duration_s: f64, windows: &MetricWindows) -> Self {
+        let whole = Window::new(windows.window_start_s, duration_s, true);
+        let kind = match reference {
+            Reference::Sine { freq_hz, .. } => Kind::Sine(Box::new(SineAcc::new(
+                2.0 * std::f64::consts::PI * freq_hz,
+                duration_s,
+                windows,
+            ))),
+            Reference::Steps { plateaus, .. } => {
+                Kind::Steps(plateaus.iter().map(PlateauAcc::new).collect())
+            }
+            Reference::Hold { .. } => Kind::Hold(FiguresAcc::new(whole)),
+        };
+        MetricsAccumulator { kind }
+    }
+
+    /// One sample, in time order, in `pass`.
+    pub fn push(&mut self, pass: Pass, s: &MetricSample) {
+        match &mut self.kind {
+            Kind::Sine(a) => a.push(pass, s),
+            Kind::Steps(ps) => ps.iter_mut().for_each(|p| p.push(pass, s)),
+            Kind::Hold(a) => a.push(pass, s),
+        }
+    }
+
+    /// Between the two passes.
+    pub fn end_first_pass(&mut self) {
+        match &mut self.kind {
+            Kind::Sine(a) => a.end_first(),
+            Kind::Steps(ps) => ps.iter_mut().for_each(PlateauAcc::end_first),
+            Kind::Hold(a) => a.end_first(),
+        }
+    }
+
+    /// The metrics, after the second pass.
+    pub fn finish(&self) -> AxisMetrics {
+        match &self.kind {
+            Kind::Sine(a) => AxisMetrics::Sine(a.value()),
+            Kind::Steps(ps) => AxisMetrics::Steps(StepMetrics {
+                steps: ps.iter().map(PlateauAcc::value).collect(),
+            }),
+            Kind::Hold(a) => AxisMetrics::Hold(a.value()),
+        }
+    }
+}
+
 /// Sine metrics (spec section 6, Case 1) with angular frequency `omega_rad_s`.
 pub fn sine_metrics(
     samples: &[MetricSample],
@@ -206,114 +579,34 @@ pub fn sine_metrics(
     windows: &MetricWindows,
     omega_rad_s: f64,
 ) -> SineMetrics {
-    let w = window(samples, windows.window_start_s, duration_s, true);
-    let pre = window(
-        samples,
-        windows.window_start_s,
-        windows.pre_disturbance_end_s,
-        false,
-    );
-    let search = window(samples, 0.0, windows.pre_disturbance_end_s, false);
-    let convergence_s = match search
-        .iter()
-        .rposition(|s| s.e1_deg().abs() > windows.convergence_band_deg)
-    {
-        None => search.first().map(MetricSample::t_s),
-        Some(last_out) => search.get(last_out + 1).map(MetricSample::t_s),
-    };
-    let phase_d = fitted_phase(w, omega_rad_s, |s| s.ref_rad);
-    let phase = fitted_phase(w, omega_rad_s, |s| s.angle_rad);
-    SineMetrics {
-        window: error_figures(w),
-        convergence_s,
-        phase_lag_rad: wrap_pi(phase_d - phase),
-        pre_disturbance: error_figures(pre),
-    }
+    let mut a = SineAcc::new(omega_rad_s, duration_s, windows);
+    samples.iter().for_each(|s| a.push(Pass::First, s));
+    a.end_first();
+    samples.iter().for_each(|s| a.push(Pass::Second, s));
+    a.value()
 }
 
 /// Step metrics (spec section 6, Case 2) of one plateau, over the samples in `[start, end]`.
 pub fn plateau_metrics(samples: &[MetricSample], p: &StepPlateau) -> PlateauMetrics {
-    let a_rad = p.amplitude_deg / DEG;
-    let sign = if a_rad < 0.0 { -1.0 } else { 1.0 };
-    let a = a_rad.abs();
-    let w = window(samples, p.start_s, p.end_s, true);
-    if w.is_empty() {
-        // The run ended before the plateau (a shortened or interrupted run).
-        return PlateauMetrics {
-            amplitude_deg: p.amplitude_deg,
-            rise_s: None,
-            settling_s: None,
-            overshoot_pct: f64::NAN,
-            ss_rms_deg: None,
-            ss_rms_from_settle_deg: None,
-        };
-    }
-    let first_at = |frac: f64| {
-        w.iter()
-            .find(|s| s.angle_rad * sign >= frac * a)
-            .map(MetricSample::t_s)
-    };
-    let rise_s = match (first_at(0.1), first_at(0.9)) {
-        (Some(t10), Some(t90)) => Some(t90 - t10),
-        _ => None,
-    };
-    let outside = |s: &MetricSample| (s.angle_rad - a_rad).abs() > 0.02 * a;
-    let settle_idx = match w.iter().rposition(outside) {
-        None => Some(0),
-        Some(i) if i + 1 < w.len() => Some(i + 1),
-        Some(_) => None,
-    };
-    let settling_s = settle_idx.map(|i| w[i].t_s() - p.start_s);
-    let peak = w
-        .iter()
-        .map(|s| s.angle_rad * sign)
-        .fold(f64::NEG_INFINITY, f64::max);
-    let overshoot_pct = if a > 0.0 && peak.is_finite() {
-        ((peak - a) / a).max(0.0) * 100.0
-    } else {
-        0.0
-    };
-    let last = window(samples, p.end_s - 0.1, p.end_s, true);
-    let ss_rms_deg = std_n1(last.iter().map(MetricSample::e1_deg));
-    let ss_rms_from_settle_deg =
-        settle_idx.and_then(|i| std_n1(w[i..].iter().map(MetricSample::e1_deg)));
-    PlateauMetrics {
-        amplitude_deg: p.amplitude_deg,
-        rise_s,
-        settling_s,
-        overshoot_pct,
-        ss_rms_deg,
-        ss_rms_from_settle_deg,
-    }
+    let mut a = PlateauAcc::new(p);
+    samples.iter().for_each(|s| a.push(Pass::First, s));
+    a.end_first();
+    samples.iter().for_each(|s| a.push(Pass::Second, s));
+    a.value()
 }
 
-/// The metrics of one axis whose reference is `reference`.
+/// The metrics of one axis whose reference is `reference`, over samples in time order.
 pub fn axis_metrics(
     samples: &[MetricSample],
     reference: &Reference,
     duration_s: f64,
     windows: &MetricWindows,
 ) -> AxisMetrics {
-    match reference {
-        Reference::Sine { freq_hz, .. } => AxisMetrics::Sine(sine_metrics(
-            samples,
-            duration_s,
-            windows,
-            2.0 * std::f64::consts::PI * freq_hz,
-        )),
-        Reference::Steps { plateaus, .. } => AxisMetrics::Steps(StepMetrics {
-            steps: plateaus
-                .iter()
-                .map(|p| plateau_metrics(samples, p))
-                .collect(),
-        }),
-        Reference::Hold { .. } => AxisMetrics::Hold(error_figures(window(
-            samples,
-            windows.window_start_s,
-            duration_s,
-            true,
-        ))),
-    }
+    let mut a = MetricsAccumulator::new(reference, duration_s, windows);
+    samples.iter().for_each(|s| a.push(Pass::First, s));
+    a.end_first_pass();
+    samples.iter().for_each(|s| a.push(Pass::Second, s));
+    a.finish()
 }
 
 #[cfg(test)]

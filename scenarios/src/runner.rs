@@ -173,7 +173,12 @@ pub struct AxisRow {
 pub struct TraceRow {
     pub k: u64,
     pub t_ns: u64,
+    /// `None` for an axis not in the run, or every axis of a period without the plant's truth.
     pub axes: [Option<AxisRow>; AXES],
+    /// The controller's telemetry of this period is missing (a skipped stale sample, a lost
+    /// record): every `step` is then meaningless, written as empty cells and left out of the
+    /// metrics, never taken as zeros.
+    pub missing_telemetry: bool,
 }
 
 /// Everything a run produced.
@@ -197,6 +202,7 @@ impl RunRecord {
             let samples: Vec<MetricSample> = self
                 .rows
                 .iter()
+                .filter(|r| !r.missing_telemetry)
                 .filter_map(|r| {
                     r.axes[name.index()].map(|a| MetricSample {
                         t_ns: r.t_ns,
@@ -223,7 +229,7 @@ impl RunRecord {
                 r.axes.iter().flatten().any(|a| {
                     !(a.plant.angle_rad.is_finite()
                         && a.plant.rate_rad_s.is_finite()
-                        && a.step.output.u.is_finite())
+                        && (r.missing_telemetry || a.step.output.u.is_finite()))
                 })
             })
             .map(|r| r.t_ns as f64 * 1e-9)
@@ -341,6 +347,7 @@ pub fn run_lockstep_with(
             k: truth.k,
             t_ns: truth.t_ns,
             axes: [None; AXES],
+            missing_telemetry: false,
         };
         for ((slot, p), step) in row.axes.iter_mut().zip(truth.axes).zip(steps) {
             *slot = p.map(|plant| AxisRow {

@@ -3,11 +3,21 @@
 //! Floats are written with Rust's shortest round-trip formatting, so a trace read back gives
 //! the exact f64 values, and two traces are equal as files exactly when the runs are equal bit
 //! for bit.
+//!
+//! A value the harness did not get is an empty cell, never a zero: a period whose controller
+//! telemetry is missing (a skipped stale sample, a lost record) has empty reference, `u` and
+//! law-term cells; a period whose plant truth is missing has every axis cell empty.
+//! [`TraceReader`] reads a trace back one row at a time (constant memory), up to its last whole
+//! row, and [`metrics_from_trace`] computes the tracking metrics from it.
 
-use std::io::{self, Write};
+use std::collections::BTreeMap;
+use std::io::{self, BufRead, Write};
 
-use crate::doc::AxisName;
-use crate::runner::TraceRow;
+use bridge::wire::AXES;
+
+use crate::doc::{AxisName, MetricWindows};
+use crate::metrics::{AxisMetrics, MetricSample, MetricsAccumulator, Pass};
+use crate::runner::{RunPlan, TraceRow};
 
 /// Per-axis columns, in order; each is prefixed with the axis name (`A_angle_rad`).
 pub const AXIS_COLUMNS: [&str; 18] = [
@@ -60,6 +70,21 @@ impl<W: Write> TraceWriter<W> {
             write!(self.out, "{run},{seed},{},{}", r.k, r.t_ns as f64 * 1e-9)?;
             for a in &self.axes {
                 match &r.axes[a.index()] {
+                    Some(x) if r.missing_telemetry => {
+                        // The plant's columns; the controller's are missing, not zero.
+                        let p = &x.plant;
+                        write!(
+                            self.out,
+                            ",,,{},{},{},{},{},{},,,,,,,,,,{}",
+                            p.angle_rad,
+                            p.rate_rad_s,
+                            p.measured_angle_rad,
+                            p.measured_rate_rad_s,
+                            p.encoder_counts,
+                            p.current_a,
+                            p.status
+                        )?;
+                    }
                     Some(x) => {
                         let (p, s, o) = (&x.plant, &x.step, &x.step.output);
                         let t = &o.terms;
@@ -108,4 +133,201 @@ impl<W: Write> TraceWriter<W> {
         self.out.flush()?;
         Ok(self.out)
     }
+}
+
+/// One axis of a row read back: what the metrics need. A `None` was an empty cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReadAxis {
+    pub ref_rad: Option<f64>,
+    pub ref_rad_s: Option<f64>,
+    pub angle_rad: f64,
+    pub rate_rad_s: f64,
+    pub u: Option<f64>,
+}
+
+/// One row read back.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReadRow {
+    pub run: usize,
+    pub k: u64,
+    /// The period's plant time, ns (exact: recovered from the shortest round-trip `t_s`).
+    pub t_ns: u64,
+    /// `None`: the axis is not in the trace, or the row has no truth for it.
+    pub axes: [Option<ReadAxis>; AXES],
+}
+
+/// Reads a trace written by [`TraceWriter`] one row at a time. A last line without its newline
+/// (a trace cut by a crash or a full disk) is not a row: reading stops before it and
+/// [`TraceReader::truncated`] says so.
+#[derive(Debug)]
+pub struct TraceReader<R: BufRead> {
+    input: R,
+    /// Per axis, the columns of `ref_rad`, `ref_rad_s`, `angle_rad`, `rate_rad_s`, `u`.
+    cols: [Option<[usize; 5]>; AXES],
+    line: String,
+    /// Data rows read so far (the header not counted).
+    pub rows: u64,
+    /// The trace ended in a partial line.
+    pub truncated: bool,
+}
+
+fn bad(what: String) -> io::Error {
+    io::Error::new(io::ErrorKind::InvalidData, what)
+}
+
+impl<R: BufRead> TraceReader<R> {
+    /// Reads the header.
+    pub fn new(mut input: R) -> io::Result<Self> {
+        let mut line = String::new();
+        input.read_line(&mut line)?;
+        let header: Vec<&str> = line.trim_end_matches('\n').split(',').collect();
+        if header.get(..4) != Some(&["run", "seed", "k", "t_s"][..]) {
+            return Err(bad(format!("not a trace header: {:?}", line.trim_end())));
+        }
+        let mut cols = [None; AXES];
+        for a in [AxisName::A, AxisName::R, AxisName::P] {
+            let find = |c: &str| {
+                let name = format!("{}_{c}", a.as_str());
+                header.iter().position(|h| *h == name)
+            };
+            if let (Some(r), Some(rs), Some(y), Some(v), Some(u)) = (
+                find("ref_rad"),
+                find("ref_rad_s"),
+                find("angle_rad"),
+                find("rate_rad_s"),
+                find("u"),
+            ) {
+                cols[a.index()] = Some([r, rs, y, v, u]);
+            }
+        }
+        Ok(TraceReader {
+            input,
+            cols,
+            line: String::new(),
+            rows: 0,
+            truncated: false,
+        })
+    }
+
+    /// The next whole row; `None` at the end (or before a partial last line).
+    pub fn next_row(&mut self) -> io::Result<Option<ReadRow>> {
+        self.line.clear();
+        if self.input.read_line(&mut self.line)? == 0 {
+            return Ok(None);
+        }
+        if !self.line.ends_with('\n') {
+            self.truncated = true;
+            return Ok(None);
+        }
+        let row_no = self.rows + 1;
+        let cells: Vec<&str> = self.line.trim_end_matches('\n').split(',').collect();
+        let num = |i: usize| -> io::Result<Option<f64>> {
+            match cells.get(i).copied() {
+                None | Some("") => Ok(None),
+                Some(c) => c
+                    .parse::<f64>()
+                    .map(Some)
+                    .map_err(|e| bad(format!("trace row {row_no}, column {}: {c:?}: {e}", i + 1))),
+            }
+        };
+        let int = |i: usize| -> io::Result<u64> {
+            cells
+                .get(i)
+                .and_then(|c| c.parse::<u64>().ok())
+                .ok_or_else(|| {
+                    bad(format!(
+                        "trace row {row_no}, column {}: not an integer",
+                        i + 1
+                    ))
+                })
+        };
+        let run = int(0)? as usize;
+        let k = int(2)?;
+        let t_s = num(3)?.ok_or_else(|| bad(format!("trace row {row_no}: no t_s")))?;
+        let mut axes = [None; AXES];
+        for (slot, cols) in axes.iter_mut().zip(self.cols) {
+            let Some([r, rs, y, v, u]) = cols else {
+                continue;
+            };
+            if let (Some(angle_rad), Some(rate_rad_s)) = (num(y)?, num(v)?) {
+                *slot = Some(ReadAxis {
+                    ref_rad: num(r)?,
+                    ref_rad_s: num(rs)?,
+                    angle_rad,
+                    rate_rad_s,
+                    u: num(u)?,
+                });
+            }
+        }
+        self.rows += 1;
+        Ok(Some(ReadRow {
+            run,
+            k,
+            t_ns: (t_s * 1e9).round() as u64,
+            axes,
+        }))
+    }
+}
+
+/// The tracking metrics of every axis with a reference in `plan`, and the time of the first
+/// non-finite state or command, computed from a trace read back twice from `open()` (the two
+/// passes of [`MetricsAccumulator`]): constant memory at any length, and equal bit for bit to
+/// the metrics of the same rows in memory ([`crate::runner::RunRecord::metrics`]). A period
+/// whose reference (telemetry) or truth is missing is left out.
+pub fn metrics_from_trace<R: BufRead>(
+    mut open: impl FnMut() -> io::Result<R>,
+    plan: &RunPlan,
+    windows: &MetricWindows,
+) -> io::Result<(BTreeMap<AxisName, AxisMetrics>, Option<f64>)> {
+    let mut accs: Vec<(AxisName, MetricsAccumulator)> = [AxisName::A, AxisName::R, AxisName::P]
+        .into_iter()
+        .filter_map(|name| {
+            let (_, _, reference) = plan.laws[name.index()].as_ref()?;
+            Some((
+                name,
+                MetricsAccumulator::new(reference, plan.duration_s, windows),
+            ))
+        })
+        .collect();
+    let mut diverged_at_s = None;
+    for pass in [Pass::First, Pass::Second] {
+        let mut reader = TraceReader::new(open()?)?;
+        while let Some(row) = reader.next_row()? {
+            if pass == Pass::First && diverged_at_s.is_none() {
+                let bad = row.axes.iter().flatten().any(|a| {
+                    !(a.angle_rad.is_finite()
+                        && a.rate_rad_s.is_finite()
+                        && a.u.is_none_or(f64::is_finite))
+                });
+                if bad {
+                    diverged_at_s = Some(row.t_ns as f64 * 1e-9);
+                }
+            }
+            for (name, acc) in accs.iter_mut() {
+                let Some(a) = row.axes[name.index()] else {
+                    continue;
+                };
+                let (Some(ref_rad), Some(ref_rad_s)) = (a.ref_rad, a.ref_rad_s) else {
+                    continue;
+                };
+                acc.push(
+                    pass,
+                    &MetricSample {
+                        t_ns: row.t_ns,
+                        ref_rad,
+                        ref_rad_s,
+                        angle_rad: a.angle_rad,
+                        rate_rad_s: a.rate_rad_s,
+                    },
+                );
+            }
+        }
+        if pass == Pass::First {
+            accs.iter_mut().for_each(|(_, a)| a.end_first_pass());
+        }
+    }
+    Ok((
+        accs.into_iter().map(|(n, a)| (n, a.finish())).collect(),
+        diverged_at_s,
+    ))
 }

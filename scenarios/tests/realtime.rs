@@ -90,6 +90,25 @@ fn lockstep_over_iceoryx2_equals_hil_sim_bit_for_bit() {
         assert_eq!(r["mode"], "lockstep");
         assert_eq!(r["runs"][0]["timing"]["lost_samples"], 0);
         assert_eq!(r["runs"][0]["complete"], true);
+        let t = &r["runs"][0]["timing"];
+        for k in [
+            "lost_truth",
+            "lost_telemetry",
+            "missing_truth",
+            "missing_telemetry",
+        ] {
+            assert_eq!(t[k], 0, "{k}: {t}");
+        }
+        if scenario == "scenarios/paper-sine.json" {
+            // The whole run: the bridge's metrics (from its trace on disk, streamed) are
+            // hil sim's (from the rows in memory), bit for bit.
+            let sim = json(&dir.path().join("s.json"));
+            assert_eq!(r["runs"][0]["axes"], sim["runs"][0]["axes"]);
+            assert_eq!(
+                r["runs"][0]["diverged_at_s"],
+                sim["runs"][0]["diverged_at_s"]
+            );
+        }
     }
 }
 
@@ -331,6 +350,8 @@ fn ctrl_c_stops_all_three_and_still_writes_the_report_and_trace() {
     assert_eq!(run["interrupted"], true);
     let rows = run["timing"]["periods"].as_u64().unwrap();
     assert!(rows > 300 && rows < 30_000, "{rows} periods recorded");
+    // Periods without truth have a row too (marked, every axis cell empty).
+    let rows = rows + run["timing"]["missing_truth"].as_u64().unwrap();
     let trace =
         std::fs::read_to_string(Path::new(run["run_dir"].as_str().unwrap()).join("trace.csv"))
             .unwrap();
@@ -375,4 +396,257 @@ fn a_run_after_kill_9_of_every_process_starts_cleanly() {
     let r = json(&dir.path().join("r2.json"));
     assert_eq!(r["runs"][0]["complete"], true, "{r}");
     assert_eq!(r["runs"][0]["timing"]["periods"], 501);
+}
+
+/// A trace read as text: the header's column index by name, and the rows' cells.
+struct Csv {
+    cols: std::collections::HashMap<String, usize>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    fn read(p: &Path) -> Csv {
+        let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        let mut lines = text.lines();
+        let cols = lines
+            .next()
+            .unwrap()
+            .split(',')
+            .enumerate()
+            .map(|(i, c)| (c.to_string(), i))
+            .collect();
+        let rows = lines
+            .map(|l| l.split(',').map(str::to_string).collect())
+            .collect();
+        Csv { cols, rows }
+    }
+    fn cell<'a>(&self, row: &'a [String], col: &str) -> &'a str {
+        &row[self.cols[col]]
+    }
+    fn f64(&self, row: &[String], col: &str) -> Option<f64> {
+        let c = self.cell(row, col);
+        (!c.is_empty()).then(|| c.parse().unwrap())
+    }
+}
+
+fn signal_for(pid: i32, ms: u64) {
+    kill(pid, "-STOP");
+    std::thread::sleep(Duration::from_millis(ms));
+    kill(pid, "-CONT");
+}
+
+/// Issue 10, item 1: a period whose controller telemetry is missing (here: the controller,
+/// stopped for 30 ms twice, skips the stale samples when it resumes) is marked missing in the
+/// trace (empty reference, `u` and law-term cells; the plant's cells kept), counted, and left
+/// out of the tracking metrics, never taken as zeros (which gave `pos_mae_deg` 19.8 deg).
+#[test]
+fn a_period_without_telemetry_is_missing_in_the_trace_and_left_out_of_the_metrics() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let (child, runs) = start_run(dir.path(), "3");
+    let _plant = wait_pid(&runs, "plant");
+    let controller = wait_pid(&runs, "controller");
+    std::thread::sleep(Duration::from_millis(800));
+    signal_for(controller, 30);
+    std::thread::sleep(Duration::from_millis(600));
+    signal_for(controller, 30);
+    let o = child.wait_with_output().unwrap();
+    // The verdict may fail on this shared VM (misses); an error may not.
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let r = json(&dir.path().join("r.json"));
+    let run = &r["runs"][0];
+    let t = &run["timing"];
+    let n = |k: &str| t[k].as_u64().unwrap_or_else(|| panic!("timing.{k}: {t}"));
+    assert!(
+        n("missing_telemetry") > 0,
+        "the stops made no period without telemetry: {t}"
+    );
+    assert!(n("lost_telemetry") >= n("missing_telemetry"), "{t}");
+    let trace = Csv::read(&Path::new(run["run_dir"].as_str().unwrap()).join("trace.csv"));
+    let mut missing = 0;
+    for row in &trace.rows {
+        if trace.cell(row, "A_ref_rad").is_empty() {
+            missing += 1;
+            for c in ["A_ref_rad_s", "A_u", "A_u_eq", "A_s", "R_ref_rad", "P_u"] {
+                assert_eq!(trace.cell(row, c), "", "{c} of a period without telemetry");
+            }
+            assert!(trace.f64(row, "A_angle_rad").is_some(), "the truth is kept");
+        }
+    }
+    assert_eq!(
+        missing,
+        n("missing_telemetry"),
+        "the trace marks every one: {t}"
+    );
+    // The metrics are those of the periods that have data: max |e1| and max |e2| of axis A
+    // (a sine) over [0.2 s, 3 s], recomputed here from the present rows, bit for bit.
+    let deg = 180.0 / std::f64::consts::PI;
+    let (mut e1, mut e2) = (0.0f64, 0.0f64);
+    for row in &trace.rows {
+        let (Some(r), Some(rv)) = (trace.f64(row, "A_ref_rad"), trace.f64(row, "A_ref_rad_s"))
+        else {
+            continue;
+        };
+        let t_ns = (trace.f64(row, "t_s").unwrap() * 1e9).round() as u64;
+        if t_ns < 200_000_000 {
+            continue;
+        }
+        let (y, v) = (
+            trace.f64(row, "A_angle_rad").unwrap(),
+            trace.f64(row, "A_rate_rad_s").unwrap(),
+        );
+        e1 = e1.max(((y - r) * deg).abs());
+        e2 = e2.max(((v - rv) * deg).abs());
+    }
+    let a = &run["axes"]["A"];
+    assert_eq!(a["pos_mae_deg"].as_f64(), Some(e1), "{a}");
+    assert_eq!(a["spd_mae_dps"].as_f64(), Some(e2), "{a}");
+}
+
+/// Issue 10, item 2: records the bridge never got are counted from k = 0, not from the first
+/// one it received. The bridge is stopped before the plant starts, so its subscriptions
+/// overflow and the first records it gets are those of k ~ 1,000 or later: the trace still
+/// starts at k = 0 (rows without truth, marked), and the lost truth and telemetry are counted
+/// against the periods the plant ran (which once read "periods 4,096, truth loss 0").
+#[test]
+fn records_lost_before_the_bridge_got_its_first_are_counted_from_k_0() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    let child = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args([
+            "run",
+            "scenarios/paper-sine.json",
+            "--controller",
+            "pid",
+            "--duration",
+            "6",
+            "--json",
+            s(&dir.path().join("r.json")),
+            "--out",
+            s(&runs),
+            "-q",
+        ])
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let bridge = wait_pid(&runs, "bridge");
+    kill(bridge, "-STOP");
+    let _plant = wait_pid(&runs, "plant");
+    std::thread::sleep(Duration::from_millis(5_500));
+    kill(bridge, "-CONT");
+    let o = child.wait_with_output().unwrap();
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let r = json(&dir.path().join("r.json"));
+    let run = &r["runs"][0];
+    let t = &run["timing"];
+    let n = |k: &str| t[k].as_u64().unwrap_or_else(|| panic!("timing.{k}: {t}"));
+    assert_eq!(n("periods_planned"), 6001, "{t}");
+    assert_eq!(n("plant_periods"), 6001, "the plant ran every period: {t}");
+    assert!(
+        n("lost_truth") > 0,
+        "the stopped bridge lost the first truths: {t}"
+    );
+    assert_eq!(
+        n("periods") + n("lost_truth"),
+        6001,
+        "every period counted: {t}"
+    );
+    assert_eq!(t["monitor_loss"]["truth"], t["lost_truth"], "{t}");
+    assert!(n("lost_telemetry") > 0, "{t}");
+    let trace = Csv::read(&Path::new(run["run_dir"].as_str().unwrap()).join("trace.csv"));
+    assert_eq!(
+        trace.cell(&trace.rows[0], "k"),
+        "0",
+        "the trace starts at k = 0"
+    );
+    let without_truth = trace
+        .rows
+        .iter()
+        .filter(|row| trace.cell(row, "A_angle_rad").is_empty())
+        .count() as u64;
+    assert_eq!(without_truth, n("missing_truth"), "{t}");
+    assert!(
+        n("missing_truth") > 0 && n("missing_truth") <= n("lost_truth"),
+        "{t}"
+    );
+    assert_eq!(
+        trace.rows.len() as u64,
+        n("periods") + n("missing_truth"),
+        "a row per period with truth, and one marking each missing one"
+    );
+}
+
+/// The peak resident memory (VmHWM) of the bridge of a lockstep run of `duration` s, KiB:
+/// polled from /proc while it runs (its last reading is the peak up to then), and its own
+/// figure at the end where it reports one.
+fn bridge_peak_kib(dir: &Path, duration: &str) -> u64 {
+    let runs = dir.join(format!("runs-{duration}"));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args([
+            "run",
+            "scenarios/paper-sine.json",
+            "--lockstep",
+            "--controller",
+            "pid",
+            "--duration",
+            duration,
+            "--out",
+            s(&runs),
+            "-q",
+        ])
+        .current_dir(root())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let bridge = wait_pid(&runs, "bridge");
+    let mut peak = 0;
+    while let Ok(text) = std::fs::read_to_string(format!("/proc/{bridge}/status")) {
+        if let Some(kib) = text
+            .lines()
+            .find(|l| l.starts_with("VmHWM:"))
+            .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        {
+            peak = peak.max(kib);
+        }
+        if text
+            .lines()
+            .any(|l| l.starts_with("State:") && l.contains('Z'))
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let st = child.wait().unwrap();
+    assert!(matches!(st.code(), Some(0 | 1)), "{st}");
+    for e in std::fs::read_dir(&runs).unwrap().flatten() {
+        if let Some(v) = std::fs::read_to_string(e.path().join("bridge-report.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        {
+            peak = peak.max(v["memory_peak_kib"].as_u64().unwrap_or(0));
+        }
+    }
+    assert!(peak > 0, "no memory figure of the bridge");
+    peak
+}
+
+/// Issue 10, item 13: the bridge of `hil run` keeps nothing per period (it used to keep and
+/// lock a row of ~600 bytes per period: 1.09 GB at 1,800 s): a run 12 times longer does not
+/// make its peak memory grow by more than a few MB (it grew by ~35 MB here). The metrics are
+/// computed from the trace on disk, in two streaming passes.
+#[test]
+fn the_bridge_memory_does_not_grow_with_the_run() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let short = bridge_peak_kib(dir.path(), "5");
+    let long = bridge_peak_kib(dir.path(), "60");
+    // 55,000 more periods: 8 MB is under 150 bytes a period.
+    assert!(
+        long < short + 8 * 1024,
+        "the bridge's peak memory grew from {short} KiB (5 s) to {long} KiB (60 s)"
+    );
 }

@@ -24,13 +24,17 @@ use serde::{Deserialize, Serialize};
 use super::RunConfig;
 use crate::node::{axis_sample_of, axis_step_of};
 use crate::report::RunReport;
-use crate::runner::{AxisRow, RunRecord, TraceRow};
+use crate::runner::{AxisRow, TraceRow};
 use crate::trace::TraceWriter;
 
 /// Entries kept while a period's messages come together.
 const WINDOW: usize = 8192;
 /// A period whose messages are still incomplete this many periods later is written as is.
 const GIVE_UP_AFTER: u64 = 256;
+/// Misses and overruns kept for the machine-noise attribution at the end of the run (the
+/// canary keeps a bounded list of gaps too): the oldest beyond this are dropped and counted
+/// as unexplained (`machine_noise.unattributed`), so memory stays constant at any duration.
+const MAX_WINDOWS: usize = 65_536;
 /// A miss up to this long after a gap of machine noise is explained by it: after a host stall
 /// the loop catches up (overruns, stale samples skipped) and its first periods miss too.
 const RECOVERY_NS: u64 = 5_000_000;
@@ -51,6 +55,10 @@ pub struct NoiseAttribution {
     pub misses_unexplained: u64,
     pub overruns_explained: u64,
     pub overruns_unexplained: u64,
+    /// Misses and overruns beyond the bounded list the attribution keeps (the oldest are
+    /// dropped): counted as unexplained.
+    #[serde(default)]
+    pub unattributed: u64,
 }
 
 /// Messages the bridge itself did not see (its subscriptions overflowed): the trace and the
@@ -59,7 +67,9 @@ pub struct NoiseAttribution {
 /// samples it skipped; those are `stale_samples`.)
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MonitorLoss {
+    /// Samples of the plant's periods, from k = 0 to its last, the bridge never saw.
     pub samples: u64,
+    /// Truth records likewise (the same as `timing.lost_truth`).
     pub truth: u64,
 }
 
@@ -95,6 +105,28 @@ pub struct Timing {
     pub max_consecutive_misses: u64,
     pub machine_noise: NoiseAttribution,
     pub monitor_loss: MonitorLoss,
+    /// Periods the plan has (`duration_s / Ts + 1`).
+    #[serde(default)]
+    pub periods_planned: u64,
+    /// Periods the plant ran, from k = 0: its own count (`plant-timing.json`) or, without it,
+    /// the newest truth the bridge saw plus one. `null` when nothing says.
+    #[serde(default)]
+    pub plant_periods: Option<u64>,
+    /// Of the plant's periods, those whose truth record the bridge never got (from k = 0 to
+    /// the plant's last period, whatever the cause).
+    #[serde(default)]
+    pub lost_truth: u64,
+    /// Of the plant's periods, those whose controller telemetry the bridge never got (a
+    /// sample the controller skipped as stale or never received, a record lost).
+    #[serde(default)]
+    pub lost_telemetry: u64,
+    /// Trace rows without the plant's truth: every axis cell empty; not in the metrics.
+    #[serde(default)]
+    pub missing_truth: u64,
+    /// Trace rows with the truth but without the controller's telemetry: the reference, `u`
+    /// and law-term cells empty; not in the tracking metrics.
+    #[serde(default)]
+    pub missing_telemetry: u64,
     /// On a CAN link: the measured bus load, %, with worst-case bit stuffing at 1 Mbit/s
     /// (and 5 Mbit/s data for CAN FD).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -123,7 +155,12 @@ pub struct BridgeReport {
     pub complete: bool,
     /// The run was stopped early (Ctrl-C, a process died).
     pub aborted: bool,
+    /// Rows of `trace.csv` (periods with truth, plus the rows marking periods without it).
     pub trace_rows: u64,
+    /// The bridge's peak resident memory (VmHWM), KiB; `null` where it cannot be read. It does
+    /// not grow with the run's duration: nothing is kept per period.
+    #[serde(default)]
+    pub memory_peak_kib: Option<u64>,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -139,7 +176,11 @@ struct Assembler {
     slots: Vec<Slot>,
     next: u64,
     newest_truth: Option<u64>,
-    rows: Vec<TraceRow>,
+    period_ns: u64,
+    /// Rows written without truth, and with truth but without telemetry.
+    missing_truth: u64,
+    missing_telemetry: u64,
+    trace_rows: u64,
     trace: Option<TraceWriter<BufWriter<File>>>,
     /// Soak mode: the streamed MCAP trace instead of the CSV and the rows in memory.
     mcap: Option<crate::soak::trace::TraceWriter>,
@@ -167,10 +208,26 @@ struct Assembler {
     last_truth: Option<TruthMsg>,
     last_telemetry: Option<TelemetryMsg>,
     max_consecutive: u64,
-    miss_windows: Vec<(u64, u64)>,
-    overrun_windows: Vec<(u64, u64)>,
+    /// The newest misses and overruns (bounded, see [`MAX_WINDOWS`]), and how many older
+    /// ones were dropped.
+    miss_windows: std::collections::VecDeque<(u64, u64)>,
+    overrun_windows: std::collections::VecDeque<(u64, u64)>,
+    windows_dropped: (u64, u64),
     complete: bool,
     aborted: bool,
+}
+
+/// Appends to a bounded list, dropping (and counting) the oldest when it is full.
+fn push_bounded(
+    list: &mut std::collections::VecDeque<(u64, u64)>,
+    dropped: &mut u64,
+    w: (u64, u64),
+) {
+    if list.len() == MAX_WINDOWS {
+        list.pop_front();
+        *dropped += 1;
+    }
+    list.push_back(w);
 }
 
 impl Assembler {
@@ -222,6 +279,9 @@ impl Assembler {
                     .newest_truth
                     .is_some_and(|n| n >= self.next + GIVE_UP_AFTER);
                 if (flush_all || behind) && self.newest_truth.is_some_and(|n| n > self.next) {
+                    // The period has no truth: it is marked in the trace (every axis cell
+                    // empty) and counted, never filled in.
+                    self.record_missing_truth(self.next)?;
                     self.slots[i] = Slot::default();
                     self.next += 1;
                     continue;
@@ -241,6 +301,21 @@ impl Assembler {
         }
     }
 
+    fn record_missing_truth(&mut self, k: u64) -> Result<()> {
+        self.missing_truth += 1;
+        if let Some(w) = self.trace.as_mut() {
+            let row = TraceRow {
+                k,
+                t_ns: k * self.period_ns,
+                axes: [None; AXES],
+                missing_telemetry: true,
+            };
+            w.write_run(self.plan_index, self.seed, std::slice::from_ref(&row))?;
+            self.trace_rows += 1;
+        }
+        Ok(())
+    }
+
     fn record(
         &mut self,
         t: &TruthMsg,
@@ -250,10 +325,12 @@ impl Assembler {
         if !self.lockstep && t.planned_ns != 0 {
             self.h_wake.record(t.wake_ns.saturating_sub(t.planned_ns));
             if t.flags & TruthMsg::FLAG_MISS != 0 {
-                self.miss_windows.push((t.planned_ns, t.deadline_ns));
+                let d = &mut self.windows_dropped.0;
+                push_bounded(&mut self.miss_windows, d, (t.planned_ns, t.deadline_ns));
             }
             if t.flags & TruthMsg::FLAG_OVERRUN != 0 {
-                self.overrun_windows.push((t.planned_ns, t.wake_ns));
+                let d = &mut self.windows_dropped.1;
+                push_bounded(&mut self.overrun_windows, d, (t.planned_ns, t.wake_ns));
             }
         }
         if t.command_rx_ns != 0 {
@@ -296,10 +373,16 @@ impl Assembler {
             m.write(&rec)?;
             return Ok(());
         }
+        // A period without telemetry is marked missing (empty cells), never zero-filled; the
+        // metrics are computed from the trace afterwards and leave such periods out.
+        if tel.is_none() {
+            self.missing_telemetry += 1;
+        }
         let mut row = TraceRow {
             k: t.seq,
             t_ns: t.plant_time_ns,
             axes: [None; AXES],
+            missing_telemetry: tel.is_none(),
         };
         for (i, slot) in row.axes.iter_mut().enumerate() {
             *slot = axis_sample_of(&t.axes[i]).map(|plant| AxisRow {
@@ -309,8 +392,8 @@ impl Assembler {
         }
         if let Some(w) = self.trace.as_mut() {
             w.write_run(self.plan_index, self.seed, std::slice::from_ref(&row))?;
+            self.trace_rows += 1;
         }
-        self.rows.push(row);
         Ok(())
     }
 }
@@ -377,11 +460,10 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         slots: vec![Slot::default(); WINDOW],
         next: 0,
         newest_truth: None,
-        rows: if cfg.soak {
-            Vec::new()
-        } else {
-            Vec::with_capacity(n as usize)
-        },
+        period_ns: plan.plant.period_ns,
+        missing_truth: 0,
+        missing_telemetry: 0,
+        trace_rows: 0,
         trace,
         mcap,
         bus_errors: (0, 0),
@@ -417,15 +499,18 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         last_truth: None,
         last_telemetry: None,
         max_consecutive: 0,
-        miss_windows: Vec::new(),
-        overrun_windows: Vec::new(),
+        miss_windows: std::collections::VecDeque::with_capacity(MAX_WINDOWS),
+        overrun_windows: std::collections::VecDeque::with_capacity(MAX_WINDOWS),
+        windows_dropped: (0, 0),
         complete: false,
         aborted: false,
     };
     if let Some(b) = bus.as_mut() {
         b.keep_samples(cfg.no_plant);
     }
-    let mut seen = [SeqTracker::default(); 4];
+    // Every stream of the plant's periods starts at k = 0: a record before the first one
+    // received is lost too.
+    let mut seen = [SeqTracker::starting_at(0); 4];
     let mut stop_at: Option<u64> = None;
     let mut last_flush = monotonic_ns();
     loop {
@@ -513,7 +598,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
 
     let noise: Option<NoiseReport> = canary.map(NoiseCanary::stop);
     let margin_ns = 100_000;
-    let count = |windows: &[(u64, u64)]| -> (u64, u64) {
+    let count = |windows: &std::collections::VecDeque<(u64, u64)>, dropped: u64| -> (u64, u64) {
         match &noise {
             Some(r) => {
                 let e = windows
@@ -522,13 +607,21 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
                         explains(&r.gap_list, s.saturating_sub(RECOVERY_NS), *e, margin_ns)
                     })
                     .count() as u64;
-                (e, windows.len() as u64 - e)
+                (e, windows.len() as u64 - e + dropped)
             }
-            None => (0, windows.len() as u64),
+            None => (0, windows.len() as u64 + dropped),
         }
     };
-    let (me, mu) = count(&a.miss_windows);
-    let (oe, ou) = count(&a.overrun_windows);
+    let (me, mu) = count(&a.miss_windows, a.windows_dropped.0);
+    let (oe, ou) = count(&a.overrun_windows, a.windows_dropped.1);
+    // The plant's own count of its periods (it writes it when its loop ends, before the
+    // bridge's last 300 ms), else what the truth says.
+    let plant_periods = super::read_json(&cfg.file("plant-timing.json"))
+        .and_then(|v| v["periods"].as_u64())
+        .into_iter()
+        .chain(a.newest_truth.map(|k| k + 1))
+        .max();
+    let end_k = plant_periods.unwrap_or(0);
     let t = a.last_truth.unwrap_or_default();
     let c = a.last_telemetry.unwrap_or_default();
     let timing = Timing {
@@ -553,11 +646,18 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
             misses_unexplained: mu,
             overruns_explained: oe,
             overruns_unexplained: ou,
+            unattributed: a.windows_dropped.0 + a.windows_dropped.1,
         },
         monitor_loss: MonitorLoss {
-            samples: seen[0].gaps,
-            truth: seen[2].gaps,
+            samples: seen[0].missing_before(end_k),
+            truth: seen[2].missing_before(end_k),
         },
+        periods_planned: n,
+        plant_periods,
+        lost_truth: seen[2].missing_before(end_k),
+        lost_telemetry: seen[3].missing_before(end_k),
+        missing_truth: a.missing_truth,
+        missing_telemetry: a.missing_telemetry,
         bus_load_pct: None,
         crc_errors: None,
         counter_errors: None,
@@ -579,28 +679,49 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         timing.lost_frames = Some(r.lost_frames);
         timing.bus = Some(r);
     }
-    let record = RunRecord { rows: a.rows };
+    // The tracking metrics from the trace on disk, read back in two streaming passes:
+    // nothing of the run is held in memory, and the figures equal `hil sim`'s of the same
+    // rows bit for bit. (A soak's are computed from its MCAP trace by `hil report`.)
+    let (axes, diverged_at_s) = if cfg.soak {
+        (Default::default(), None)
+    } else {
+        let path = cfg.file("trace.csv");
+        crate::trace::metrics_from_trace(
+            || File::open(&path).map(std::io::BufReader::new),
+            &plan,
+            &scenario.metrics,
+        )
+        .with_context(|| format!("cannot read the trace back: {}", path.display()))?
+    };
     let run = RunReport {
         run_index: plan.run_index,
         label: plan.label.clone(),
         controller: plan.controller,
         dj: plan.dj,
         seed: plan.seed,
-        diverged_at_s: record.diverged_at_s(),
-        axes: record.metrics(&plan, &scenario.metrics),
+        diverged_at_s,
+        axes,
     };
     let report = BridgeReport {
         run: serde_json::to_value(&run)?,
         timing,
         complete: a.complete,
         aborted: a.aborted,
-        trace_rows: a.recorded,
+        trace_rows: if cfg.soak { a.recorded } else { a.trace_rows },
+        memory_peak_kib: peak_rss_kib(),
     };
     super::write_atomic(
         &cfg.file("bridge-report.json"),
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;
     Ok(report)
+}
+
+/// This process's peak resident set (VmHWM), KiB.
+fn peak_rss_kib() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = text.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
 }
 
 /// The soak's `status.json`, for the progress line: cycles, misses, the round trip's p99 of
