@@ -726,4 +726,26 @@ mod tests {
         assert_eq!(m.settling_s, None);
         assert_eq!(m.ss_rms_from_settle_deg, None);
     }
+
+    #[test]
+    fn an_empty_window_has_no_figures_not_zeros() {
+        let f = error_figures(&[]);
+        assert!(f.pos_mae_deg.is_nan() && f.spd_mae_dps.is_nan() && f.pos_rms_deg.is_nan());
+    }
+
+    #[test]
+    fn the_two_pass_fold_equals_the_slice_formulas_bit_for_bit() {
+        // The old definitions, over a slice: mean by one sum, then the squared deviations.
+        let xs: Vec<f64> = (0..1000)
+            .map(|k| ((k as f64) * 0.37).sin() * 1e-3 + 0.1)
+            .collect();
+        let n = xs.len() as f64;
+        let mean = xs.iter().sum::<f64>() / n;
+        let ss: f64 = xs.iter().map(|x| (x - mean) * (x - mean)).sum();
+        let want = (ss / (n - 1.0)).sqrt();
+        assert_eq!(
+            std_n1(xs.iter().copied()).unwrap().to_bits(),
+            want.to_bits()
+        );
+    }
 }

@@ -331,3 +331,52 @@ pub fn metrics_from_trace<R: BufRead>(
         diverged_at_s,
     ))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_trace_is_read_back_exactly_with_missing_cells_and_up_to_its_last_whole_row() {
+        let axis = crate::runner::AxisRow::default();
+        let mut present = TraceRow {
+            k: 7,
+            t_ns: 7_000_000,
+            axes: [Some(axis), None, None],
+            missing_telemetry: false,
+        };
+        present.axes[0].as_mut().unwrap().plant.angle_rad = 0.1 + 0.2;
+        present.axes[0].as_mut().unwrap().step.reference.pos_rad = -1e-300;
+        let no_telemetry = TraceRow {
+            k: 8,
+            t_ns: 8_000_000,
+            missing_telemetry: true,
+            ..present
+        };
+        let no_truth = TraceRow {
+            k: 9,
+            t_ns: 9_000_000,
+            axes: [None; AXES],
+            missing_telemetry: true,
+        };
+        let mut w = TraceWriter::new(Vec::new(), &[AxisName::A]).unwrap();
+        w.write_run(0, 3, &[present, no_telemetry, no_truth])
+            .unwrap();
+        let mut bytes = w.finish().unwrap();
+        bytes.extend_from_slice(b"0,3,10,0.01,0.5"); // cut mid-row
+        let mut r = TraceReader::new(&bytes[..]).unwrap();
+        let a = r.next_row().unwrap().unwrap();
+        assert_eq!((a.k, a.t_ns), (7, 7_000_000));
+        let x = a.axes[0].unwrap();
+        assert_eq!(x.angle_rad, 0.1 + 0.2);
+        assert_eq!(x.ref_rad, Some(-1e-300));
+        assert_eq!(x.u, Some(0.0));
+        let b = r.next_row().unwrap().unwrap().axes[0].unwrap();
+        assert_eq!((b.ref_rad, b.ref_rad_s, b.u), (None, None, None));
+        assert_eq!(b.angle_rad, 0.1 + 0.2);
+        assert_eq!(r.next_row().unwrap().unwrap().axes, [None; AXES]);
+        assert_eq!(r.next_row().unwrap(), None);
+        assert!(r.truncated);
+        assert_eq!(r.rows, 3);
+    }
+}
