@@ -156,13 +156,16 @@ fn a_real_time_run_loses_and_duplicates_nothing_and_reports_its_timing() {
         );
     }
     // Every period is accounted for, however noisy the machine: the plant woke for each, and
-    // each either got its command in time (a round trip), missed its deadline, or overran.
+    // each either got its command (a round trip), missed its deadline, or overran. An overrun
+    // period is caught up with the loop closed, so it may also have its command (a round trip
+    // and an overrun both): round trips + misses <= periods <= round trips + misses + overruns.
     let n = |k: &str| t[k].as_u64().unwrap();
     assert_eq!(t["plant_wake_lateness_us"]["count"], 2001, "{t}");
-    assert_eq!(
-        t["round_trip_us"]["count"].as_u64().unwrap() + n("deadline_misses") + n("overruns"),
-        2001,
-        "{t}"
+    let answered_or_missed = t["round_trip_us"]["count"].as_u64().unwrap() + n("deadline_misses");
+    assert!(answered_or_missed <= 2001, "a period counted twice: {t}");
+    assert!(
+        answered_or_missed + n("overruns") >= 2001,
+        "a period neither answered, missed nor overrun: {t}"
     );
     for k in ["deadline_misses", "overruns", "safe_state_entries"] {
         assert!(t[k].is_u64(), "{k}: {t}");
