@@ -369,3 +369,42 @@ impl IpcMonitor {
         receive(&self.telemetry)
     }
 }
+
+/// Removes the resources (shared memory, node and service files) of every dead iceoryx2 node
+/// on the machine: nodes whose process died without removing them (a `kill -9`, a start
+/// that was cut short). Alive nodes are never touched. Returns how many dead nodes were
+/// removed; a node that cannot be removed (no permission, another process is removing it)
+/// is skipped.
+pub fn remove_dead_nodes() -> usize {
+    set_log_level(LogLevel::Error);
+    let mut removed = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            if view
+                .blocking_remove_stale_resources(core::time::Duration::from_millis(500))
+                .is_ok()
+            {
+                removed += 1;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    removed
+}
+
+/// The iceoryx2 services of the run `run_id` that exist on the machine (their names,
+/// `hil/<run-id>/<topic>`): empty once every process of the run has ended and its resources
+/// are removed.
+pub fn run_services(run_id: &str) -> Vec<String> {
+    set_log_level(LogLevel::Error);
+    let prefix = IpcConfig::new(run_id, false).service_name("");
+    let mut names = Vec::new();
+    let _ = ipc::Service::list(Config::global_config(), |details| {
+        let name = details.static_details.name().to_string();
+        if name.starts_with(&prefix) {
+            names.push(name);
+        }
+        CallbackProgression::Continue
+    });
+    names
+}

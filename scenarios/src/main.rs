@@ -326,6 +326,12 @@ fn parse_law(s: &str) -> Result<LawKind, String> {
 }
 
 fn main() -> ExitCode {
+    // SIGINT, SIGTERM and SIGHUP set the stop flag from the very start (a Ctrl-C during
+    // start-up still ends with a report).
+    if let Err(e) = stop_flag() {
+        eprintln!("error: cannot install the signal handlers: {e:#}");
+        return ExitCode::from(2);
+    }
     let cli = Cli::parse();
     match run(cli) {
         Ok(true) => ExitCode::SUCCESS,
@@ -629,8 +635,9 @@ fn process<T>(
     run: impl FnOnce(&RunConfig, &std::sync::atomic::AtomicBool) -> Result<T>,
 ) -> Result<bool> {
     let started = std::time::Instant::now();
-    let cfg = RunConfig::load(config)?;
     let stop = stop_flag()?;
+    scenarios::proc::stop_with_orchestrator()?;
+    let cfg = RunConfig::load(config)?;
     run(&cfg, &stop).context(name)?;
     scenarios::proc::write_cpu_use(&cfg, name, started)?;
     Ok(true)

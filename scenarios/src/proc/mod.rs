@@ -185,13 +185,52 @@ impl RunConfig {
     }
 }
 
-/// A flag set by SIGINT or SIGTERM.
+/// The process's one stop flag, set by SIGINT, SIGTERM or SIGHUP (a closed terminal stops a
+/// run like Ctrl-C). The handlers are installed at the first call and every call returns the
+/// same flag, so `hil` installs them first thing and a signal during start-up is never lost.
 pub fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+    if let Some(f) = FLAG.get() {
+        return Ok(Arc::clone(f));
+    }
     let flag = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+    for sig in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
         signal_hook::flag::register(sig, Arc::clone(&flag))?;
     }
-    Ok(flag)
+    Ok(Arc::clone(FLAG.get_or_init(|| flag)))
+}
+
+/// The environment variable that carries the orchestrator's pid to the processes of a run.
+pub const ORCHESTRATOR_PID_ENV: &str = "HIL_ORCHESTRATOR_PID";
+
+/// A process of a run stops when the orchestrator that started it dies (`kill -9`, a crash):
+/// the kernel sends it SIGTERM (`PR_SET_PDEATHSIG`), which sets the stop flag as Ctrl-C does
+/// (the plant sends its last record flagged abort and holds no demand, the bridge writes
+/// what it has). An orchestrator that died before this call is seen at once: the parent is
+/// no longer the pid it passed in [`ORCHESTRATOR_PID_ENV`], and the process stops itself the
+/// same way. Without that variable (a process started by hand) nothing is watched.
+pub fn stop_with_orchestrator() -> anyhow::Result<()> {
+    use anyhow::Context;
+    use nix::sys::signal::Signal;
+    let Some(pid) = std::env::var(ORCHESTRATOR_PID_ENV).ok() else {
+        return Ok(());
+    };
+    let pid: i32 = pid
+        .trim()
+        .parse()
+        .with_context(|| format!("{ORCHESTRATOR_PID_ENV}={pid}: not a pid"))?;
+    // The handlers first, so the signal sets the flag instead of killing the process.
+    stop_flag()?;
+    nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).context("prctl(PR_SET_PDEATHSIG)")?;
+    if nix::unistd::getppid().as_raw() != pid {
+        eprintln!("the orchestrator (pid {pid}) is gone: stopping");
+        nix::sys::signal::raise(Signal::SIGTERM).context("raise(SIGTERM)")?;
+    }
+    Ok(())
 }
 
 /// Writes `bytes` to `path` through a temporary file and a rename: a reader never sees half.

@@ -91,6 +91,9 @@ pub struct RtRunReport {
     pub loop_allocations: serde_json::Map<String, serde_json::Value>,
     pub complete: bool,
     pub interrupted: bool,
+    /// Why the run stopped before its end when the usual reasons do not say it (`interrupted
+    /// during start-up`); `null` otherwise.
+    pub stop_reason: Option<String>,
     pub run_dir: String,
 }
 
@@ -139,6 +142,8 @@ impl Proc {
             .arg(name)
             .arg("--config")
             .arg(cfg_path)
+            // It stops when this process dies (see `super::stop_with_orchestrator`).
+            .env(super::ORCHESTRATOR_PID_ENV, std::process::id().to_string())
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
@@ -176,6 +181,7 @@ impl Proc {
             .env("HIL_RUN_ID", &cfg.run_id)
             .env("HIL_LINK", cfg.link.name())
             .env("HIL_READY_FILE", cfg.file("controller.ready"))
+            .env(super::ORCHESTRATOR_PID_ENV, std::process::id().to_string())
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
@@ -221,7 +227,9 @@ impl Proc {
     }
 }
 
-fn wait_ready(cfg: &RunConfig, procs: &mut [&mut Proc], stop: &AtomicBool) -> Result<()> {
+/// Waits for the processes' `.ready` files: `Ok(true)` when all are ready, `Ok(false)` when
+/// the run was interrupted (Ctrl-C) meanwhile.
+fn wait_ready(cfg: &RunConfig, procs: &mut [&mut Proc], stop: &AtomicBool) -> Result<bool> {
     let t0 = Instant::now();
     loop {
         let mut all = true;
@@ -236,10 +244,10 @@ fn wait_ready(cfg: &RunConfig, procs: &mut [&mut Proc], stop: &AtomicBool) -> Re
             all &= cfg.file(&format!("{}.ready", p.name)).exists();
         }
         if all {
-            return Ok(());
+            return Ok(true);
         }
         if stop.load(Ordering::Relaxed) {
-            bail!("interrupted while the processes were starting");
+            return Ok(false);
         }
         if t0.elapsed() > Duration::from_secs(30) {
             bail!("the processes did not get ready within 30 s");
@@ -248,12 +256,86 @@ fn wait_ready(cfg: &RunConfig, procs: &mut [&mut Proc], stop: &AtomicBool) -> Re
     }
 }
 
-/// Runs one plan as three processes. Returns the run's report entry.
+/// Why a run interrupted before its plant started stopped (in `failures` and `stop_reason`).
+pub const STARTUP_INTERRUPTED: &str = "interrupted during start-up";
+
+/// Runs one plan as three processes. Returns the run's report entry. Whatever the way out
+/// (the end, Ctrl-C, a process that died or could not start), the iceoryx2 resources that
+/// the run's processes could not remove themselves (killed) are removed before it returns.
 fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunReport> {
+    let r = run_one_processes(cfg, expected_s, stop);
+    bridge::ipc::remove_dead_nodes();
+    r
+}
+
+/// Stops processes that were started: SIGINT (each removes its own iceoryx2 resources), then
+/// SIGKILL to one that has not ended within 5 s.
+fn stop_started(procs: &mut [Proc]) {
+    for p in procs.iter_mut() {
+        p.signal_group(Signal::SIGCONT);
+        p.signal(Signal::SIGINT);
+    }
+    let t0 = Instant::now();
+    while procs.iter_mut().any(|p| !matches!(p.poll(), Ok(Some(_)))) {
+        if t0.elapsed() > Duration::from_secs(5) {
+            for p in procs.iter_mut() {
+                p.signal(Signal::SIGKILL);
+                if let Ok(s) = p.child.wait() {
+                    p.exit = Some(s);
+                }
+            }
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A run's metrics entry with nothing measured (no bridge report).
+fn unmeasured(plan: &crate::runner::RunPlan) -> RunReport {
+    RunReport {
+        run_index: plan.run_index,
+        label: plan.label.clone(),
+        controller: plan.controller,
+        dj: plan.dj,
+        seed: plan.seed,
+        diverged_at_s: None,
+        axes: Default::default(),
+    }
+}
+
+/// The report of a run interrupted before its loop started: the started processes stopped,
+/// nothing measured.
+fn startup_interrupted(cfg: &RunConfig, mut procs: Vec<Proc>) -> Result<RtRunReport> {
+    stop_started(&mut procs);
+    let processes: Vec<ProcessExit> = procs.iter().map(|p| p.result()).collect();
+    write_atomic(
+        &cfg.file("processes.json"),
+        serde_json::to_string_pretty(&processes)?.as_bytes(),
+    )?;
+    let (_, plan) = cfg.plan()?;
+    Ok(RtRunReport {
+        run: unmeasured(&plan),
+        timing: None,
+        plant_timing: None,
+        rt: Default::default(),
+        processes,
+        cpu: Default::default(),
+        loop_allocations: Default::default(),
+        complete: false,
+        interrupted: true,
+        stop_reason: Some(STARTUP_INTERRUPTED.into()),
+        run_dir: cfg.run_dir.display().to_string(),
+    })
+}
+
+fn run_one_processes(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunReport> {
     std::fs::create_dir_all(&cfg.run_dir)
         .with_context(|| format!("cannot create {}", cfg.run_dir.display()))?;
     let cfg_path = cfg.file("run.json");
     write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
+    if stop.load(Ordering::Relaxed) {
+        return startup_interrupted(cfg, Vec::new());
+    }
 
     let mut bridge = if cfg.with_bridge {
         Some(Proc::spawn("bridge", &cfg_path)?)
@@ -261,19 +343,27 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
         None
     };
     let mut ctrl = Proc::spawn_controller(cfg, &cfg_path)?;
+    let mut ready = Ok(true);
     if cfg.no_plant {
         // The controller starts the cycles itself: it needs the bridge listening first.
         if let Some(b) = bridge.as_mut() {
-            wait_ready(cfg, &mut [b], stop)?;
+            ready = wait_ready(cfg, &mut [b], stop);
         }
     }
-    let ready = match bridge.as_mut() {
-        Some(b) => wait_ready(cfg, &mut [b, &mut ctrl], stop),
-        None => wait_ready(cfg, &mut [&mut ctrl], stop),
-    };
+    if matches!(ready, Ok(true)) {
+        ready = match bridge.as_mut() {
+            Some(b) => wait_ready(cfg, &mut [b, &mut ctrl], stop),
+            None => wait_ready(cfg, &mut [&mut ctrl], stop),
+        };
+    }
     let plant = match ready {
-        Ok(()) if cfg.no_plant => None,
-        Ok(()) => Some(Proc::spawn("plant", &cfg_path)?),
+        Ok(true) if cfg.no_plant => None,
+        Ok(true) => Some(Proc::spawn("plant", &cfg_path)?),
+        Ok(false) => {
+            // Ctrl-C before the loop started: a report that says so, not an error.
+            let started: Vec<Proc> = bridge.into_iter().chain([ctrl]).collect();
+            return startup_interrupted(cfg, started);
+        }
         Err(e) => {
             // A harness process that cannot start is an error, not a verdict: stop the rest.
             for p in [bridge.as_mut(), Some(&mut ctrl)].into_iter().flatten() {
@@ -443,15 +533,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
             b.aborted,
         ),
         None => (
-            RunReport {
-                run_index: plan.run_index,
-                label: plan.label.clone(),
-                controller: plan.controller,
-                dj: plan.dj,
-                seed: plan.seed,
-                diverged_at_s: None,
-                axes: Default::default(),
-            },
+            unmeasured(&plan),
             None,
             // Without a bridge there is no report to miss: the plant's exit says it all.
             !cfg.with_bridge && processes.iter().all(|p| p.success),
@@ -468,6 +550,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
         loop_allocations,
         complete,
         interrupted: aborted || stop.load(Ordering::Relaxed),
+        stop_reason: None,
         run_dir: cfg.run_dir.display().to_string(),
     })
 }
@@ -560,8 +643,11 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
     let mut runs = Vec::new();
     // Per seed, the plans of the filter are numbered from 0 in scenario order.
     let mut index_in_seed = std::collections::BTreeMap::<u64, usize>::new();
+    // Stale resources of dead runs (killed before they could remove them).
+    bridge::ipc::remove_dead_nodes();
     for p in &plans {
-        if stop.load(Ordering::Relaxed) {
+        // Interrupted before the first run started: that run reports it; after: stop.
+        if stop.load(Ordering::Relaxed) && !runs.is_empty() {
             break;
         }
         let idx = index_in_seed.entry(p.seed).or_insert(0);
@@ -631,7 +717,9 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
                 ));
             }
         }
-        if !o.with_bridge {
+        if let Some(why) = &r.stop_reason {
+            failures.push(format!("{}: {why}", r.run.label));
+        } else if !o.with_bridge {
             // No bridge, no trace: only the plant's timing is reported.
         } else if r.interrupted {
             failures.push(format!("{}: interrupted before its end", r.run.label));
