@@ -408,3 +408,23 @@ pub fn run_services(run_id: &str) -> Vec<String> {
     });
     names
 }
+
+/// The process ids of the iceoryx2 nodes on the machine, alive or dead (a dead node is one
+/// whose resources are still there after its process died).
+pub fn node_pids() -> Vec<u32> {
+    use iceoryx2::node::NodeView;
+    set_log_level(LogLevel::Error);
+    let mut pids = Vec::new();
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        let id = match &state {
+            NodeState::Alive(v) => Some(*v.id()),
+            NodeState::Dead(v) => Some(*v.id()),
+            _ => None,
+        };
+        if let Some(pid) = id.and_then(|id| id.pid::<ipc::Service>().ok()) {
+            pids.push(pid.value() as u32);
+        }
+        CallbackProgression::Continue
+    });
+    pids
+}

@@ -72,6 +72,9 @@ pub struct ProcessExit {
     pub success: bool,
     /// Stopped by the orchestrator (after another process died, or Ctrl-C).
     pub stopped: bool,
+    /// Its process id.
+    #[serde(default)]
+    pub pid: Option<u32>,
 }
 
 /// One run of `hil run` in the report.
@@ -223,6 +226,7 @@ impl Proc {
                 .unwrap_or_else(|| "running".into()),
             success: self.exit.is_some_and(|s| s.success()),
             stopped: self.stopped,
+            pid: Some(self.pid()),
         }
     }
 }

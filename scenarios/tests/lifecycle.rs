@@ -1,0 +1,313 @@
+//! How a real-time run stops and what it leaves (issue 10, items 9 and 11): the three
+//! processes never outlive the orchestrator (`kill -9`, SIGHUP, SIGTERM), a Ctrl-C at any point
+//! of the start-up still ends with a report, and no run leaves iceoryx2 resources behind.
+//! Real `hil run` processes throughout; no test bounds a latency (only generous liveness
+//! timeouts).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+mod common;
+use common::{describe, hil_bin, root};
+
+/// Real-time runs pin FIFO threads to both CPUs: one at a time.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn json(p: &Path) -> Value {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Starts `hil run` of three-axis-scan (pid) in the background.
+fn start_run(dir: &Path, duration: &str) -> (Child, PathBuf) {
+    let runs = dir.join("runs");
+    let child = Command::new(hil_bin())
+        .args([
+            "run",
+            "scenarios/three-axis-scan.json",
+            "--controller",
+            "pid",
+            "--duration",
+            duration,
+            "--json",
+            s(&dir.join("r.json")),
+            "--junit",
+            s(&dir.join("j.xml")),
+            "--out",
+            s(&runs),
+            "-q",
+        ])
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    (child, runs)
+}
+
+/// The one run folder under `runs` (waits up to 30 s for it).
+fn run_dir(runs: &Path) -> PathBuf {
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(30) {
+        if let Some(d) = std::fs::read_dir(runs)
+            .ok()
+            .and_then(|rd| rd.flatten().map(|e| e.path()).find(|p| p.is_dir()))
+        {
+            return d;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    panic!("no run folder under {}", runs.display());
+}
+
+/// Waits for `<run>/<name>.ready` and returns the pid in it.
+fn wait_pid(run: &Path, name: &str) -> i32 {
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(30) {
+        if let Ok(pid) = std::fs::read_to_string(run.join(format!("{name}.ready"))) {
+            if let Ok(pid) = pid.trim().parse() {
+                return pid;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    panic!("the {name} process never got ready");
+}
+
+/// The process exists and is not a zombie.
+fn alive(pid: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|st| {
+            st.rsplit_once(") ")
+                .and_then(|(_, rest)| rest.chars().next())
+        })
+        .is_some_and(|state| state != 'Z' && state != 'X')
+}
+
+fn signal(pid: i32, sig: nix::sys::signal::Signal) {
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), sig)
+        .unwrap_or_else(|e| panic!("kill {sig:?} {pid}: {e}"));
+}
+
+/// The process has installed its handler of SIGINT (bit 2 of `SigCgt`).
+fn catches_sigint(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|st| {
+            st.lines()
+                .find_map(|l| l.strip_prefix("SigCgt:"))
+                .and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
+        })
+        .is_some_and(|mask| mask & (1 << (libc_sigint() - 1)) != 0)
+}
+
+fn libc_sigint() -> u32 {
+    nix::sys::signal::Signal::SIGINT as u32
+}
+
+/// The iceoryx2 resources of a run are gone: no service named by its id, no node (alive or
+/// dead) of any of its processes.
+fn assert_no_iceoryx2_leftovers(run: &Path, pids: &[u32]) {
+    let cfg = json(&run.join("run.json"));
+    let run_id = cfg["run_id"].as_str().unwrap();
+    let services = bridge::ipc::run_services(run_id);
+    assert!(services.is_empty(), "left by run {run_id}: {services:?}");
+    let nodes = bridge::ipc::node_pids();
+    let left: Vec<&u32> = pids.iter().filter(|p| nodes.contains(p)).collect();
+    assert!(
+        left.is_empty(),
+        "iceoryx2 nodes of the run's processes {left:?} are left (nodes of pids {nodes:?})"
+    );
+}
+
+#[test]
+fn kill_9_of_the_orchestrator_stops_all_three_and_the_bridge_leaves_its_report() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let (mut child, runs) = start_run(dir.path(), "60");
+    let run = run_dir(&runs);
+    let pids: Vec<i32> = ["bridge", "controller", "plant"]
+        .iter()
+        .map(|n| wait_pid(&run, n))
+        .collect();
+    std::thread::sleep(Duration::from_millis(1500));
+    signal(child.id() as i32, nix::sys::signal::Signal::SIGKILL);
+    let _ = child.wait();
+    // A liveness bound, not a latency one: the scenario would run for another minute.
+    let t0 = Instant::now();
+    while pids.iter().any(|&p| alive(p)) && t0.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let left: Vec<&i32> = pids.iter().filter(|&&p| alive(p)).collect();
+    for &&p in &left {
+        let _ = nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(p),
+            nix::sys::signal::Signal::SIGKILL,
+        );
+    }
+    assert!(
+        left.is_empty(),
+        "still running 10 s after the orchestrator's death: {left:?}"
+    );
+    // The bridge wrote what it had: its report (aborted) and the trace up to that point.
+    let b = json(&run.join("bridge-report.json"));
+    assert_eq!(b["aborted"], true, "{b}");
+    let periods = b["timing"]["periods"].as_u64().unwrap();
+    assert!(periods > 500, "{periods} periods recorded");
+    let trace = std::fs::read_to_string(run.join("trace.csv")).unwrap();
+    assert!(
+        trace.lines().count() > 500,
+        "{} lines",
+        trace.lines().count()
+    );
+}
+
+/// SIGHUP (the terminal closed) and SIGTERM stop a run like Ctrl-C: the three stopped, the
+/// report written, exit 1 (interrupted).
+#[test]
+fn sighup_and_sigterm_stop_a_run_like_ctrl_c_with_a_report() {
+    let _serial = serial();
+    for sig in [
+        nix::sys::signal::Signal::SIGHUP,
+        nix::sys::signal::Signal::SIGTERM,
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let (child, runs) = start_run(dir.path(), "60");
+        let run = run_dir(&runs);
+        let pids: Vec<i32> = ["bridge", "controller", "plant"]
+            .iter()
+            .map(|n| wait_pid(&run, n))
+            .collect();
+        std::thread::sleep(Duration::from_millis(800));
+        signal(child.id() as i32, sig);
+        let o = child.wait_with_output().unwrap();
+        assert_eq!(o.status.code(), Some(1), "{sig:?}: {}", describe(&o));
+        let r = json(&dir.path().join("r.json"));
+        assert_eq!(r["verdict"], "fail", "{sig:?}");
+        assert_eq!(r["runs"][0]["interrupted"], true, "{sig:?}: {r}");
+        assert!(
+            r["failures"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|f| f.as_str().unwrap().contains("interrupted")),
+            "{sig:?}: {}",
+            r["failures"]
+        );
+        assert!(dir.path().join("j.xml").exists(), "{sig:?}: no JUnit file");
+        assert!(
+            pids.iter().all(|&p| !alive(p)),
+            "{sig:?}: a process outlived the run"
+        );
+    }
+}
+
+/// A Ctrl-C at 0, 10, 20, 40 and 80 ms into the start-up (from the moment `hil` catches
+/// SIGINT: before that a signal ends any process, which no program can change) ends with a
+/// report (exit 1, `interrupted during start-up` or interrupted after the start) and leaves
+/// no iceoryx2 resource of the run.
+#[test]
+fn ctrl_c_during_start_up_gives_a_report_and_leaves_no_iceoryx2_resources() {
+    let _serial = serial();
+    for delay_ms in [0u64, 10, 20, 40, 80] {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut child, _runs) = start_run(dir.path(), "5");
+        let t0 = Instant::now();
+        while !catches_sigint(child.id()) {
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "hil never installed its SIGINT handler"
+            );
+            if child.try_wait().unwrap().is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        signal(child.id() as i32, nix::sys::signal::Signal::SIGINT);
+        let o = child.wait_with_output().unwrap();
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "at {delay_ms} ms: {}",
+            describe(&o)
+        );
+        let r = json(&dir.path().join("r.json"));
+        assert_eq!(r["verdict"], "fail", "at {delay_ms} ms: {r}");
+        let run = &r["runs"][0];
+        assert_eq!(run["interrupted"], true, "at {delay_ms} ms: {r}");
+        let failures: Vec<&str> = r["failures"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f.as_str().unwrap())
+            .collect();
+        assert!(
+            failures.iter().any(|f| f.contains("interrupted")),
+            "at {delay_ms} ms: {failures:?}"
+        );
+        if run["stop_reason"].is_string() {
+            assert_eq!(run["stop_reason"], "interrupted during start-up");
+            assert!(
+                failures
+                    .iter()
+                    .any(|f| f.ends_with("interrupted during start-up")),
+                "{failures:?}"
+            );
+        }
+        assert!(
+            dir.path().join("j.xml").exists(),
+            "at {delay_ms} ms: no JUnit"
+        );
+        let run_dir = PathBuf::from(run["run_dir"].as_str().unwrap());
+        let pids: Vec<u32> = run["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|p| p["pid"].as_u64().map(|p| p as u32))
+            .collect();
+        assert_no_iceoryx2_leftovers(&run_dir, &pids);
+    }
+}
+
+/// A start that fails (the controller cannot start) is an error (exit 2) and leaves no
+/// iceoryx2 resource of the processes that did start.
+#[test]
+fn a_failed_start_leaves_no_iceoryx2_resources() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let o = Command::new(hil_bin())
+        .args([
+            "soak",
+            "scenarios/soak-faults.json",
+            "--duration",
+            "5",
+            "--controller-cmd",
+            "exit 3",
+            "--out",
+            s(&dir.path().join("runs")),
+            "-q",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    let run = run_dir(&dir.path().join("runs"));
+    let bridge_pid = std::fs::read_to_string(run.join("bridge.ready"))
+        .ok()
+        .and_then(|p| p.trim().parse::<u32>().ok());
+    let pids: Vec<u32> = bridge_pid.into_iter().collect();
+    assert_no_iceoryx2_leftovers(&run, &pids);
+}
