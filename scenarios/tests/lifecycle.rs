@@ -311,3 +311,113 @@ fn a_failed_start_leaves_no_iceoryx2_resources() {
     let pids: Vec<u32> = bridge_pid.into_iter().collect();
     assert_no_iceoryx2_leftovers(&run, &pids);
 }
+
+/// `hil report RUN_DIR` (issue 10, item 12): a run folder holds the resolved scenario it ran
+/// (`scenario.json`), so a report rebuilt from it is the same from any working directory and
+/// after the scenario file was edited; a truncated trace is read up to its last whole chunk
+/// and a fault after the cut is "not observed", not failed.
+#[test]
+fn a_run_folder_is_self_contained_and_a_fault_after_a_cut_is_not_observed() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    // A copy of the soak scenario, short: a fault at 1 s and one at 3.5 s.
+    let mut sc: Value = serde_json::from_str(
+        &std::fs::read_to_string(root().join("scenarios/soak-faults.json")).unwrap(),
+    )
+    .unwrap();
+    sc["duration_s"] = 5.0.into();
+    sc["faults"] = serde_json::json!([
+        { "start_s": 1.0, "duration_s": 0.3, "fault": { "link_delay": { "delay_us": 300 } } },
+        { "start_s": 3.5, "duration_s": 0.5, "fault": { "encoder_jump": { "axis": "R", "counts": 200 } } }
+    ]);
+    let scenario = dir.path().join("copy.json");
+    std::fs::write(&scenario, serde_json::to_string_pretty(&sc).unwrap()).unwrap();
+    let a = dir.path().join("a.json");
+    let o = Command::new(hil_bin())
+        .args([
+            "soak",
+            s(&scenario),
+            "--duration",
+            "5",
+            "--no-rt",
+            "--out",
+            s(&dir.path().join("runs")),
+            "--json",
+            s(&a),
+            "-q",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let run = run_dir(&dir.path().join("runs"));
+    let own = json(&run.join("scenario.json"));
+    assert_eq!(own["duration_s"], 5.0, "{own}");
+    let first = json(&a);
+    assert!(
+        first["scenario_source"]
+            .as_str()
+            .unwrap()
+            .starts_with("scenario.json"),
+        "{}",
+        first["scenario_source"]
+    );
+    // The scenario file is edited after the run (a gate no run can pass), and the report is
+    // rebuilt from another working directory.
+    sc["soak"]["max_tracking_error_deg"]["A"] = 1e-12.into();
+    sc["duration_s"] = 50.0.into();
+    std::fs::write(&scenario, serde_json::to_string_pretty(&sc).unwrap()).unwrap();
+    let b = dir.path().join("b.json");
+    let o = Command::new(hil_bin())
+        .args(["report", s(&run), "--json", s(&b), "-q"])
+        .current_dir("/")
+        .output()
+        .unwrap();
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    assert_eq!(json(&b), first, "the rebuilt report differs");
+
+    // A copy of the folder with its trace cut in the middle: read up to the cut, the fault
+    // after it not observed (and not failed), the run itself not passed.
+    let cut = dir.path().join("cut");
+    std::fs::create_dir_all(&cut).unwrap();
+    for e in std::fs::read_dir(&run).unwrap().flatten() {
+        if e.path().is_file() {
+            std::fs::copy(e.path(), cut.join(e.file_name())).unwrap();
+        }
+    }
+    let trace = std::fs::read(run.join("trace.mcap")).unwrap();
+    std::fs::write(cut.join("trace.mcap"), &trace[..trace.len() * 45 / 100]).unwrap();
+    let c = dir.path().join("c.json");
+    let o = Command::new(hil_bin())
+        .args(["report", s(&cut), "--json", s(&c), "-q"])
+        .current_dir("/")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", describe(&o));
+    let r = json(&c);
+    assert_eq!(r["verdict"], "fail");
+    assert_eq!(r["trace"]["truncated"], true, "{}", r["trace"]);
+    let periods = r["timing"]["periods"].as_u64().unwrap();
+    assert!(
+        periods > 1_000 && periods < 3_500,
+        "{periods} periods read before the cut"
+    );
+    let faults = r["faults"].as_array().unwrap();
+    assert_eq!(faults[0]["not_observed"], false, "{}", faults[0]);
+    assert_eq!(faults[1]["not_observed"], true, "{}", faults[1]);
+    assert!(
+        faults[1]["observed"]
+            .as_str()
+            .unwrap()
+            .starts_with("not observed"),
+        "{}",
+        faults[1]
+    );
+    let gates = r["gates"].as_array().unwrap();
+    let g = gates
+        .iter()
+        .find(|g| g["name"].as_str().unwrap().starts_with("faults[1]"))
+        .unwrap();
+    assert_eq!(g["passed"], true, "{g}");
+    assert!(g["name"].as_str().unwrap().contains("not observed"), "{g}");
+}

@@ -60,6 +60,10 @@ impl LinkSpec {
     }
 }
 
+/// The run folder's copy of the scenario it ran, resolved (defaults filled in, the command
+/// line's `--duration` applied): a folder is rebuilt from it alone.
+pub const SCENARIO_FILE: &str = "scenario.json";
+
 /// Everything the three processes of one run need, written by `hil run` as `run.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -150,11 +154,22 @@ impl RunConfig {
         IpcConfig::new(self.run_id.clone(), self.lockstep)
     }
 
-    /// Loads the scenario and resolves this run's plan (with the duration override applied).
+    /// The scenario the run ran: the folder's own resolved copy (`scenario.json`, written by
+    /// `hil run`/`hil soak` before the processes start), or, in a folder older than that copy,
+    /// the scenario file named in `run.json` as it is now (`from_folder` false).
+    pub fn scenario(&self) -> anyhow::Result<(crate::Scenario, bool)> {
+        let own = self.file(SCENARIO_FILE);
+        if own.exists() {
+            return Ok((crate::load(&own)?.scenario, true));
+        }
+        Ok((crate::load(&self.scenario)?.scenario, false))
+    }
+
+    /// Loads the scenario (see [`Self::scenario`]) and resolves this run's plan (with the
+    /// duration override applied).
     pub fn plan(&self) -> anyhow::Result<(crate::Scenario, RunPlan)> {
         use anyhow::Context;
-        let loaded = crate::load(&self.scenario)?;
-        let mut s = loaded.scenario;
+        let (mut s, _) = self.scenario()?;
         if let Some(d) = self.duration_s {
             s.duration_s = d;
         }

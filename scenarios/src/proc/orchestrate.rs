@@ -266,8 +266,13 @@ pub const STARTUP_INTERRUPTED: &str = "interrupted during start-up";
 /// Runs one plan as three processes. Returns the run's report entry. Whatever the way out
 /// (the end, Ctrl-C, a process that died or could not start), the iceoryx2 resources that
 /// the run's processes could not remove themselves (killed) are removed before it returns.
-fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunReport> {
-    let r = run_one_processes(cfg, expected_s, stop);
+fn run_one(
+    cfg: &RunConfig,
+    scenario: &crate::Scenario,
+    expected_s: f64,
+    stop: &AtomicBool,
+) -> Result<RtRunReport> {
+    let r = run_one_processes(cfg, scenario, expected_s, stop);
     bridge::ipc::remove_dead_nodes();
     r
 }
@@ -316,6 +321,12 @@ fn startup_interrupted(cfg: &RunConfig, mut procs: Vec<Proc>) -> Result<RtRunRep
         &cfg.file("processes.json"),
         serde_json::to_string_pretty(&processes)?.as_bytes(),
     )?;
+    write_atomic(
+        &cfg.file("stop.json"),
+        serde_json::json!({ "reason": STARTUP_INTERRUPTED })
+            .to_string()
+            .as_bytes(),
+    )?;
     let (_, plan) = cfg.plan()?;
     Ok(RtRunReport {
         run: unmeasured(&plan),
@@ -332,9 +343,19 @@ fn startup_interrupted(cfg: &RunConfig, mut procs: Vec<Proc>) -> Result<RtRunRep
     })
 }
 
-fn run_one_processes(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunReport> {
+fn run_one_processes(
+    cfg: &RunConfig,
+    scenario: &crate::Scenario,
+    expected_s: f64,
+    stop: &AtomicBool,
+) -> Result<RtRunReport> {
     std::fs::create_dir_all(&cfg.run_dir)
         .with_context(|| format!("cannot create {}", cfg.run_dir.display()))?;
+    // The folder holds the scenario it ran: the processes and `hil report` read this copy.
+    write_atomic(
+        &cfg.file(super::SCENARIO_FILE),
+        format!("{}\n", serde_json::to_string_pretty(scenario)?).as_bytes(),
+    )?;
     let cfg_path = cfg.file("run.json");
     write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
     if stop.load(Ordering::Relaxed) {
@@ -691,7 +712,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             soak: o.soak,
         };
         *idx += 1;
-        runs.push(run_one(&cfg, s.duration_s, stop)?);
+        runs.push(run_one(&cfg, &s, s.duration_s, stop)?);
     }
     let run_reports: Vec<RunReport> = runs.iter().map(|r| r.run.clone()).collect();
     let mut gates = evaluate_gates(&s.gates, &run_reports);

@@ -86,6 +86,10 @@ pub struct FaultObservation {
     /// the end); `null` when the run ended before the recovery window closed.
     pub recovery_time_s: Option<f64>,
     pub recovered: bool,
+    /// No period of the fault's window is in the trace (it ends before the fault starts: a
+    /// run cut short, a truncated trace): nothing was observed, and its gate is not judged.
+    #[serde(default)]
+    pub not_observed: bool,
     /// As the orchestrator logged it (process and bus faults).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub injection: Option<serde_json::Value>,
@@ -1216,6 +1220,16 @@ impl Analyzer {
                         ),
                     ),
                 };
+                // A fault the trace ends before: not observed, neither detected nor failed.
+                let not_observed = f.first.is_none();
+                let (detected, observed) = if not_observed {
+                    (
+                        false,
+                        "not observed: the trace ends before the fault's start".to_string(),
+                    )
+                } else {
+                    (detected, observed)
+                };
                 // Judged when the recovery window closed; a run that ended inside it is
                 // judged by its last period: the fault over and the loop within bounds.
                 let ended_ok = f.last_t >= e.end_s() && !f.last_was_bad;
@@ -1261,6 +1275,7 @@ impl Analyzer {
                     safe_state_left_s: f.safe_left,
                     recovery_time_s,
                     recovered,
+                    not_observed,
                     injection,
                 }
             })
@@ -1334,6 +1349,19 @@ impl Analyzer {
             ),
         }
         for f in faults {
+            if f.not_observed {
+                push(
+                    format!(
+                        "faults[{}] {} at {} s: not observed (the trace ends before it)",
+                        f.index, f.label, f.start_s
+                    ),
+                    None,
+                    None,
+                    Some(f.recovery_s),
+                    true,
+                );
+                continue;
+            }
             push(
                 format!(
                     "faults[{}] {} at {} s: recovered within {} s",

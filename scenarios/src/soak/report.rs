@@ -58,6 +58,9 @@ pub struct SoakReport {
     pub interval_log: Option<String>,
     pub plots: Vec<String>,
     pub run_dir: String,
+    /// Where the scenario of the report came from: the folder's `scenario.json`, or (an older
+    /// folder) the scenario file as it is now, with that note.
+    pub scenario_source: String,
 }
 
 /// Builds the report of the run in `dir` and writes its files there.
@@ -70,6 +73,14 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         ..cfg
     };
     let (s, plan) = cfg.plan()?;
+    let scenario_source = match cfg.scenario()?.1 {
+        true => format!("{} (the run's own resolved copy)", crate::proc::SCENARIO_FILE),
+        false => format!(
+            "{} as it is now: the folder predates its own {} copy, so the report follows later edits of the file",
+            cfg.scenario.display(),
+            crate::proc::SCENARIO_FILE
+        ),
+    };
     let steal_path = cfg.file(crate::proc::steal::FILE);
     let steal = crate::proc::steal::read(&steal_path)?;
     let host_steal_ms = steal_path
@@ -77,10 +88,20 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         .then(|| steal.iter().map(|iv| iv.steal_ms.iter().sum::<f64>()).sum());
     let mut a = Analyzer::new(&s, &plan, plan.duration_s).with_steal(steal);
     let trace_path = cfg.file("trace.mcap");
-    let status = super::trace::read(&trace_path, |r| {
-        a.push(r);
-        Ok(())
-    })?;
+    // A run stopped before its first period has no trace: nothing read, said below.
+    let status = if trace_path.exists() {
+        super::trace::read(&trace_path, |r| {
+            a.push(r);
+            Ok(())
+        })?
+    } else {
+        TraceStatus {
+            file: trace_path.display().to_string(),
+            truncated: true,
+            error: Some("no trace.mcap in the run folder".into()),
+            ..TraceStatus::default()
+        }
+    };
     a.finish();
     let injections: Vec<serde_json::Value> = read_json(&cfg.file("process-faults.json"))
         .and_then(|v| v.as_array().cloned())
@@ -120,6 +141,12 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
             status.records,
             status.error.clone().unwrap_or_default()
         ));
+    }
+    // Why the orchestrator stopped the run, when it wrote it (Ctrl-C during start-up).
+    if let Some(why) =
+        read_json(&cfg.file("stop.json")).and_then(|v| v["reason"].as_str().map(String::from))
+    {
+        failures.push(why);
     }
     let processes = read_json(&cfg.file("processes.json")).unwrap_or_default();
     for p in processes.as_array().into_iter().flatten() {
@@ -193,6 +220,7 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         interval_log: hlog.exists().then(|| "round-trip.hlog".to_string()),
         plots,
         run_dir: dir.display().to_string(),
+        scenario_source,
     };
     crate::proc::write_atomic(
         &cfg.file("report.json"),
