@@ -809,7 +809,16 @@ fn soak(
         .first()
         .context("the soak ran no run (interrupted before it started?)")?;
     // The report is built from the run folder alone, as `hil report` would.
-    let r = scenarios::soak::report::build(Path::new(&run.run_dir))?;
+    let mut r = scenarios::soak::report::build(Path::new(&run.run_dir))?;
+    // What only the orchestrator knows: its own writes to the folder failed (a full disk).
+    for f in rt
+        .failures
+        .iter()
+        .filter(|f| f.contains("trace stopped at k = "))
+    {
+        r.failures.push(f.clone());
+        r.verdict = "fail";
+    }
     print_soak(&r, json.as_deref(), junit.as_deref(), quiet)
 }
 

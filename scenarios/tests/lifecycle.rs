@@ -421,3 +421,83 @@ fn a_run_folder_is_self_contained_and_a_fault_after_a_cut_is_not_observed() {
     assert_eq!(g["passed"], true, "{g}");
     assert!(g["name"].as_str().unwrap().contains("not observed"), "{g}");
 }
+
+/// Unmounts a file system when dropped.
+struct Unmount(PathBuf);
+
+impl Drop for Unmount {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// A full file system as `--out` (issue 10, item 10), a real one: a 2 MB tmpfs that the
+/// trace fills during the run. `hil run` and `hil soak` still write their `--json` and
+/// `--junit` files (on another file system), with the cause and where the trace stops; the
+/// verdict is a failure (exit 1): a run whose data was cut is not a pass.
+#[test]
+fn a_full_disk_as_out_still_gives_the_reports_elsewhere_with_the_cause() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("full");
+    std::fs::create_dir_all(&full).unwrap();
+    let st = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=2M", "tmpfs", s(&full)])
+        .status();
+    assert!(
+        st.as_ref().is_ok_and(|s| s.success()),
+        "NOT RUN (a failure, not a pass): cannot mount a 2 MB tmpfs at {} ({st:?}); this test \
+         needs root and mount(8)",
+        full.display()
+    );
+    let _unmount = Unmount(full.clone());
+    for (mode, scenario) in [
+        ("run", "scenarios/three-axis-scan.json"),
+        ("soak", "scenarios/soak-faults.json"),
+    ] {
+        let out = full.join(mode);
+        let json_path = dir.path().join(format!("{mode}.json"));
+        let junit_path = dir.path().join(format!("{mode}.xml"));
+        let mut args = vec![mode, scenario, "--duration", "10", "--no-rt"];
+        if mode == "run" {
+            args.extend(["--controller", "pid"]);
+        }
+        args.extend([
+            "--out",
+            s(&out),
+            "--json",
+            s(&json_path),
+            "--junit",
+            s(&junit_path),
+            "-q",
+        ]);
+        let o = Command::new(hil_bin())
+            .args(&args)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1), "{mode}: {}", describe(&o));
+        let r = json(&json_path);
+        assert_eq!(r["verdict"], "fail", "{mode}");
+        let failures: Vec<&str> = r["failures"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f.as_str().unwrap())
+            .collect();
+        assert!(
+            failures
+                .iter()
+                .any(|f| f.contains("No space left on device (os error 28)")),
+            "{mode}: {failures:?}"
+        );
+        assert!(
+            failures.iter().any(|f| f.contains("trace stopped at k = ")
+                || f.contains("the trace ends early at k = ")),
+            "{mode}: {failures:?}"
+        );
+        let xml = std::fs::read_to_string(&junit_path).unwrap();
+        assert!(xml.contains("No space left on device"), "{mode}: {xml}");
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}

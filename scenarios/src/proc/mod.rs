@@ -60,8 +60,9 @@ impl LinkSpec {
     }
 }
 
-/// The run folder's copy of the scenario it ran, resolved (defaults filled in, the command
-/// line's `--duration` applied): a folder is rebuilt from it alone.
+/// The run folder's copy of the scenario it ran, as loaded (defaults filled in); the command
+/// line's overrides (`--duration`, `--seed`, `--controller`) are in `run.json` beside it, so
+/// the folder is rebuilt from these two files alone.
 pub const SCENARIO_FILE: &str = "scenario.json";
 
 /// Everything the three processes of one run need, written by `hil run` as `run.json`.

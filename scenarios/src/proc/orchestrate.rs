@@ -97,7 +97,51 @@ pub struct RtRunReport {
     /// Why the run stopped before its end when the usual reasons do not say it (`interrupted
     /// during start-up`); `null` otherwise.
     pub stop_reason: Option<String>,
+    /// Files of the run folder that could not be written (a full disk), with the cause;
+    /// empty normally.
+    pub io_errors: Vec<String>,
+    /// Where the trace on disk stops when the run folder could not be written; `null`
+    /// otherwise.
+    pub trace_stopped: Option<TraceStop>,
     pub run_dir: String,
+}
+
+/// Where the trace of a run whose folder could not be written stops.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct TraceStop {
+    /// The period of the last whole record on disk (`null`: none).
+    pub last_k: Option<u64>,
+    /// Whole records on disk.
+    pub records: u64,
+    /// The cause (`No space left on device (os error 28)`).
+    pub reason: String,
+}
+
+/// The last whole record of a run's trace on disk: its period k and the count of whole
+/// records (`trace.csv`: whole lines after the header; `trace.mcap`: whole chunks).
+fn trace_end(cfg: &RunConfig) -> Option<(u64, u64)> {
+    if cfg.soak {
+        let mut last = None;
+        let st = crate::soak::trace::read(&cfg.file("trace.mcap"), |r| {
+            last = Some(r.k);
+            Ok(())
+        })
+        .ok()?;
+        return Some((last?, st.records));
+    }
+    let text = std::fs::read(cfg.file("trace.csv")).ok()?;
+    let whole = &text[..text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1)];
+    let mut lines = whole.split(|&b| b == b'\n').filter(|l| !l.is_empty());
+    let header = std::str::from_utf8(lines.next()?).ok()?;
+    let col = header.split(',').position(|c| c == "k")?;
+    let mut n = 0u64;
+    let mut last = None;
+    for l in lines {
+        n += 1;
+        last = Some(l);
+    }
+    let last = std::str::from_utf8(last?).ok()?;
+    Some((last.split(',').nth(col)?.parse().ok()?, n))
 }
 
 /// The whole report of `hil run`.
@@ -339,6 +383,8 @@ fn startup_interrupted(cfg: &RunConfig, mut procs: Vec<Proc>) -> Result<RtRunRep
         complete: false,
         interrupted: true,
         stop_reason: Some(STARTUP_INTERRUPTED.into()),
+        io_errors: Vec::new(),
+        trace_stopped: None,
         run_dir: cfg.run_dir.display().to_string(),
     })
 }
@@ -516,18 +562,21 @@ fn run_one_processes(
     }
     let mut processes: Vec<ProcessExit> = ended;
     processes.extend(procs.iter().map(|p| p.result()));
-    write_atomic(
-        &cfg.file("memory.json"),
-        serde_json::to_string_pretty(&memory)?.as_bytes(),
-    )?;
-    write_atomic(
-        &cfg.file("process-faults.json"),
-        serde_json::to_string_pretty(&injector.log)?.as_bytes(),
-    )?;
-    write_atomic(
-        &cfg.file("processes.json"),
-        serde_json::to_string_pretty(&processes)?.as_bytes(),
-    )?;
+    // A run folder that cannot be written (a full disk) still gives a report: each file that
+    // cannot be written is an I/O error of the run, said in the report.
+    let mut io_errors: Vec<anyhow::Error> = Vec::new();
+    for (name, text) in [
+        ("memory.json", serde_json::to_string_pretty(&memory)?),
+        (
+            "process-faults.json",
+            serde_json::to_string_pretty(&injector.log)?,
+        ),
+        ("processes.json", serde_json::to_string_pretty(&processes)?),
+    ] {
+        if let Err(e) = write_atomic(&cfg.file(name), text.as_bytes()) {
+            io_errors.push(e);
+        }
+    }
     drop(procs);
 
     let mut rt = serde_json::Map::new();
@@ -565,7 +614,14 @@ fn run_one_processes(
             cfg.with_bridge,
         ),
     };
+    let trace_end = (!io_errors.is_empty()).then(|| trace_end(cfg)).flatten();
     Ok(RtRunReport {
+        io_errors: io_errors.iter().map(|e| format!("{e:#}")).collect(),
+        trace_stopped: io_errors.first().map(|e| TraceStop {
+            last_k: trace_end.map(|t| t.0),
+            records: trace_end.map_or(0, |t| t.1),
+            reason: e.root_cause().to_string(),
+        }),
         run,
         timing,
         plant_timing: read_json(&cfg.file("plant-timing.json")),
@@ -649,6 +705,10 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             );
         }
     }
+    // The document as loaded (defaults filled in), for the run folders' `scenario.json`: the
+    // command line's overrides are applied from `run.json` (a shortened run is not a valid
+    // document when faults lie after its end).
+    let document = s.clone();
     if let Some(d) = o.duration_s {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration must be a number of seconds > 0, got {d}");
@@ -712,7 +772,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             soak: o.soak,
         };
         *idx += 1;
-        runs.push(run_one(&cfg, &s, s.duration_s, stop)?);
+        runs.push(run_one(&cfg, &document, s.duration_s, stop)?);
     }
     let run_reports: Vec<RunReport> = runs.iter().map(|r| r.run.clone()).collect();
     let mut gates = evaluate_gates(&s.gates, &run_reports);
@@ -741,6 +801,16 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
                     r.run.label
                 ));
             }
+        }
+        if let Some(t) = &r.trace_stopped {
+            failures.push(format!(
+                "{}: trace stopped at k = {}: {} ({} whole records on disk; {})",
+                r.run.label,
+                t.last_k.map_or("-".into(), |k| k.to_string()),
+                t.reason,
+                t.records,
+                r.io_errors.join("; ")
+            ));
         }
         if let Some(why) = &r.stop_reason {
             failures.push(format!("{}: {why}", r.run.label));

@@ -61,6 +61,8 @@ pub struct SoakReport {
     /// Where the scenario of the report came from: the folder's `scenario.json`, or (an older
     /// folder) the scenario file as it is now, with that note.
     pub scenario_source: String,
+    /// Files of the run folder that could not be written (a full disk); empty normally.
+    pub io_errors: Vec<String>,
 }
 
 /// Builds the report of the run in `dir` and writes its files there.
@@ -89,8 +91,10 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
     let mut a = Analyzer::new(&s, &plan, plan.duration_s).with_steal(steal);
     let trace_path = cfg.file("trace.mcap");
     // A run stopped before its first period has no trace: nothing read, said below.
+    let mut last_k: Option<u64> = None;
     let status = if trace_path.exists() {
         super::trace::read(&trace_path, |r| {
+            last_k = Some(r.k);
             a.push(r);
             Ok(())
         })?
@@ -137,7 +141,8 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
     });
     if status.truncated {
         failures.push(format!(
-            "the trace ends early ({} periods read): {}",
+            "the trace ends early at k = {} ({} periods read): {}",
+            last_k.map_or("-".into(), |k| k.to_string()),
             status.records,
             status.error.clone().unwrap_or_default()
         ));
@@ -183,7 +188,13 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         .collect();
     failures.splice(0..0, gate_failures);
     let (harness_stalls, harness_stall_count) = a.harness_stalls();
-    let plots = write_plots(dir, &a, &s.faults, &harness_stalls)?;
+    // A folder that cannot be written (a full disk) still gives the report (to `--json`
+    // elsewhere, and on stdout): each failed write is said in it.
+    let mut io_errors = Vec::new();
+    let plots = write_plots(dir, &a, &s.faults, &harness_stalls).unwrap_or_else(|e| {
+        io_errors.push(format!("{e:#}"));
+        Vec::new()
+    });
     let controller = match &cfg.controller_build {
         None => format!("builtin:{}", plan.controller.name()),
         Some(crate::proc::ControllerBuild::Library { path }) => {
@@ -192,7 +203,7 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         Some(crate::proc::ControllerBuild::Command { command }) => format!("command:{command}"),
     };
     let hlog = cfg.file("round-trip.hlog");
-    let report = SoakReport {
+    let mut report = SoakReport {
         mode: "soak",
         scenario: s.name.clone(),
         file: cfg.scenario.display().to_string(),
@@ -221,12 +232,23 @@ pub fn build(dir: &Path) -> Result<SoakReport> {
         plots,
         run_dir: dir.display().to_string(),
         scenario_source,
+        io_errors,
     };
-    crate::proc::write_atomic(
+    let written = crate::proc::write_atomic(
         &cfg.file("report.json"),
         serde_json::to_string_pretty(&report)?.as_bytes(),
-    )?;
-    write_summary(dir, &report)?;
+    )
+    .and_then(|()| write_summary(dir, &report));
+    if let Err(e) = written {
+        report.io_errors.push(format!("{e:#}"));
+    }
+    if !report.io_errors.is_empty() {
+        report.verdict = "fail";
+        let all = report.io_errors.join("; ");
+        report
+            .failures
+            .push(format!("the run folder could not be written: {all}"));
+    }
     Ok(report)
 }
 
