@@ -328,6 +328,12 @@ fn parse_law(s: &str) -> Result<LawKind, String> {
 }
 
 fn main() -> ExitCode {
+    // SIGINT, SIGTERM and SIGHUP set the stop flag from the very start (a Ctrl-C during
+    // start-up still ends with a report).
+    if let Err(e) = stop_flag() {
+        eprintln!("error: cannot install the signal handlers: {e:#}");
+        return ExitCode::from(2);
+    }
     let cli = Cli::parse();
     match run(cli) {
         Ok(true) => ExitCode::SUCCESS,
@@ -643,8 +649,9 @@ fn process<T>(
     run: impl FnOnce(&RunConfig, &std::sync::atomic::AtomicBool) -> Result<T>,
 ) -> Result<bool> {
     let started = std::time::Instant::now();
-    let cfg = RunConfig::load(config)?;
     let stop = stop_flag()?;
+    scenarios::proc::stop_with_orchestrator()?;
+    let cfg = RunConfig::load(config)?;
     run(&cfg, &stop).context(name)?;
     scenarios::proc::write_cpu_use(&cfg, name, started)?;
     Ok(true)
@@ -869,7 +876,16 @@ fn soak(
         .first()
         .context("the soak ran no run (interrupted before it started?)")?;
     // The report is built from the run folder alone, as `hil report` would.
-    let r = scenarios::soak::report::build(Path::new(&run.run_dir))?;
+    let mut r = scenarios::soak::report::build(Path::new(&run.run_dir))?;
+    // What only the orchestrator knows: its own writes to the folder failed (a full disk).
+    for f in rt
+        .failures
+        .iter()
+        .filter(|f| f.contains("trace stopped at k = "))
+    {
+        r.failures.push(f.clone());
+        r.verdict = "fail";
+    }
     print_soak(&r, json.as_deref(), junit.as_deref(), quiet)
 }
 

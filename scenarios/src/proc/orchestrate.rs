@@ -72,6 +72,9 @@ pub struct ProcessExit {
     pub success: bool,
     /// Stopped by the orchestrator (after another process died, or Ctrl-C).
     pub stopped: bool,
+    /// Its process id.
+    #[serde(default)]
+    pub pid: Option<u32>,
 }
 
 /// One run of `hil run` in the report.
@@ -91,7 +94,54 @@ pub struct RtRunReport {
     pub loop_allocations: serde_json::Map<String, serde_json::Value>,
     pub complete: bool,
     pub interrupted: bool,
+    /// Why the run stopped before its end when the usual reasons do not say it (`interrupted
+    /// during start-up`); `null` otherwise.
+    pub stop_reason: Option<String>,
+    /// Files of the run folder that could not be written (a full disk), with the cause;
+    /// empty normally.
+    pub io_errors: Vec<String>,
+    /// Where the trace on disk stops when the run folder could not be written; `null`
+    /// otherwise.
+    pub trace_stopped: Option<TraceStop>,
     pub run_dir: String,
+}
+
+/// Where the trace of a run whose folder could not be written stops.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct TraceStop {
+    /// The period of the last whole record on disk (`null`: none).
+    pub last_k: Option<u64>,
+    /// Whole records on disk.
+    pub records: u64,
+    /// The cause (`No space left on device (os error 28)`).
+    pub reason: String,
+}
+
+/// The last whole record of a run's trace on disk: its period k and the count of whole
+/// records (`trace.csv`: whole lines after the header; `trace.mcap`: whole chunks).
+fn trace_end(cfg: &RunConfig) -> Option<(u64, u64)> {
+    if cfg.soak {
+        let mut last = None;
+        let st = crate::soak::trace::read(&cfg.file("trace.mcap"), |r| {
+            last = Some(r.k);
+            Ok(())
+        })
+        .ok()?;
+        return Some((last?, st.records));
+    }
+    let text = std::fs::read(cfg.file("trace.csv")).ok()?;
+    let whole = &text[..text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1)];
+    let mut lines = whole.split(|&b| b == b'\n').filter(|l| !l.is_empty());
+    let header = std::str::from_utf8(lines.next()?).ok()?;
+    let col = header.split(',').position(|c| c == "k")?;
+    let mut n = 0u64;
+    let mut last = None;
+    for l in lines {
+        n += 1;
+        last = Some(l);
+    }
+    let last = std::str::from_utf8(last?).ok()?;
+    Some((last.split(',').nth(col)?.parse().ok()?, n))
 }
 
 /// The whole report of `hil run`.
@@ -139,6 +189,8 @@ impl Proc {
             .arg(name)
             .arg("--config")
             .arg(cfg_path)
+            // It stops when this process dies (see `super::stop_with_orchestrator`).
+            .env(super::ORCHESTRATOR_PID_ENV, std::process::id().to_string())
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
@@ -176,6 +228,7 @@ impl Proc {
             .env("HIL_RUN_ID", &cfg.run_id)
             .env("HIL_LINK", cfg.link.name())
             .env("HIL_READY_FILE", cfg.file("controller.ready"))
+            .env(super::ORCHESTRATOR_PID_ENV, std::process::id().to_string())
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
@@ -217,11 +270,14 @@ impl Proc {
                 .unwrap_or_else(|| "running".into()),
             success: self.exit.is_some_and(|s| s.success()),
             stopped: self.stopped,
+            pid: Some(self.pid()),
         }
     }
 }
 
-fn wait_ready(cfg: &RunConfig, procs: &mut [&mut Proc], stop: &AtomicBool) -> Result<()> {
+/// Waits for the processes' `.ready` files: `Ok(true)` when all are ready, `Ok(false)` when
+/// the run was interrupted (Ctrl-C) meanwhile.
+fn wait_ready(cfg: &RunConfig, procs: &mut [&mut Proc], stop: &AtomicBool) -> Result<bool> {
     let t0 = Instant::now();
     loop {
         let mut all = true;
@@ -236,10 +292,10 @@ fn wait_ready(cfg: &RunConfig, procs: &mut [&mut Proc], stop: &AtomicBool) -> Re
             all &= cfg.file(&format!("{}.ready", p.name)).exists();
         }
         if all {
-            return Ok(());
+            return Ok(true);
         }
         if stop.load(Ordering::Relaxed) {
-            bail!("interrupted while the processes were starting");
+            return Ok(false);
         }
         if t0.elapsed() > Duration::from_secs(30) {
             bail!("the processes did not get ready within 30 s");
@@ -248,12 +304,109 @@ fn wait_ready(cfg: &RunConfig, procs: &mut [&mut Proc], stop: &AtomicBool) -> Re
     }
 }
 
-/// Runs one plan as three processes. Returns the run's report entry.
-fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunReport> {
+/// Why a run interrupted before its plant started stopped (in `failures` and `stop_reason`).
+pub const STARTUP_INTERRUPTED: &str = "interrupted during start-up";
+
+/// Runs one plan as three processes. Returns the run's report entry. Whatever the way out
+/// (the end, Ctrl-C, a process that died or could not start), the iceoryx2 resources that
+/// the run's processes could not remove themselves (killed) are removed before it returns.
+fn run_one(
+    cfg: &RunConfig,
+    scenario: &crate::Scenario,
+    expected_s: f64,
+    stop: &AtomicBool,
+) -> Result<RtRunReport> {
+    let r = run_one_processes(cfg, scenario, expected_s, stop);
+    bridge::ipc::remove_dead_nodes();
+    r
+}
+
+/// Stops processes that were started: SIGINT (each removes its own iceoryx2 resources), then
+/// SIGKILL to one that has not ended within 5 s.
+fn stop_started(procs: &mut [Proc]) {
+    for p in procs.iter_mut() {
+        p.signal_group(Signal::SIGCONT);
+        p.signal(Signal::SIGINT);
+    }
+    let t0 = Instant::now();
+    while procs.iter_mut().any(|p| !matches!(p.poll(), Ok(Some(_)))) {
+        if t0.elapsed() > Duration::from_secs(5) {
+            for p in procs.iter_mut() {
+                p.signal(Signal::SIGKILL);
+                if let Ok(s) = p.child.wait() {
+                    p.exit = Some(s);
+                }
+            }
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A run's metrics entry with nothing measured (no bridge report).
+fn unmeasured(plan: &crate::runner::RunPlan) -> RunReport {
+    RunReport {
+        run_index: plan.run_index,
+        label: plan.label.clone(),
+        controller: plan.controller,
+        dj: plan.dj,
+        seed: plan.seed,
+        diverged_at_s: None,
+        axes: Default::default(),
+    }
+}
+
+/// The report of a run interrupted before its loop started: the started processes stopped,
+/// nothing measured.
+fn startup_interrupted(cfg: &RunConfig, mut procs: Vec<Proc>) -> Result<RtRunReport> {
+    stop_started(&mut procs);
+    let processes: Vec<ProcessExit> = procs.iter().map(|p| p.result()).collect();
+    write_atomic(
+        &cfg.file("processes.json"),
+        serde_json::to_string_pretty(&processes)?.as_bytes(),
+    )?;
+    write_atomic(
+        &cfg.file("stop.json"),
+        serde_json::json!({ "reason": STARTUP_INTERRUPTED })
+            .to_string()
+            .as_bytes(),
+    )?;
+    let (_, plan) = cfg.plan()?;
+    Ok(RtRunReport {
+        run: unmeasured(&plan),
+        timing: None,
+        plant_timing: None,
+        rt: Default::default(),
+        processes,
+        cpu: Default::default(),
+        loop_allocations: Default::default(),
+        complete: false,
+        interrupted: true,
+        stop_reason: Some(STARTUP_INTERRUPTED.into()),
+        io_errors: Vec::new(),
+        trace_stopped: None,
+        run_dir: cfg.run_dir.display().to_string(),
+    })
+}
+
+fn run_one_processes(
+    cfg: &RunConfig,
+    scenario: &crate::Scenario,
+    expected_s: f64,
+    stop: &AtomicBool,
+) -> Result<RtRunReport> {
     std::fs::create_dir_all(&cfg.run_dir)
         .with_context(|| format!("cannot create {}", cfg.run_dir.display()))?;
+    // The folder holds the scenario it ran: the processes and `hil report` read this copy.
+    write_atomic(
+        &cfg.file(super::SCENARIO_FILE),
+        format!("{}\n", serde_json::to_string_pretty(scenario)?).as_bytes(),
+    )?;
     let cfg_path = cfg.file("run.json");
     write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
+    if stop.load(Ordering::Relaxed) {
+        return startup_interrupted(cfg, Vec::new());
+    }
 
     let mut bridge = if cfg.with_bridge {
         Some(Proc::spawn("bridge", &cfg_path)?)
@@ -261,19 +414,27 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
         None
     };
     let mut ctrl = Proc::spawn_controller(cfg, &cfg_path)?;
+    let mut ready = Ok(true);
     if cfg.no_plant {
         // The controller starts the cycles itself: it needs the bridge listening first.
         if let Some(b) = bridge.as_mut() {
-            wait_ready(cfg, &mut [b], stop)?;
+            ready = wait_ready(cfg, &mut [b], stop);
         }
     }
-    let ready = match bridge.as_mut() {
-        Some(b) => wait_ready(cfg, &mut [b, &mut ctrl], stop),
-        None => wait_ready(cfg, &mut [&mut ctrl], stop),
-    };
+    if matches!(ready, Ok(true)) {
+        ready = match bridge.as_mut() {
+            Some(b) => wait_ready(cfg, &mut [b, &mut ctrl], stop),
+            None => wait_ready(cfg, &mut [&mut ctrl], stop),
+        };
+    }
     let plant = match ready {
-        Ok(()) if cfg.no_plant => None,
-        Ok(()) => Some(Proc::spawn("plant", &cfg_path)?),
+        Ok(true) if cfg.no_plant => None,
+        Ok(true) => Some(Proc::spawn("plant", &cfg_path)?),
+        Ok(false) => {
+            // Ctrl-C before the loop started: a report that says so, not an error.
+            let started: Vec<Proc> = bridge.into_iter().chain([ctrl]).collect();
+            return startup_interrupted(cfg, started);
+        }
         Err(e) => {
             // A harness process that cannot start is an error, not a verdict: stop the rest.
             for p in [bridge.as_mut(), Some(&mut ctrl)].into_iter().flatten() {
@@ -401,18 +562,21 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
     }
     let mut processes: Vec<ProcessExit> = ended;
     processes.extend(procs.iter().map(|p| p.result()));
-    write_atomic(
-        &cfg.file("memory.json"),
-        serde_json::to_string_pretty(&memory)?.as_bytes(),
-    )?;
-    write_atomic(
-        &cfg.file("process-faults.json"),
-        serde_json::to_string_pretty(&injector.log)?.as_bytes(),
-    )?;
-    write_atomic(
-        &cfg.file("processes.json"),
-        serde_json::to_string_pretty(&processes)?.as_bytes(),
-    )?;
+    // A run folder that cannot be written (a full disk) still gives a report: each file that
+    // cannot be written is an I/O error of the run, said in the report.
+    let mut io_errors: Vec<anyhow::Error> = Vec::new();
+    for (name, text) in [
+        ("memory.json", serde_json::to_string_pretty(&memory)?),
+        (
+            "process-faults.json",
+            serde_json::to_string_pretty(&injector.log)?,
+        ),
+        ("processes.json", serde_json::to_string_pretty(&processes)?),
+    ] {
+        if let Err(e) = write_atomic(&cfg.file(name), text.as_bytes()) {
+            io_errors.push(e);
+        }
+    }
     drop(procs);
 
     let mut rt = serde_json::Map::new();
@@ -443,22 +607,21 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
             b.aborted,
         ),
         None => (
-            RunReport {
-                run_index: plan.run_index,
-                label: plan.label.clone(),
-                controller: plan.controller,
-                dj: plan.dj,
-                seed: plan.seed,
-                diverged_at_s: None,
-                axes: Default::default(),
-            },
+            unmeasured(&plan),
             None,
             // Without a bridge there is no report to miss: the plant's exit says it all.
             !cfg.with_bridge && processes.iter().all(|p| p.success),
             cfg.with_bridge,
         ),
     };
+    let trace_end = (!io_errors.is_empty()).then(|| trace_end(cfg)).flatten();
     Ok(RtRunReport {
+        io_errors: io_errors.iter().map(|e| format!("{e:#}")).collect(),
+        trace_stopped: io_errors.first().map(|e| TraceStop {
+            last_k: trace_end.map(|t| t.0),
+            records: trace_end.map_or(0, |t| t.1),
+            reason: e.root_cause().to_string(),
+        }),
         run,
         timing,
         plant_timing: read_json(&cfg.file("plant-timing.json")),
@@ -468,6 +631,7 @@ fn run_one(cfg: &RunConfig, expected_s: f64, stop: &AtomicBool) -> Result<RtRunR
         loop_allocations,
         complete,
         interrupted: aborted || stop.load(Ordering::Relaxed),
+        stop_reason: None,
         run_dir: cfg.run_dir.display().to_string(),
     })
 }
@@ -541,6 +705,10 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             );
         }
     }
+    // The document as loaded (defaults filled in), for the run folders' `scenario.json`: the
+    // command line's overrides are applied from `run.json` (a shortened run is not a valid
+    // document when faults lie after its end).
+    let document = s.clone();
     if let Some(d) = o.duration_s {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration must be a number of seconds > 0, got {d}");
@@ -560,8 +728,11 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
     let mut runs = Vec::new();
     // Per seed, the plans of the filter are numbered from 0 in scenario order.
     let mut index_in_seed = std::collections::BTreeMap::<u64, usize>::new();
+    // Stale resources of dead runs (killed before they could remove them).
+    bridge::ipc::remove_dead_nodes();
     for p in &plans {
-        if stop.load(Ordering::Relaxed) {
+        // Interrupted before the first run started: that run reports it; after: stop.
+        if stop.load(Ordering::Relaxed) && !runs.is_empty() {
             break;
         }
         let idx = index_in_seed.entry(p.seed).or_insert(0);
@@ -601,7 +772,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             soak: o.soak,
         };
         *idx += 1;
-        runs.push(run_one(&cfg, s.duration_s, stop)?);
+        runs.push(run_one(&cfg, &document, s.duration_s, stop)?);
     }
     let run_reports: Vec<RunReport> = runs.iter().map(|r| r.run.clone()).collect();
     let mut gates = evaluate_gates(&s.gates, &run_reports);
@@ -631,7 +802,19 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
                 ));
             }
         }
-        if !o.with_bridge {
+        if let Some(t) = &r.trace_stopped {
+            failures.push(format!(
+                "{}: trace stopped at k = {}: {} ({} whole records on disk; {})",
+                r.run.label,
+                t.last_k.map_or("-".into(), |k| k.to_string()),
+                t.reason,
+                t.records,
+                r.io_errors.join("; ")
+            ));
+        }
+        if let Some(why) = &r.stop_reason {
+            failures.push(format!("{}: {why}", r.run.label));
+        } else if !o.with_bridge {
             // No bridge, no trace: only the plant's timing is reported.
         } else if r.interrupted {
             failures.push(format!("{}: interrupted before its end", r.run.label));
