@@ -17,7 +17,8 @@ use socketcan::{
 };
 
 use crate::can::protocol::{
-    encode_command, encode_sample, CommandDecoder, SampleAssembler, TxCounters,
+    advance_cycle, encode_command, encode_sample, sync_counter, sync_frame, CommandDecoder,
+    SampleAssembler, TxCounters,
 };
 use crate::can::{
     Frame, Variant, COMMAND_ID, FD_COMMAND_ID, FD_FEEDBACK_ID, FEEDBACK_IDS, SYNC_ID,
@@ -103,6 +104,18 @@ pub fn open_error(iface: &str, e: &io::Error) -> String {
     }
 }
 
+/// The environment variable that turns bit-rate switching off: `HIL_CAN_FD_NO_BRS=1` sends
+/// the FD frames without BRS (the data phase at the nominal bit rate), for a bus or adapter
+/// that has no data bit rate configured. Children inherit it from `hil run` / `hil soak`.
+pub const NO_BRS_ENV: &str = "HIL_CAN_FD_NO_BRS";
+
+/// Whether FD frames are sent with BRS (unless [`NO_BRS_ENV`] is set to something other than
+/// `0` or empty); read once per process.
+pub fn fd_brs() -> bool {
+    static BRS: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *BRS.get_or_init(|| std::env::var(NO_BRS_ENV).map_or(true, |v| v.is_empty() || v == "0"))
+}
+
 fn write(sock: &CanFdSocket, f: &Frame) -> Result<(), LinkError> {
     let err = |detail: String| LinkError::Send {
         transport: T,
@@ -110,7 +123,16 @@ fn write(sock: &CanFdSocket, f: &Frame) -> Result<(), LinkError> {
     };
     let id = StandardId::new(f.id as u16).ok_or_else(|| err(format!("bad id {:#x}", f.id)))?;
     let r = if f.fd {
-        let frame = CanFdFrame::new(id, f.payload()).ok_or_else(|| err("bad FD frame".into()))?;
+        // The frame's own flags (BRS unless it was cleared): what goes on the bus is what
+        // the frame says, and what bus.log then records.
+        let sent = if fd_brs() {
+            f.flags
+        } else {
+            f.flags & !crate::can::FD_BRS
+        };
+        let flags = socketcan::id::FdFlags::from_bits_truncate(sent);
+        let frame = CanFdFrame::with_flags(id, f.payload(), flags)
+            .ok_or_else(|| err("bad FD frame".into()))?;
         sock.write_frame_insist(&frame)
     } else {
         let frame = CanDataFrame::new(id, f.payload()).ok_or_else(|| err("bad frame".into()))?;
@@ -123,7 +145,9 @@ fn write(sock: &CanFdSocket, f: &Frame) -> Result<(), LinkError> {
 pub fn from_socketcan(any: &CanAnyFrame) -> Option<Result<Frame, ()>> {
     match any {
         CanAnyFrame::Normal(d) => Some(Ok(Frame::new(d.raw_id() & 0x7FF, d.data(), false))),
-        CanAnyFrame::Fd(d) => Some(Ok(Frame::new(d.raw_id() & 0x7FF, d.data(), true))),
+        CanAnyFrame::Fd(d) => Some(Ok(
+            Frame::new(d.raw_id() & 0x7FF, d.data(), true).with_flags(d.flags().bits() & 0x0F)
+        )),
         CanAnyFrame::Error(_) => Some(Err(())),
         CanAnyFrame::Remote(_) => None,
     }
@@ -251,7 +275,7 @@ pub struct CanDriveEnd {
     dec: CommandDecoder,
     expected: u64,
     /// (cycle, counter) of the last SYNC.
-    sync: Option<(u64, u8)>,
+    sync: Option<(u64, u32)>,
     /// A SYNC that arrived while a command was awaited: (cycle, seen at).
     pending: Option<(u64, u64)>,
     /// Refused frames.
@@ -276,14 +300,12 @@ impl CanDriveEnd {
     }
 
     /// The cycle index of a SYNC counter: the first SYNC is its own counter, later ones
-    /// advance by the counter's difference modulo 256.
-    fn on_sync(&mut self, counter: u8) -> u64 {
-        let k = match self.sync {
-            None => u64::from(counter),
-            Some((k, c)) => k + u64::from(counter.wrapping_sub(c)),
-        };
+    /// advance by the counter's difference modulo 2^32 (`None`: a repeated SYNC or one from
+    /// the past, ignored).
+    fn on_sync(&mut self, counter: u32) -> Option<u64> {
+        let k = advance_cycle(self.sync, counter)?;
         self.sync = Some((k, counter));
-        k
+        Some(k)
     }
 }
 
@@ -301,11 +323,13 @@ impl PlantEnd for CanDriveEnd {
 
     fn recv_command(&mut self, deadline_ns: u64) -> Result<Option<CommandMsg>, LinkError> {
         while let Some(f) = next_data_frame(&self.sock, deadline_ns, &mut self.errors)? {
-            if f.id == SYNC_ID && f.len == 1 {
+            if let Some(c) = sync_counter(&f) {
                 // The next cycle started: no command will come for this one.
-                let k = self.on_sync(f.data[0]);
-                self.pending = Some((k, monotonic_ns()));
-                return Ok(None);
+                if let Some(k) = self.on_sync(c) {
+                    self.pending = Some((k, monotonic_ns()));
+                    return Ok(None);
+                }
+                continue;
             }
             match self.dec.push(&f, self.expected) {
                 Ok(Some(c)) => return Ok(Some(c)),
@@ -325,9 +349,10 @@ impl PlantEnd for CanDriveEnd {
             return Ok(Some(p));
         }
         while let Some(f) = next_data_frame(&self.sock, deadline_ns, &mut self.errors)? {
-            if f.id == SYNC_ID && f.len == 1 {
-                let k = self.on_sync(f.data[0]);
-                return Ok(Some((k, monotonic_ns())));
+            if let Some(c) = sync_counter(&f) {
+                if let Some(k) = self.on_sync(c) {
+                    return Ok(Some((k, monotonic_ns())));
+                }
             }
         }
         Ok(None)
@@ -392,7 +417,7 @@ impl CanControllerEnd {
     /// Sends SYNC for cycle `k`: the controller is the cycle master when the bus has no plant
     /// emulator (the bench).
     pub fn send_sync(&mut self, k: u64) -> Result<(), LinkError> {
-        let f = Frame::new(SYNC_ID, &[(k & 0xff) as u8], false);
+        let f = sync_frame(k);
         write(&self.sock, &f)?;
         // The socket does not receive its own frames: open the cycle in the assembler here.
         let _ = self.asm.push(&f);
@@ -401,7 +426,8 @@ impl CanControllerEnd {
 }
 
 /// Writes frames in candump's log format, `(sec.usec) iface ID#DATA` (`ID##F` + data for CAN
-/// FD, F the flags nibble), which can-utils (`canplayer`, `log2asc`) and cantools read.
+/// FD, F the frame's flags nibble as received, as `candump -L` prints it), which can-utils
+/// (`canplayer`, `log2asc`) and cantools read.
 pub fn candump_line(
     out: &mut impl Write,
     realtime_ns: u64,
@@ -416,8 +442,7 @@ pub fn candump_line(
         f.id
     )?;
     if f.fd {
-        // BRS set on the variant's FD frames.
-        write!(out, "#1")?;
+        write!(out, "#{:X}", f.flags & 0x0F)?;
     }
     for b in f.payload() {
         write!(out, "{b:02X}")?;
@@ -645,7 +670,13 @@ impl CanMonitor {
         let len = u32::from(f.len);
         self.bits_time_ns += if f.fd {
             let (arb, data) = fd_frame_bits(len);
-            arb as f64 * 1e9 / self.bitrate as f64 + data as f64 * 1e9 / self.fd_bitrate as f64
+            // The data phase at the data bit rate only when the frame switched (BRS).
+            let data_rate = if f.flags & crate::can::FD_BRS != 0 {
+                self.fd_bitrate
+            } else {
+                self.bitrate
+            };
+            arb as f64 * 1e9 / self.bitrate as f64 + data as f64 * 1e9 / data_rate as f64
         } else {
             classic_frame_bits(len) as f64 * 1e9 / self.bitrate as f64
         };
@@ -757,5 +788,52 @@ impl ErrorFrameWriter {
                 transport: T,
                 detail: format!("error frame: {e}"),
             })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use socketcan::id::FdFlags;
+
+    fn line(f: &Frame) -> String {
+        let mut out = Vec::new();
+        candump_line(&mut out, 1_500_000_000_123_456_789, "vcan0", f).unwrap();
+        String::from_utf8(out).unwrap()
+    }
+
+    /// Issue 10, item 6: bus.log records the flags the frame really had (the old code wrote
+    /// `##1` for every FD frame, while the frames went out without BRS).
+    #[test]
+    fn the_log_writes_the_received_fd_flags() {
+        let id = StandardId::new(0x200).unwrap();
+        for (flags, nibble) in [
+            (FdFlags::BRS, "1"),
+            (FdFlags::empty(), "0"),
+            (FdFlags::BRS | FdFlags::ESI, "3"),
+        ] {
+            let any = CanAnyFrame::Fd(CanFdFrame::with_flags(id, &[0xab; 16], flags).unwrap());
+            let f = from_socketcan(&any).unwrap().unwrap();
+            assert!(f.fd);
+            // The kernel's FDF bit (0x04) is reported as candump does, when present.
+            let got = line(&f);
+            let n = format!("{:X}", f.flags & 0x0F);
+            assert!(
+                got.starts_with(&format!("(1500000000.123456) vcan0 200##{n}AB")),
+                "{got}"
+            );
+            assert_eq!(f.flags & 0x03, u8::from_str_radix(nibble, 16).unwrap());
+        }
+        let classic = Frame::new(0x80, &[1, 0, 0, 0], false);
+        assert_eq!(line(&classic), "(1500000000.123456) vcan0 080#01000000\n");
+    }
+
+    /// The protocol's FD frames are sent with BRS set.
+    #[test]
+    fn fd_frames_carry_brs() {
+        let f = Frame::new(0x180, &[0; 32], true);
+        assert_eq!(f.flags, crate::can::FD_BRS);
+        assert_eq!(Frame::new(0x181, &[0; 8], false).flags, 0);
+        assert!(fd_brs(), "{NO_BRS_ENV} is not set in the tests");
     }
 }

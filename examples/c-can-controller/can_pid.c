@@ -13,12 +13,12 @@
  * It writes its pid to $HIL_READY_FILE once its socket is bound (the plant starts then), and
  * ends on SIGINT or SIGTERM (the harness sends SIGINT at the end of the run).
  *
- * Per cycle (protocol.md): SYNC 0x080 carries k mod 256; the plant then sends one feedback
+ * Per cycle (protocol.md): SYNC 0x080 carries k mod 2^32 (4 bytes LE); the plant then sends one feedback
  * frame per axis (0x181 A, 0x182 R, 0x183 P: E2E CRC-8, alive counter, 24-bit encoder counts
  * and gyro LSB); once every configured axis's feedback of cycle k is in, the controller steps
  * the PID of each axis against its reference theta_d(t_k) = A sin(2 pi f t_k), t_k = k Ts, and
- * sends the command 0x201 (E2E CRC-8, alive counter, echo k mod 16, three 16-bit demands in
- * 0.01 drive units). A frame whose CRC fails is ignored; a cycle whose feedback is incomplete
+ * sends the command 0x201 (E2E CRC-8 over the Data ID, the cycle k mod 2^32 and the payload;
+ * alive counter, echo k mod 16, three 16-bit demands in 0.01 drive units). A frame whose CRC fails is ignored; a cycle whose feedback is incomplete
  * when the next SYNC comes gets no command (the plant counts the miss).
  *
  * Reference: the sine of soak-can.json's azimuth (a flashed controller has its own trajectory;
@@ -83,6 +83,23 @@ static uint8_t e2e_crc(uint32_t id, const uint8_t *data, size_t len)
     return (uint8_t)(crc ^ 0xFFu);
 }
 
+/* The E2E CRC of a command answering cycle k: as e2e_crc, with the cycle counter k mod 2^32
+ * (four bytes little-endian) after the Data ID as implicit data (not sent). */
+static uint8_t command_crc(uint32_t id, uint64_t k, const uint8_t *data, size_t len)
+{
+    uint8_t crc = 0xFFu;
+    size_t i;
+    crc = crc8_update(crc, (uint8_t)(id & 0xFFu));
+    crc = crc8_update(crc, (uint8_t)((id >> 8) & 0xFFu));
+    for (i = 0; i < 4; i++) {
+        crc = crc8_update(crc, (uint8_t)((k >> (8 * i)) & 0xFFu));
+    }
+    for (i = 1; i < len; i++) {
+        crc = crc8_update(crc, data[i]);
+    }
+    return (uint8_t)(crc ^ 0xFFu);
+}
+
 /* A signed 24-bit little-endian field. */
 static int32_t s24(const uint8_t *p)
 {
@@ -132,9 +149,9 @@ int main(int argc, char **argv)
     struct timeval tv;
     struct sigaction sa;
     const char *ready;
-    /* The cycle: k rebuilt from the SYNC counter, the feedback seen of it. */
+    /* The cycle: k rebuilt from the SYNC's 32-bit counter, the feedback seen of it. */
     int have_sync = 0;
-    uint8_t last_counter = 0;
+    uint32_t last_counter = 0;
     uint64_t k = 0;
     int got[AXES] = {0, 0, 0};
     double angle[AXES], rate[AXES];
@@ -258,15 +275,17 @@ int main(int argc, char **argv)
             continue;
         }
         id = fr.can_id & CAN_SFF_MASK;
-        if (id == SYNC_ID && fr.can_dlc == 1) {
-            uint8_t c = fr.data[0];
+        if (id == SYNC_ID && fr.can_dlc == 4) {
+            uint32_t c = (uint32_t)fr.data[0] | ((uint32_t)fr.data[1] << 8) |
+                         ((uint32_t)fr.data[2] << 16) | ((uint32_t)fr.data[3] << 24);
             if (!have_sync) {
                 k = c;
                 have_sync = 1;
             } else {
-                uint8_t adv = (uint8_t)(c - last_counter);
-                if (adv == 0) {
-                    continue; /* a repeated SYNC */
+                /* Resynchronise on the plant's full counter after any outage. */
+                uint32_t adv = c - last_counter;
+                if (adv == 0u || adv >= 0x80000000u) {
+                    continue; /* a repeated SYNC, or one from the past */
                 }
                 k += adv;
             }
@@ -331,7 +350,7 @@ int main(int argc, char **argv)
                     cmd.data[2 + 2 * i] = (uint8_t)(raw & 0xFFu);
                     cmd.data[3 + 2 * i] = (uint8_t)(raw >> 8);
                 }
-                cmd.data[0] = e2e_crc(COMMAND_ID, cmd.data, 8);
+                cmd.data[0] = command_crc(COMMAND_ID, k, cmd.data, 8);
                 if (write(fd, &cmd, sizeof cmd) == (ssize_t)sizeof cmd) {
                     commands++;
                     alive = (uint8_t)(alive == 14u ? 0u : alive + 1u);

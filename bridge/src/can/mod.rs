@@ -67,7 +67,14 @@ pub struct Frame {
     pub data: [u8; 64],
     /// A CAN FD frame (FDF set; the variant's FD frames also set BRS).
     pub fd: bool,
+    /// The CAN FD flags as sent or received (`linux/can.h`: [`FD_BRS`] 0x01, ESI 0x02, FDF
+    /// 0x04, as the kernel reports them); 0 for a classic frame. candump prints them after
+    /// `##`.
+    pub flags: u8,
 }
+
+/// CAN FD flag: bit-rate switch (the data phase at the data bit rate).
+pub const FD_BRS: u8 = 0x01;
 
 impl Default for Frame {
     fn default() -> Self {
@@ -76,12 +83,14 @@ impl Default for Frame {
             len: 0,
             data: [0; 64],
             fd: false,
+            flags: 0,
         }
     }
 }
 
 impl Frame {
-    /// A frame with a copy of `payload` (at most 64 bytes; longer is cut).
+    /// A frame with a copy of `payload` (at most 64 bytes; longer is cut); an FD frame has
+    /// BRS set (the protocol's FD frames switch to the data bit rate).
     pub fn new(id: u32, payload: &[u8], fd: bool) -> Self {
         let n = payload.len().min(64);
         let mut data = [0; 64];
@@ -91,7 +100,15 @@ impl Frame {
             len: n as u8,
             data,
             fd,
+            flags: if fd { FD_BRS } else { 0 },
         }
+    }
+
+    /// The frame with FD flags `flags` (as received, or BRS cleared for a bus without
+    /// bit-rate switching).
+    pub fn with_flags(mut self, flags: u8) -> Self {
+        self.flags = if self.fd { flags } else { 0 };
+        self
     }
 
     /// The `len` payload bytes.
@@ -108,7 +125,7 @@ pub enum CanError {
     Crc { id: u32, computed: u8, received: u8 },
     /// The alive counter did not advance by one (a repeated frame, or a repeated SYNC counter).
     #[error("frame {id:#05x}: alive counter jump (expected {expected}, got {got})")]
-    Counter { id: u32, expected: u8, got: u8 },
+    Counter { id: u32, expected: u32, got: u32 },
     /// The frame's length is not the protocol's.
     #[error("frame {id:#05x}: wrong length {len} (expected {expected})")]
     Length { id: u32, len: u8, expected: u8 },
@@ -123,9 +140,12 @@ pub enum CanError {
         field: &'static str,
         value: i64,
     },
-    /// The command's echo is not the cycle it should answer (k mod 16).
+    /// The command answers another cycle than the one the plant waits for: its echo (the
+    /// cycle's low bits) differs, or its CRC over the full cycle fits an earlier cycle (a late
+    /// command), or it fits an earlier cycle as well as this one (ambiguous, refused).
+    /// `expected` and `got` are the echo fields (`k mod 16` classic, `k mod 2^20` FD).
     #[error("frame {id:#05x}: echo mismatch (expected {expected}, got {got})")]
-    Echo { id: u32, expected: u8, got: u8 },
+    Echo { id: u32, expected: u32, got: u32 },
 }
 
 impl CanError {

@@ -8,7 +8,12 @@
 //! E2E protection (after AUTOSAR E2E profile 11, "both" Data ID mode): byte 0 of every
 //! feedback and command frame is a CRC-8 SAE J1850 over the 2-byte Data ID (the CAN ID,
 //! little-endian) followed by payload bytes 1..len; the low nibble of byte 1 is an alive
-//! counter 0..14 per frame ID. The SYNC frame carries the 8-bit cycle counter only.
+//! counter 0..14 per frame ID. The SYNC frame carries the plant's full cycle counter
+//! (`k mod 2^32`, 4 bytes), so a receiver resynchronises on it after any outage. A command's
+//! CRC also covers the 32-bit cycle it answers (implicit data, not sent), and the command
+//! echoes its low bits (4 in classic, 20 in FD): [`CommandDecoder`] accepts a command only
+//! when the cycle the plant waits for is the one cycle since the last accepted command that
+//! the frame can answer, so a late command is never taken for the current one.
 //!
 //! Nothing here allocates: a cycle's frames fit in a [`FrameSet`].
 
@@ -46,6 +51,16 @@ pub const ALIVE_MODULUS: u8 = 15;
 pub const FD_FEEDBACK_LEN: u8 = 32;
 /// Payload length of the CAN FD command frame.
 pub const FD_COMMAND_LEN: u8 = 16;
+/// Payload length of the SYNC frame: the cycle counter `k mod 2^32`, u32 little-endian.
+pub const SYNC_LEN: u8 = 4;
+/// Bits of the cycle index a classic command echoes (byte 1, bits 4-7).
+pub const CLASSIC_ECHO_BITS: u32 = 4;
+/// Bits of the cycle index a CAN FD command echoes (byte 1 bits 4-7: bits 0-3 of k; bytes
+/// 14-15: bits 4-19 of k).
+pub const FD_ECHO_BITS: u32 = 20;
+/// The most earlier cycles [`CommandDecoder`] tries a command's CRC against (a window of
+/// 2^16 x 16 periods, 17.5 min at 1 ms, in classic CAN; 2^36 periods in FD).
+pub const MAX_ALIAS_CANDIDATES: u64 = 1 << 16;
 
 /// Status bits in the frames (the high nibble of byte 1, classic; the axis status byte, FD).
 pub mod status_bits {
@@ -73,7 +88,67 @@ pub fn e2e_crc(id: u32, payload: &[u8]) -> u8 {
     d.finalize()
 }
 
-/// Alive counters of the frames one side sends (each starts at 0).
+/// The E2E CRC of a command frame answering cycle `k`: as [`e2e_crc`], with the cycle
+/// counter `k mod 2^32` (4 bytes, little-endian) after the Data ID as implicit data (the
+/// receiver supplies the cycle it waits for; a command for another cycle fails the CRC).
+pub fn command_crc(id: u32, k: u64, payload: &[u8]) -> u8 {
+    let mut d = CRC8.digest();
+    d.update(&(id as u16).to_le_bytes());
+    d.update(&(k as u32).to_le_bytes());
+    if payload.len() > 1 {
+        d.update(&payload[1..]);
+    }
+    d.finalize()
+}
+
+/// The SYNC frame of cycle `k`: the cycle counter `k mod 2^32`, u32 little-endian.
+pub fn sync_frame(k: u64) -> Frame {
+    Frame::new(SYNC_ID, &(k as u32).to_le_bytes(), false)
+}
+
+/// The cycle counter of a SYNC frame (`None` when its length is not [`SYNC_LEN`]).
+pub fn sync_counter(f: &Frame) -> Option<u32> {
+    (f.id == SYNC_ID && f.len == SYNC_LEN)
+        .then(|| u32::from_le_bytes([f.data[0], f.data[1], f.data[2], f.data[3]]))
+}
+
+/// The cycle index of SYNC counter `c` given the last one `(k, counter)`: it advances by the
+/// counter's difference modulo 2^32. `None` for a repeated counter or one from the past (a
+/// difference of 2^31 or more).
+pub fn advance_cycle(last: Option<(u64, u32)>, c: u32) -> Option<u64> {
+    match last {
+        None => Some(u64::from(c)),
+        Some((lk, lc)) => {
+            let d = c.wrapping_sub(lc);
+            (d != 0 && d < 1 << 31).then(|| lk + u64::from(d))
+        }
+    }
+}
+
+/// Values a sender clamped to a field's range, per field and axis (A, R, P), cumulative:
+/// a value out of range is sent saturated, and counted here.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct FieldSaturations {
+    /// Encoder counts beyond the field (classic: signed 24 bits, +/-16 turns).
+    pub encoder_counts: [u64; AXES],
+    /// Gyro LSB beyond the field (classic: signed 24 bits, +/-200 deg/s).
+    pub gyro_lsb: [u64; AXES],
+    /// Demands beyond the field (classic: +/-327.67; FD: +/-21474.83647 drive units).
+    pub demand: [u64; AXES],
+}
+
+impl FieldSaturations {
+    /// Saturations of all fields and axes.
+    pub fn total(&self) -> u64 {
+        self.encoder_counts
+            .iter()
+            .chain(&self.gyro_lsb)
+            .chain(&self.demand)
+            .sum()
+    }
+}
+
+/// Alive counters of the frames one side sends (each starts at 0), and what it saturated.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct TxCounters {
     /// Classic feedback frames of A, R, P.
@@ -82,6 +157,8 @@ pub struct TxCounters {
     pub fd_feedback: u8,
     /// The command frame (either variant).
     pub command: u8,
+    /// Values sent saturated (out of their field's range).
+    pub saturations: FieldSaturations,
 }
 
 /// Returns the counter to send and advances it (0..=14, wraps to 0).
@@ -164,18 +241,30 @@ pub const fn fd_axis_offset(i: usize) -> usize {
     2 + 9 * i
 }
 
-/// The frames of sample `s`: SYNC (counter `s.seq mod 256`), then the feedback frame of each
+/// The frames of sample `s`: SYNC (counter `s.seq mod 2^32`), then the feedback frame of each
 /// present axis (classic) or the one feedback frame of all axes (FD).
 ///
 /// Values beyond a field's range saturate (classic: encoder counts and gyro LSB in signed
 /// 24 bits, i.e. +/-16 turns and +/-200 deg/s; FD: signed 32 bits); [`check_sample_range`]
-/// tells when that happens. Status bits beyond the three of the protocol are dropped.
+/// tells when that happens, and `counters.saturations` counts each saturated value. Status bits beyond the three of the protocol are dropped.
 /// `FLAG_SAFE_STATE` goes into every feedback frame; `FLAG_LAST` and `FLAG_ABORT` do not
 /// travel on the bus (the harness ends a run out of band).
 pub fn encode_sample(v: Variant, s: &SampleMsg, counters: &mut TxCounters) -> FrameSet {
     let mut set = FrameSet::new();
-    set.push(Frame::new(SYNC_ID, &[(s.seq & 0xff) as u8], false));
+    set.push(sync_frame(s.seq));
     let safe = s.flags & SampleMsg::FLAG_SAFE_STATE != 0;
+    let (lo, hi) = match v {
+        Variant::Classic => (I24_MIN, I24_MAX),
+        Variant::Fd => (i64::from(i32::MIN), i64::from(i32::MAX)),
+    };
+    for (i, a) in s.axes.iter().enumerate() {
+        if a.present == 0 {
+            continue;
+        }
+        let sat = &mut counters.saturations;
+        sat.encoder_counts[i] += u64::from(!(lo..=hi).contains(&a.encoder_counts));
+        sat.gyro_lsb[i] += u64::from(!(lo..=hi).contains(&a.gyro_lsb));
+    }
     match v {
         Variant::Classic => {
             for (i, a) in s.axes.iter().enumerate() {
@@ -262,6 +351,9 @@ pub struct RxStats {
     pub orphan_frames: u64,
     /// Commands whose echo was not the expected cycle (stale or early): not used.
     pub echo_mismatches: u64,
+    /// Of the `echo_mismatches`: commands that fit the expected cycle but also an earlier
+    /// one of the window (after an outage of 16 or more cycles in classic CAN): not used.
+    pub ambiguous_commands: u64,
 }
 
 /// Checks an alive counter against the last one of its ID. A jump (frames lost in between)
@@ -285,7 +377,11 @@ fn check_alive(
         let delta = (got + ALIVE_MODULUS - prev) % ALIVE_MODULUS;
         if delta == 0 {
             stats.counter_errors += 1;
-            return Err(CanError::Counter { id, expected, got });
+            return Err(CanError::Counter {
+                id,
+                expected: u32::from(expected),
+                got: u32::from(got),
+            });
         }
         if delta > 1 {
             stats.counter_errors += 1;
@@ -319,7 +415,7 @@ pub struct SampleAssembler {
     present: [bool; AXES],
     period_ns: u64,
     /// (k, counter) of the last SYNC.
-    last_sync: Option<(u64, u8)>,
+    last_sync: Option<(u64, u32)>,
     alive: [Option<u8>; AXES],
     fd_alive: Option<u8>,
     cycle: Option<Cycle>,
@@ -388,36 +484,32 @@ impl SampleAssembler {
     }
 
     fn on_sync(&mut self, f: &Frame) -> Result<Option<SampleMsg>, CanError> {
-        if f.len != 1 {
+        let Some(c) = sync_counter(f) else {
             self.stats.format_errors += 1;
             return Err(CanError::Length {
                 id: f.id,
                 len: f.len,
-                expected: 1,
+                expected: SYNC_LEN,
             });
-        }
-        let c = f.data[0];
-        let k = match self.last_sync {
-            None => u64::from(c),
-            Some((lk, lc)) => {
-                let d = c.wrapping_sub(lc);
-                if d == 0 {
-                    // The same SYNC again: ignore it, the open cycle goes on.
-                    self.stats.counter_errors += 1;
-                    return Err(CanError::Counter {
-                        id: SYNC_ID,
-                        expected: lc.wrapping_add(1),
-                        got: c,
-                    });
-                }
-                if d > 1 {
-                    self.stats.counter_errors += 1;
-                    self.stats.lost_frames += u64::from(d - 1);
-                    self.stats.lost_cycles += u64::from(d - 1);
-                }
-                lk + u64::from(d)
-            }
         };
+        let Some(k) = advance_cycle(self.last_sync, c) else {
+            // The same SYNC again, or one from the past: ignore it, the open cycle goes on.
+            self.stats.counter_errors += 1;
+            let lc = self.last_sync.map_or(0, |(_, lc)| lc);
+            return Err(CanError::Counter {
+                id: SYNC_ID,
+                expected: lc.wrapping_add(1),
+                got: c,
+            });
+        };
+        if let Some((lk, _)) = self.last_sync {
+            let skipped = k - lk - 1;
+            if skipped > 0 {
+                self.stats.counter_errors += 1;
+                self.stats.lost_frames += skipped;
+                self.stats.lost_cycles += skipped;
+            }
+        }
         if let Some(prev) = &self.cycle {
             if !prev.done {
                 self.stats.lost_cycles += 1;
@@ -604,26 +696,59 @@ pub fn fd_demand_raw(u: f64) -> i32 {
     (u / FD_DEMAND_LSB).round().clamp(-m, m) as i32
 }
 
-/// The command frame of `c`: echo = `c.seq mod 16`, the demands scaled and saturated.
+/// The echo a command for cycle `k` carries: `k mod 2^echo_bits(v)`.
+pub fn echo_of(v: Variant, k: u64) -> u32 {
+    (k & ((1u64 << echo_bits(v)) - 1)) as u32
+}
+
+/// Bits of the cycle index a command echoes: [`CLASSIC_ECHO_BITS`] or [`FD_ECHO_BITS`].
+pub const fn echo_bits(v: Variant) -> u32 {
+    match v {
+        Variant::Classic => CLASSIC_ECHO_BITS,
+        Variant::Fd => FD_ECHO_BITS,
+    }
+}
+
+/// The echo field of a command payload (byte 1 bits 4-7; FD: plus bytes 14-15 as bits 4-19).
+fn read_echo(v: Variant, p: &[u8]) -> u32 {
+    let lo = u32::from(p[1] >> 4);
+    match v {
+        Variant::Classic => lo,
+        Variant::Fd => lo | u32::from(u16::from_le_bytes([p[14], p[15]])) << 4,
+    }
+}
+
+/// The command frame of `c`: echo = the low bits of `c.seq` (4 classic, 20 FD), the CRC over
+/// the Data ID, the cycle `c.seq mod 2^32` and the payload, the demands scaled and saturated.
 pub fn encode_command(v: Variant, c: &CommandMsg, counters: &mut TxCounters) -> Frame {
-    let echo = ((c.seq % 16) as u8) << 4;
+    let echo = echo_of(v, c.seq);
+    let lo = ((echo & 0xf) as u8) << 4;
+    for (i, a) in c.axes.iter().enumerate() {
+        // Beyond the largest raw value after rounding (NaN sends 0, not counted).
+        let raw = match v {
+            Variant::Classic => (a.u / DEMAND_LSB).round().abs() > f64::from(DEMAND_RAW_MAX),
+            Variant::Fd => (a.u / FD_DEMAND_LSB).round().abs() > f64::from(FD_DEMAND_RAW_MAX),
+        };
+        counters.saturations.demand[i] += u64::from(raw);
+    }
     match v {
         Variant::Classic => {
             let mut p = [0u8; 8];
-            p[1] = bump(&mut counters.command) | echo;
+            p[1] = bump(&mut counters.command) | lo;
             for (i, a) in c.axes.iter().enumerate() {
                 p[2 + 2 * i..4 + 2 * i].copy_from_slice(&demand_raw(a.u).to_le_bytes());
             }
-            p[0] = e2e_crc(COMMAND_ID, &p);
+            p[0] = command_crc(COMMAND_ID, c.seq, &p);
             Frame::new(COMMAND_ID, &p, false)
         }
         Variant::Fd => {
             let mut p = [0u8; FD_COMMAND_LEN as usize];
-            p[1] = bump(&mut counters.command) | echo;
+            p[1] = bump(&mut counters.command) | lo;
             for (i, a) in c.axes.iter().enumerate() {
                 p[2 + 4 * i..6 + 4 * i].copy_from_slice(&fd_demand_raw(a.u).to_le_bytes());
             }
-            p[0] = e2e_crc(FD_COMMAND_ID, &p);
+            p[14..16].copy_from_slice(&((echo >> 4) as u16).to_le_bytes());
+            p[0] = command_crc(FD_COMMAND_ID, c.seq, &p);
             Frame::new(FD_COMMAND_ID, &p, true)
         }
     }
@@ -656,10 +781,28 @@ pub fn quantize_command(v: Variant, c: &CommandMsg) -> CommandMsg {
 }
 
 /// Checks and decodes command frames (the plant's side).
+///
+/// Which cycle a command answers: the controller answers cycles in order, so a command
+/// received while the plant waits for cycle k answers some cycle j with `floor <= j <= k`,
+/// `floor` one past the last accepted command's cycle (the first cycle waited for before
+/// any; a second answer to the last accepted cycle is late as well). Its echo gives j modulo 2^4 (classic) or 2^20 (FD), and its CRC covers the full
+/// `j mod 2^32`. The command is accepted only when k is the *only* cycle of that window
+/// with the frame's echo and a matching CRC; a command whose CRC fits an earlier cycle of
+/// the window is late (refused: `echo_mismatches`), also when it fits k too (ambiguous, after
+/// an outage of 16 or more cycles in classic CAN: refused, counted in `ambiguous_commands`
+/// as well; the plant holds its previous command until a command is unambiguous again). A
+/// refused command that fits an earlier cycle e moves the window's start past e (the next
+/// command answers a later cycle), so the window shrinks back after an outage and the
+/// decoder re-arms (measured, classic: at once after outages up to 1,000 cycles; 93
+/// commands refused after 4,096, 685 after 65,536; FD: at once up to 2^20). So a command for an earlier cycle is never
+/// accepted after any outage (back to [`MAX_ALIAS_CANDIDATES`] echo periods: 17.5 min at 1 ms
+/// in classic CAN, 2^36 periods in FD).
 #[derive(Debug, Clone)]
 pub struct CommandDecoder {
     variant: Variant,
     alive: Option<u8>,
+    /// The earliest cycle a next command can answer.
+    floor: Option<u64>,
     stats: RxStats,
 }
 
@@ -668,6 +811,7 @@ impl CommandDecoder {
         Self {
             variant: v,
             alive: None,
+            floor: None,
             stats: RxStats::default(),
         }
     }
@@ -677,11 +821,37 @@ impl CommandDecoder {
         self.stats
     }
 
+    /// The earliest cycle j of the window `floor - 1 .. k` (k excluded) with echo `echo`
+    /// whose command CRC matches the frame, looking at most [`MAX_ALIAS_CANDIDATES`] cycles
+    /// with that echo back from k.
+    fn earliest_match(&self, id: u32, p: &[u8], k: u64, echo: u32) -> Option<u64> {
+        let m = 1u64 << echo_bits(self.variant);
+        // From the last accepted command's cycle (a second answer to it is late too).
+        let floor = self.floor.map_or(k, |f| f.saturating_sub(1));
+        // The latest cycle j < k with j mod m == echo.
+        let back = k.wrapping_sub(u64::from(echo)) % m;
+        let top = k.checked_sub(if back == 0 { m } else { back })?;
+        if top < floor {
+            return None;
+        }
+        let n = ((top - floor) / m).min(MAX_ALIAS_CANDIDATES - 1);
+        let mut j = top - n * m;
+        loop {
+            if command_crc(id, j, p) == p[0] {
+                return Some(j);
+            }
+            if j == top {
+                return None;
+            }
+            j += m;
+        }
+    }
+
     /// Takes one received frame while the plant waits for the answer to cycle
     /// `expected_seq`. `Ok(Some(cmd))` with `cmd.seq = expected_seq` and the decoded demands
     /// (the timing fields 0); `Ok(None)` for SYNC and feedback frames (the other direction);
     /// `Err` when the frame is not used: wrong length, CRC, repeated or out-of-range alive
-    /// counter, or an echo other than `expected_seq mod 16`.
+    /// counter, or a command for another cycle (see the type's documentation).
     pub fn push(&mut self, f: &Frame, expected_seq: u64) -> Result<Option<CommandMsg>, CanError> {
         let (id, len) = match self.variant {
             Variant::Classic => (COMMAND_ID, 8),
@@ -702,27 +872,38 @@ impl CommandDecoder {
                 expected: len,
             });
         }
+        self.floor.get_or_insert(expected_seq);
         let p = f.payload();
-        let computed = e2e_crc(id, p);
-        if computed != p[0] {
+        let echo = read_echo(self.variant, p);
+        let expected = echo_of(self.variant, expected_seq);
+        let fits_k = echo == expected && command_crc(id, expected_seq, p) == p[0];
+        let earlier = self.earliest_match(id, p, expected_seq, echo);
+        if !fits_k && earlier.is_none() {
+            // Fits no cycle it could answer: corrupted.
             self.stats.crc_errors += 1;
             return Err(CanError::Crc {
                 id,
-                computed,
+                computed: command_crc(id, expected_seq, p),
                 received: p[0],
             });
         }
         check_alive(&mut self.stats, &mut self.alive, id, p[1] & 0xf)?;
-        let echo = p[1] >> 4;
-        let expected = (expected_seq % 16) as u8;
-        if echo != expected {
+        if let Some(e) = earlier {
+            // A late command (or one that fits an earlier cycle as well as this one). It
+            // answers cycle e or a later one, so the next command answers a cycle after e:
+            // the window shrinks (re-arming after an outage).
+            self.floor = Some(self.floor.map_or(e + 1, |f| f.max(e + 1)));
             self.stats.echo_mismatches += 1;
+            if fits_k {
+                self.stats.ambiguous_commands += 1;
+            }
             return Err(CanError::Echo {
                 id,
                 expected,
                 got: echo,
             });
         }
+        self.floor = Some(expected_seq + 1);
         self.stats.delivered += 1;
         let mut c = CommandMsg {
             seq: expected_seq,
@@ -849,7 +1030,10 @@ mod tests {
         let set = encode_sample(Variant::Classic, &s, &mut tx);
         assert_eq!(set.len(), 4);
         let f = set.as_slice();
-        assert_eq!((f[0].id, f[0].payload()), (0x080, &[0x34u8][..]));
+        assert_eq!(
+            (f[0].id, f[0].payload()),
+            (0x080, &[0x34u8, 0x12, 0, 0][..])
+        );
         assert_eq!(f[1].id, 0x181);
         assert_eq!(f[1].len, 8);
         assert_eq!(f[1].payload()[1], 0x90); // counter 0, status at-stop + safe
@@ -989,14 +1173,12 @@ mod tests {
             assert!((m.axes[2].u - 3.0).abs() < 1e-9);
             // A late answer to cycle 17 while the plant waits for 18.
             let f = encode_command(v, &command(17, [1.0, 2.0, 3.0]), &mut tx);
-            assert!(matches!(
-                rx.push(&f, 18),
-                Err(CanError::Echo {
-                    expected: 2,
-                    got: 1,
-                    ..
-                })
-            ));
+            let r = rx.push(&f, 18);
+            assert!(
+                matches!(r, Err(CanError::Echo { expected, got, .. })
+                    if expected == echo_of(v, 18) && got == echo_of(v, 17)),
+                "{r:?}"
+            );
             // The same frame again: refused by the counter.
             assert!(matches!(rx.push(&f, 17), Err(CanError::Counter { .. })));
             // Skip one counter value: counted, used.
@@ -1042,6 +1224,36 @@ mod tests {
         let q = quantize_command(Variant::Classic, &command(1, [1.234, 500.0, -0.004]));
         assert_eq!(q.u(), [1.23, 327.67, -0.0]);
         assert_eq!(q.seq, 1);
+    }
+
+    /// Issue 10, item 7: a value out of its field's range is sent saturated and counted, per
+    /// field and axis.
+    #[test]
+    fn saturated_fields_are_counted() {
+        let mut tx = TxCounters::default();
+        let s = sample(
+            1,
+            [I24_MAX + 10, I24_MIN, 0],
+            [0, -I24_MAX - 5, I24_MAX],
+            [0; 3],
+            0,
+        );
+        let _ = encode_sample(Variant::Classic, &s, &mut tx);
+        let _ = encode_sample(Variant::Classic, &s, &mut tx);
+        assert_eq!(tx.saturations.encoder_counts, [2, 0, 0]);
+        assert_eq!(tx.saturations.gyro_lsb, [0, 2, 0]);
+        let _ = encode_command(
+            Variant::Classic,
+            &command(1, [327.67, -327.68, 1e9]),
+            &mut tx,
+        );
+        assert_eq!(tx.saturations.demand, [0, 1, 1]);
+        assert_eq!(tx.saturations.total(), 6);
+        let mut fd = TxCounters::default();
+        let _ = encode_sample(Variant::Fd, &s, &mut fd);
+        let _ = encode_command(Variant::Fd, &command(1, [327.68, f64::NAN, -1e9]), &mut fd);
+        assert_eq!(fd.saturations.total(), 1);
+        assert_eq!(fd.saturations.demand, [0, 0, 1]);
     }
 
     #[test]
@@ -1144,6 +1356,150 @@ mod tests {
         assert_eq!(rx.stats().counter_errors, 1);
     }
 
+    /// Feeds the controller's assembler cycles `0..10`, an outage of `outage` cycles (no frame
+    /// at all), then 10 more; returns the delivered cycle indices and the stats.
+    fn across_outage(v: Variant, outage: u64) -> (Vec<u64>, RxStats) {
+        let mut tx = TxCounters::default();
+        let mut rx = SampleAssembler::new(v, [true; 3], 1_000_000);
+        let mut got = Vec::new();
+        for k in (0..10).chain(10 + outage..20 + outage) {
+            let s = sample(k, [k as i64; 3], [0; 3], [0; 3], 0);
+            for f in &encode_sample(v, &s, &mut tx) {
+                if let Some(m) = rx.push(f).unwrap() {
+                    assert_eq!(m.plant_time_ns, k * 1_000_000);
+                    got.push(m.seq);
+                }
+            }
+        }
+        (got, rx.stats())
+    }
+
+    /// Issue 10, item 5: an outage of a multiple of 256 cycles (the old 8-bit SYNC counter's
+    /// modulus) or of any length must not shift the controller's cycle index, and the lost
+    /// cycles are counted in full.
+    #[test]
+    fn sync_resynchronises_after_any_outage() {
+        for v in VARIANTS {
+            for outage in [1, 255, 256, 257, 851, 1000, 4096, 65536, 1 << 20] {
+                let (got, st) = across_outage(v, outage);
+                let want: Vec<u64> = (0..10).chain(10 + outage..20 + outage).collect();
+                assert_eq!(got, want, "{v:?} outage {outage}");
+                assert_eq!(st.lost_cycles, outage, "{v:?} outage {outage}");
+                assert_eq!(st.delivered, 20);
+            }
+        }
+    }
+
+    #[test]
+    fn sync_counter_wraps_at_2_pow_32_and_past_syncs_are_ignored() {
+        let mut rx = SampleAssembler::new(Variant::Classic, [false; 3], 1_000_000);
+        let k0 = (1u64 << 32) - 2;
+        let mut got = Vec::new();
+        for k in k0..k0 + 4 {
+            got.push(rx.push(&sync_frame(k)).unwrap().unwrap().seq);
+        }
+        assert_eq!(
+            got,
+            vec![
+                u64::from(u32::MAX) - 1,
+                u64::from(u32::MAX),
+                1 << 32,
+                (1 << 32) + 1
+            ]
+        );
+        // A SYNC from the past (a stray or reordered frame): refused, the cycle index stays.
+        assert!(matches!(
+            rx.push(&sync_frame(k0)),
+            Err(CanError::Counter { id: 0x80, .. })
+        ));
+        assert_eq!(rx.cycle(), Some(k0 + 3));
+        assert_eq!(rx.stats().lost_cycles, 0);
+    }
+
+    /// Issue 10, item 5: a command exactly 16 m cycles late (the old 4-bit echo's modulus)
+    /// is never accepted, whether commands were accepted in between or not (an outage).
+    #[test]
+    fn a_command_16m_late_is_never_accepted() {
+        for v in VARIANTS {
+            for m in (1..=40).chain([256, 4096, 65536]) {
+                let late = 16 * m;
+                // Commands for 0..100 accepted, then the controller is silent (stalled, or
+                // the bus is off) until it answers cycle 100 + d while the plant waits for
+                // 100 + d + late.
+                for d in [0, 1] {
+                    let mut tx = TxCounters::default();
+                    let mut rx = CommandDecoder::new(v);
+                    for k in 0..100 {
+                        let f = encode_command(v, &command(k, [0.1; 3]), &mut tx);
+                        assert!(rx.push(&f, k).unwrap().is_some());
+                    }
+                    let j = 99 + d;
+                    let k = j + late;
+                    let f = encode_command(v, &command(j, [1.0, 2.0, 3.0]), &mut tx);
+                    let r = rx.push(&f, k);
+                    assert!(
+                        matches!(r, Err(CanError::Echo { .. })),
+                        "{v:?} {late} late (answers {j}, plant waits for {k}): {r:?}"
+                    );
+                    // The answer to k itself is then taken (possibly after ambiguous ones in
+                    // classic CAN), and from then on every one.
+                    let mut first = None;
+                    for kk in k..k + 200 + late / 30 {
+                        let f = encode_command(v, &command(kk, [0.5; 3]), &mut tx);
+                        match rx.push(&f, kk) {
+                            Ok(Some(c)) => {
+                                assert_eq!(c.seq, kk);
+                                first.get_or_insert(kk);
+                            }
+                            Err(CanError::Echo { .. }) => assert!(
+                                first.is_none() && (v == Variant::Classic || late >= 1 << 20),
+                                "{v:?} {late} late: refused {kk} after {first:?}"
+                            ),
+                            r => panic!("{v:?} {kk}: {r:?}"),
+                        }
+                    }
+                    assert!(first.is_some(), "{v:?} {late} late: never re-armed");
+                    if v == Variant::Fd && late < 1 << 20 {
+                        assert_eq!(first, Some(k), "FD's 20-bit echo leaves no ambiguity");
+                    }
+                }
+            }
+        }
+    }
+
+    /// A late command whose echo matches and whose CRC happens to fit the awaited cycle too
+    /// (the CRC is affine, so that depends on the two cycles only: 1 pair in 256) is still
+    /// refused: it fits an earlier cycle of the window.
+    #[test]
+    fn a_late_command_that_collides_with_the_awaited_cycle_is_refused() {
+        let v = Variant::Classic;
+        let j = 1000u64;
+        let p = encode_command(v, &command(j, [1.0; 3]), &mut TxCounters::default());
+        let mut found = 0;
+        for m in 1..20_000u64 {
+            let k = j + 16 * m;
+            if command_crc(COMMAND_ID, k, p.payload()) != p.payload()[0] {
+                continue;
+            }
+            found += 1;
+            let mut tx = TxCounters::default();
+            let mut rx = CommandDecoder::new(v);
+            rx.push(
+                &encode_command(v, &command(j - 1, [0.0; 3]), &mut tx),
+                j - 1,
+            )
+            .unwrap()
+            .unwrap();
+            let f = encode_command(v, &command(j, [0.3, 1.0, 0.0]), &mut tx);
+            assert_eq!(command_crc(COMMAND_ID, k, f.payload()), f.payload()[0]);
+            let r = rx.push(&f, k);
+            assert!(matches!(r, Err(CanError::Echo { .. })), "{m}: {r:?}");
+            assert_eq!(rx.stats().ambiguous_commands, 1);
+            assert_eq!(rx.stats().delivered, 1);
+        }
+        assert!(found > 10, "{found} colliding pairs");
+    }
+
     proptest! {
         #[test]
         fn samples_roundtrip_bit_identical(
@@ -1171,7 +1527,7 @@ mod tests {
                     }
                 }
                 let m = out.expect("a sample");
-                prop_assert_eq!(m.seq, seq & 0xff);
+                prop_assert_eq!(m.seq, seq);
                 prop_assert_eq!(m.flags, flags);
                 for i in 0..AXES {
                     prop_assert_eq!(m.axes[i], s.axes[i]);
