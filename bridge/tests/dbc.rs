@@ -174,7 +174,9 @@ fn signals_decode_to_the_codec_values() {
                     checked.insert((f.id, name.clone()));
                     let p = f.payload();
                     let expected = if name == "Sync_Counter" {
-                        (seq % 256) as f64
+                        (seq % (1 << 32)) as f64
+                    } else if name == "Fb_Padding" || name == "Fb_Reserved" {
+                        0.0
                     } else if name.ends_with("_CRC") {
                         f64::from(p[0])
                     } else if name.ends_with("_Counter") {
@@ -213,6 +215,7 @@ fn signals_decode_to_the_codec_values() {
                             "Status_Stuck" => f64::from(got.status >> 1 & 1),
                             "Status_Saturated" => f64::from(got.status >> 2 & 1),
                             "Status_SafeState" => safe,
+                            "Status_Reserved" => 0.0,
                             other => panic!("unexpected signal {other}"),
                         }
                     };
@@ -236,6 +239,7 @@ fn signals_decode_to_the_codec_values() {
                     "Cmd_CRC" => f64::from(f.payload()[0]),
                     "Cmd_Counter" => f64::from(f.payload()[1] & 0xf),
                     "Cmd_Echo" => (seq % 16) as f64,
+                    "Cmd_Echo_High" => (seq >> 4 & 0xffff) as f64,
                     n => {
                         let i = AXES
                             .iter()
@@ -249,5 +253,29 @@ fn signals_decode_to_the_codec_values() {
         }
         let total: usize = db.messages.iter().map(|m| m.signals.len()).sum();
         assert_eq!(checked.len(), total, "{file}: every signal checked");
+    }
+}
+
+/// Issue 10, item 8: docs/protocol.md says the CRC, counter, present and padding fields are in
+/// the DBC: every bit of every frame is some signal's (no undescribed bytes), in both files.
+#[test]
+fn every_bit_of_every_frame_is_a_signal() {
+    for (_, file) in VARIANTS {
+        let text = shipped(file);
+        let db = Dbc::try_from(text.as_str()).unwrap_or_else(|e| panic!("{file}: {e:?}"));
+        for m in &db.messages {
+            let mut used = vec![false; m.size as usize * 8];
+            for g in &m.signals {
+                for b in g.start_bit..g.start_bit + g.size {
+                    used[b as usize] = true;
+                }
+            }
+            let free: Vec<usize> = (0..used.len()).filter(|&b| !used[b]).collect();
+            assert!(
+                free.is_empty(),
+                "{file} {}: bits {free:?} in no signal",
+                m.name
+            );
+        }
     }
 }

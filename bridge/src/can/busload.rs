@@ -39,6 +39,7 @@
 
 use serde::Serialize;
 
+use super::protocol::SYNC_LEN;
 use super::{Variant, COMMAND_ID, FD_COMMAND_ID, FD_FEEDBACK_ID, FEEDBACK_IDS, SYNC_ID};
 
 /// Worst-case length of a classic data frame with an 11-bit ID and `n` bytes, bits.
@@ -173,14 +174,14 @@ pub struct BusLoad {
 pub fn frame_set(v: Variant) -> Vec<(&'static str, u32, u32, bool)> {
     match v {
         Variant::Classic => vec![
-            ("SYNC", SYNC_ID, 1, false),
+            ("SYNC", SYNC_ID, u32::from(SYNC_LEN), false),
             ("Fb_A", FEEDBACK_IDS[0], 8, false),
             ("Fb_R", FEEDBACK_IDS[1], 8, false),
             ("Fb_P", FEEDBACK_IDS[2], 8, false),
             ("Cmd", COMMAND_ID, 8, false),
         ],
         Variant::Fd => vec![
-            ("SYNC", SYNC_ID, 1, false),
+            ("SYNC", SYNC_ID, u32::from(SYNC_LEN), false),
             ("Fb", FD_FEEDBACK_ID, 32, true),
             ("Cmd", FD_COMMAND_ID, 16, true),
         ],
@@ -324,13 +325,14 @@ mod tests {
     #[test]
     fn variant_loads() {
         let c = load(Variant::Classic, 1_000_000, 1_000_000, 1000);
-        assert_eq!(c.total_us, 65.0 + 4.0 * 135.0);
-        assert!((c.load_percent - 60.5).abs() < 1e-9);
+        // The SYNC carries the 32-bit cycle counter: 4 bytes, 95 bits.
+        assert_eq!(c.total_us, 95.0 + 4.0 * 135.0);
+        assert!((c.load_percent - 63.5).abs() < 1e-9);
         assert!(c.schedulable);
-        // The command, lowest priority, waits for everything else: 65 + 3 * 135 + 135.
-        assert_eq!(c.frames[4].r_us, Some(605.0));
+        // The command, lowest priority, waits for everything else: 95 + 3 * 135 + 135.
+        assert_eq!(c.frames[4].r_us, Some(635.0));
         let f = load(Variant::Fd, 1_000_000, 5_000_000, 1000);
         assert_eq!(f.frames[1].c_us, 33.0 + 359.0 * 0.2);
-        assert!(f.load_percent < 25.0);
+        assert!(f.load_percent < 28.0);
     }
 }

@@ -8,6 +8,7 @@ use std::fmt::Write as _;
 use super::protocol::{
     fd_axis_offset, DEMAND_LSB, DEMAND_RAW_MAX, ENCODER_RESOLUTION_DEG, FD_COMMAND_LEN,
     FD_DEMAND_LSB, FD_DEMAND_RAW_MAX, FD_FEEDBACK_LEN, GYRO_RESOLUTION_DPS, I24_MAX, I24_MIN,
+    SYNC_LEN,
 };
 use super::{Variant, COMMAND_ID, FD_COMMAND_ID, FD_FEEDBACK_ID, FEEDBACK_IDS, SYNC_ID};
 
@@ -105,7 +106,7 @@ fn sync_message() -> Message {
     Message {
         id: SYNC_ID,
         name: "SYNC".into(),
-        size: 1,
+        size: SYNC_LEN,
         sender: "PLANT",
         receiver: "CONTROLLER",
         fd: false,
@@ -115,9 +116,9 @@ fn sync_message() -> Message {
         signals: vec![raw(
             "Sync_Counter",
             0,
-            8,
-            255,
-            "k mod 256: the receiver rebuilds k from it",
+            32,
+            u32::MAX,
+            "k mod 2^32, the cycle master's full cycle counter: the receiver resynchronises on it",
         )],
     }
 }
@@ -140,7 +141,8 @@ fn command_message(
             8,
             255,
             &format!(
-                "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..{}",
+                "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE), the cycle k answered \
+                 (k mod 2^32, 4 bytes LE, implicit: not sent) and bytes 1..{}",
                 size - 1
             ),
         ),
@@ -156,9 +158,18 @@ fn command_message(
             12,
             4,
             15,
-            "k mod 16 of the SYNC this command answers",
+            "k mod 16 of the SYNC this command answers (FD: bits 0..3 of the echo)",
         ),
     ];
+    if fd {
+        signals.push(raw(
+            "Cmd_Echo_High",
+            8 * u32::from(size) - 16,
+            16,
+            u32::from(u16::MAX),
+            "bits 4..19 of k: with Cmd_Echo, k mod 2^20 of the SYNC this command answers",
+        ));
+    }
     for (i, ax) in AXIS_NAMES.iter().enumerate() {
         signals.push(Signal {
             name: format!("Cmd_{ax}_Demand"),
@@ -260,11 +271,27 @@ fn messages(v: Variant) -> Vec<Message> {
                     "1 when the axis exists (its block is valid)",
                 ));
             }
+            signals.push(raw("Fb_Reserved", 15, 1, 0, "reserved, 0"));
             for (i, ax) in AXIS_NAMES.iter().enumerate() {
                 let o = 8 * fd_axis_offset(i) as u32;
                 signals.extend(sensor_signals(ax, o, o + 32, 32));
                 signals.extend(status_signals(ax, o + 64));
+                signals.push(raw(
+                    format!("{ax}_Status_Reserved"),
+                    o + 68,
+                    4,
+                    0,
+                    "reserved status bits, 0",
+                ));
             }
+            let pad = 8 * fd_axis_offset(AXIS_NAMES.len()) as u32;
+            signals.push(raw(
+                "Fb_Padding",
+                pad,
+                8 * u32::from(FD_FEEDBACK_LEN) - pad,
+                0,
+                "padding, 0",
+            ));
             out.push(Message {
                 id: FD_FEEDBACK_ID,
                 name: "Fb".into(),
@@ -284,8 +311,7 @@ fn messages(v: Variant) -> Vec<Message> {
                 FD_DEMAND_LSB,
                 f64::from(FD_DEMAND_RAW_MAX) * FD_DEMAND_LSB,
                 true,
-                "Command of all axes (CAN FD, BRS), answering SYNC k; bytes 14..15 are \
-                 padding (0).",
+                "Command of all axes (CAN FD, BRS), answering SYNC k.",
             ));
         }
     }
