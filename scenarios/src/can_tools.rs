@@ -5,7 +5,16 @@ use std::io::{self, Write};
 use serde::Serialize;
 
 use bridge::can::busload::{load, BusLoad};
+use bridge::can::protocol::{
+    encode_command, encode_sample, FieldSaturations, TxCounters, DEMAND_LSB, DEMAND_RAW_MAX,
+    ENCODER_RESOLUTION_DEG, FD_DEMAND_LSB, FD_DEMAND_RAW_MAX, GYRO_RESOLUTION_DPS, I24_MAX,
+    Q_ENC_RAD, Q_GYRO_RAD,
+};
 use bridge::can::Variant;
+use bridge::wire::{AxisFeedback, CommandMsg, SampleMsg, AXES};
+
+use crate::runner::{plan, run_lockstep_over, RunFilter, Wire};
+use crate::Scenario;
 
 /// The DBC text of the classic (`fd = false`) or CAN FD frame set.
 pub fn dbc_text(fd: bool) -> String {
@@ -82,4 +91,124 @@ pub fn print_busload(out: &mut impl Write, r: &BusLoadReport) -> io::Result<()> 
         )?;
     }
     Ok(())
+}
+
+/// What a scenario reaches, against the CAN frame set's fields: the largest magnitudes over a
+/// lockstep run of each of its runs (first seed, over the direct wire: the plant's own values,
+/// before any CAN saturation), per axis A, R, P, and how many periods would be sent saturated.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ReachableRanges {
+    /// Largest |measured angle|, deg.
+    pub max_abs_angle_deg: [f64; AXES],
+    /// Largest |measured rate|, deg/s.
+    pub max_abs_rate_dps: [f64; AXES],
+    /// Largest |u|, drive units.
+    pub max_abs_u: [f64; AXES],
+    /// Periods with a value beyond its field, per field and axis.
+    pub saturations: FieldSaturations,
+}
+
+/// Why [`reachable_ranges`] could not run the scenario.
+#[derive(Debug, thiserror::Error)]
+pub enum RangeCheckError {
+    #[error(transparent)]
+    Plan(#[from] crate::runner::PlanError),
+    #[error(transparent)]
+    Run(#[from] crate::runner::RunError),
+}
+
+/// Runs each run of `s` (first seed) in lockstep over the direct wire and measures the
+/// reachable ranges against the `v` frame set (the values are encoded with the protocol's
+/// fixed resolutions, as the CAN wire would).
+pub fn reachable_ranges(s: &Scenario, v: Variant) -> Result<ReachableRanges, RangeCheckError> {
+    let filter = RunFilter {
+        controllers: Vec::new(),
+        seeds: s.seeds.first().map(|&x| vec![x]),
+    };
+    let mut r = ReachableRanges::default();
+    let mut tx = TxCounters::default();
+    for p in plan(s, &filter)? {
+        let rec = run_lockstep_over(&p, Wire::Direct)?;
+        for row in &rec.rows {
+            let mut sample = SampleMsg {
+                seq: row.k,
+                ..SampleMsg::default()
+            };
+            let mut cmd = CommandMsg {
+                seq: row.k,
+                ..CommandMsg::default()
+            };
+            for (i, a) in row.axes.iter().enumerate() {
+                let Some(a) = a else { continue };
+                let (angle, rate) = (a.plant.measured_angle_rad, a.plant.measured_rate_rad_s);
+                let u = a.step.output.u;
+                r.max_abs_angle_deg[i] = r.max_abs_angle_deg[i].max(angle.to_degrees().abs());
+                r.max_abs_rate_dps[i] = r.max_abs_rate_dps[i].max(rate.to_degrees().abs());
+                r.max_abs_u[i] = r.max_abs_u[i].max(u.abs());
+                sample.axes[i] = AxisFeedback {
+                    angle_rad: angle,
+                    rate_rad_s: rate,
+                    encoder_counts: (angle / Q_ENC_RAD).round() as i64,
+                    gyro_lsb: (rate / Q_GYRO_RAD).round() as i64,
+                    status: 0,
+                    present: 1,
+                };
+                cmd.axes[i].u = u;
+            }
+            let _ = encode_sample(v, &sample, &mut tx);
+            let _ = encode_command(v, &cmd, &mut tx);
+        }
+    }
+    r.saturations = tx.saturations;
+    Ok(r)
+}
+
+/// One warning per field and axis that `r` saturates (empty when everything fits).
+pub fn range_warnings(v: Variant, r: &ReachableRanges) -> Vec<String> {
+    let (enc, gyro, u) = match v {
+        Variant::Classic => (
+            I24_MAX as f64 * ENCODER_RESOLUTION_DEG,
+            I24_MAX as f64 * GYRO_RESOLUTION_DPS,
+            f64::from(DEMAND_RAW_MAX) * DEMAND_LSB,
+        ),
+        Variant::Fd => (
+            f64::from(i32::MAX) * ENCODER_RESOLUTION_DEG,
+            f64::from(i32::MAX) * GYRO_RESOLUTION_DPS,
+            f64::from(FD_DEMAND_RAW_MAX) * FD_DEMAND_LSB,
+        ),
+    };
+    let s = &r.saturations;
+    let mut out = Vec::new();
+    for (i, ax) in ["A", "R", "P"].iter().enumerate() {
+        for (what, n, max, lim, unit) in [
+            (
+                "angle",
+                s.encoder_counts[i],
+                r.max_abs_angle_deg[i],
+                enc,
+                "deg",
+            ),
+            ("rate", s.gyro_lsb[i], r.max_abs_rate_dps[i], gyro, "deg/s"),
+            ("demand u", s.demand[i], r.max_abs_u[i], u, "drive units"),
+        ] {
+            if n > 0 {
+                out.push(format!(
+                    "axis {ax}: the {what} reaches {max:.1} {unit}, beyond the {} CAN field \
+                     (+/-{lim:.2} {unit}): {n} periods would be sent saturated",
+                    v.name()
+                ));
+            }
+        }
+    }
+    out
+}
+
+/// `hil check --wire WIRE`: the range warnings of `s` over `wire` (`direct`: none).
+pub fn check_wire(s: &Scenario, wire: &str) -> Result<Vec<String>, RangeCheckError> {
+    let v = match wire {
+        "can" => Variant::Classic,
+        "can-fd" => Variant::Fd,
+        _ => return Ok(Vec::new()),
+    };
+    Ok(range_warnings(v, &reachable_ranges(s, v)?))
 }

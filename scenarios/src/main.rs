@@ -87,7 +87,7 @@ enum Command {
         #[arg(long)]
         lockstep: bool,
         /// Command deadline after the start of each period, us [default: 500; 800 on classic
-        /// CAN, whose five frames alone take up to 605 us of bus time at 1 Mbit/s].
+        /// CAN, whose five frames alone take up to 635 us of bus time at 1 Mbit/s].
         #[arg(long, value_name = "US")]
         deadline_us: Option<u64>,
         /// Consecutive deadline misses after which the plant goes to its safe state (default:
@@ -254,6 +254,10 @@ enum Command {
         /// Scenario files.
         #[arg(required = true)]
         scenarios: Vec<PathBuf>,
+        /// Also run each run (first seed) and warn when a value it reaches is beyond a field
+        /// of this wire's CAN frame set (it would be sent saturated); a warning, exit 0.
+        #[arg(long, value_parser = ["direct", "can", "can-fd"])]
+        wire: Option<String>,
     },
     /// Print the JSON Schema of scenario files.
     Schema {
@@ -284,6 +288,10 @@ enum Command {
         /// Also write the numbers as JSON to this file.
         #[arg(long, value_name = "OUT")]
         json: Option<PathBuf>,
+        /// CAN FD without bit-rate switching (as sent with HIL_CAN_FD_NO_BRS=1): the data
+        /// phase at the nominal bitrate.
+        #[arg(long)]
+        can_fd_no_brs: bool,
     },
     /// Measure the harness's building blocks.
     Bench {
@@ -535,10 +543,17 @@ fn run(cli: Cli) -> Result<bool> {
             process("controller", &config, scenarios::proc::controller::run)
         }
         Command::Bridge { config } => process("bridge", &config, scenarios::proc::bridge::run),
-        Command::Check { scenarios } => {
+        Command::Check { scenarios, wire } => {
             for f in &scenarios {
                 let s = scenarios::load(f)?;
                 println!("{}: ok ({} runs)", f.display(), s.scenario.runs.len());
+                if let Some(w) = &wire {
+                    let warnings = scenarios::can_tools::check_wire(&s.scenario, w)
+                        .with_context(|| format!("{}: --wire {w}", f.display()))?;
+                    for line in warnings {
+                        eprintln!("{}: warning: {line}", f.display());
+                    }
+                }
             }
             Ok(true)
         }
@@ -555,10 +570,13 @@ fn run(cli: Cli) -> Result<bool> {
             fd_bitrate,
             period_us,
             json,
+            can_fd_no_brs,
         } => {
             if bitrate == 0 || fd_bitrate == 0 || period_us == 0 {
                 bail!("--bitrate, --fd-bitrate and --period-us must be positive");
             }
+            // Without BRS the data phase runs at the nominal bitrate.
+            let fd_bitrate = if can_fd_no_brs { bitrate } else { fd_bitrate };
             let r = scenarios::can_tools::busload(bitrate, fd_bitrate, period_us);
             if let Some(p) = &json {
                 let text = serde_json::to_string_pretty(&r).context("cannot serialise")?;

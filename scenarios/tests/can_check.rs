@@ -1,0 +1,37 @@
+//! `hil check --wire can`: a scenario whose reachable values exceed a field of the CAN frame
+//! set is warned about (issue 10, item 7: classic CAN saturated the gyro field silently). No
+//! CAN kernel needed: the check runs the scenario in lockstep in-process.
+
+mod common;
+use common::{describe, hil};
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn check_over_classic_can_warns_about_the_saturated_gyro_field() {
+    let o = hil(&["check", "--wire", "can", "scenarios/three-axis-scan.json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains("warning: axis P: the rate reaches")
+            && e.contains("beyond the classic CAN field (+/-200.00 deg/s)"),
+        "{}",
+        describe(&o)
+    );
+    // CAN FD's 32-bit fields hold it; without --wire nothing is run.
+    for args in [
+        &[
+            "check",
+            "--wire",
+            "can-fd",
+            "scenarios/three-axis-scan.json",
+        ][..],
+        &["check", "scenarios/three-axis-scan.json"][..],
+    ] {
+        let o = hil(args);
+        assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+        assert!(!stderr(&o).contains("warning"), "{}", describe(&o));
+    }
+}
