@@ -13,7 +13,7 @@ use bridge::can::protocol::{
 use bridge::can::Variant;
 use bridge::wire::{AxisFeedback, CommandMsg, SampleMsg, AXES};
 
-use crate::runner::{plan, run_lockstep_over, RunFilter, Wire};
+use crate::runner::{plan, run_lockstep_over, RunFilter, TraceRow, Wire};
 use crate::Scenario;
 
 /// The DBC text of the classic (`fd = false`) or CAN FD frame set.
@@ -129,38 +129,51 @@ pub fn reachable_ranges(s: &Scenario, v: Variant) -> Result<ReachableRanges, Ran
     let mut tx = TxCounters::default();
     for p in plan(s, &filter)? {
         let rec = run_lockstep_over(&p, Wire::Direct)?;
-        for row in &rec.rows {
-            let mut sample = SampleMsg {
-                seq: row.k,
-                ..SampleMsg::default()
-            };
-            let mut cmd = CommandMsg {
-                seq: row.k,
-                ..CommandMsg::default()
-            };
-            for (i, a) in row.axes.iter().enumerate() {
-                let Some(a) = a else { continue };
-                let (angle, rate) = (a.plant.measured_angle_rad, a.plant.measured_rate_rad_s);
-                let u = a.step.output.u;
-                r.max_abs_angle_deg[i] = r.max_abs_angle_deg[i].max(angle.to_degrees().abs());
-                r.max_abs_rate_dps[i] = r.max_abs_rate_dps[i].max(rate.to_degrees().abs());
-                r.max_abs_u[i] = r.max_abs_u[i].max(u.abs());
-                sample.axes[i] = AxisFeedback {
-                    angle_rad: angle,
-                    rate_rad_s: rate,
-                    encoder_counts: (angle / Q_ENC_RAD).round() as i64,
-                    gyro_lsb: (rate / Q_GYRO_RAD).round() as i64,
-                    status: 0,
-                    present: 1,
-                };
-                cmd.axes[i].u = u;
-            }
-            let _ = encode_sample(v, &sample, &mut tx);
-            let _ = encode_command(v, &cmd, &mut tx);
-        }
+        tally_rows(v, &rec.rows, &mut r, &mut tx);
     }
     r.saturations = tx.saturations;
     Ok(r)
+}
+
+/// The ranges of `rows` (a run's trace) against the `v` frame set.
+pub fn ranges_of_rows(v: Variant, rows: &[TraceRow]) -> ReachableRanges {
+    let mut r = ReachableRanges::default();
+    let mut tx = TxCounters::default();
+    tally_rows(v, rows, &mut r, &mut tx);
+    r.saturations = tx.saturations;
+    r
+}
+
+fn tally_rows(v: Variant, rows: &[TraceRow], r: &mut ReachableRanges, tx: &mut TxCounters) {
+    for row in rows {
+        let mut sample = SampleMsg {
+            seq: row.k,
+            ..SampleMsg::default()
+        };
+        let mut cmd = CommandMsg {
+            seq: row.k,
+            ..CommandMsg::default()
+        };
+        for (i, a) in row.axes.iter().enumerate() {
+            let Some(a) = a else { continue };
+            let (angle, rate) = (a.plant.measured_angle_rad, a.plant.measured_rate_rad_s);
+            let u = a.step.output.u;
+            r.max_abs_angle_deg[i] = r.max_abs_angle_deg[i].max(angle.to_degrees().abs());
+            r.max_abs_rate_dps[i] = r.max_abs_rate_dps[i].max(rate.to_degrees().abs());
+            r.max_abs_u[i] = r.max_abs_u[i].max(u.abs());
+            sample.axes[i] = AxisFeedback {
+                angle_rad: angle,
+                rate_rad_s: rate,
+                encoder_counts: (angle / Q_ENC_RAD).round() as i64,
+                gyro_lsb: (rate / Q_GYRO_RAD).round() as i64,
+                status: 0,
+                present: 1,
+            };
+            cmd.axes[i].u = u;
+        }
+        let _ = encode_sample(v, &sample, tx);
+        let _ = encode_command(v, &cmd, tx);
+    }
 }
 
 /// One warning per field and axis that `r` saturates (empty when everything fits).
@@ -194,7 +207,7 @@ pub fn range_warnings(v: Variant, r: &ReachableRanges) -> Vec<String> {
             if n > 0 {
                 out.push(format!(
                     "axis {ax}: the {what} reaches {max:.1} {unit}, beyond the {} CAN field \
-                     (+/-{lim:.2} {unit}): {n} periods would be sent saturated",
+                     (+/-{lim:.2} {unit}): {n} periods are sent saturated",
                     v.name()
                 ));
             }

@@ -35,3 +35,30 @@ fn check_over_classic_can_warns_about_the_saturated_gyro_field() {
         assert!(!stderr(&o).contains("warning"), "{}", describe(&o));
     }
 }
+
+/// `hil sim --wire can` says when the run's values were sent saturated (the P step overshoot
+/// changed from 135.7 % to 105.2 % with no word before issue 10).
+#[test]
+fn sim_over_classic_can_warns_about_saturated_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("s.json");
+    let o = hil(&[
+        "sim",
+        "scenarios/three-axis-scan.json",
+        "--controller",
+        "pid",
+        "--wire",
+        "can",
+        "--json",
+        json.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains("axis P: the rate reaches")
+            && e.contains("beyond the classic CAN field (+/-200.00 deg/s)"),
+        "{}",
+        describe(&o)
+    );
+}
