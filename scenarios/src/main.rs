@@ -88,7 +88,7 @@ enum Command {
         #[arg(long)]
         lockstep: bool,
         /// Command deadline after the start of each period, us [default: 500; 800 on classic
-        /// CAN, whose five frames alone take up to 605 us of bus time at 1 Mbit/s].
+        /// CAN, whose five frames alone take up to 635 us of bus time at 1 Mbit/s].
         #[arg(long, value_name = "US")]
         deadline_us: Option<u64>,
         /// Consecutive deadline misses after which the plant goes to its safe state (default:
@@ -256,6 +256,10 @@ enum Command {
         /// Scenario files (all are checked; each error names its file).
         #[arg(required = true)]
         scenarios: Vec<PathBuf>,
+        /// Also run each run (first seed) and warn when a value it reaches is beyond a field
+        /// of this wire's CAN frame set (it would be sent saturated); a warning, exit 0.
+        #[arg(long, value_parser = ["direct", "can", "can-fd"])]
+        wire: Option<String>,
     },
     /// Print the JSON Schema of scenario files.
     Schema {
@@ -286,6 +290,10 @@ enum Command {
         /// Also write the numbers as JSON to this file.
         #[arg(long, value_name = "OUT")]
         json: Option<PathBuf>,
+        /// CAN FD without bit-rate switching (as sent with HIL_CAN_FD_NO_BRS=1): the data
+        /// phase at the nominal bitrate.
+        #[arg(long)]
+        can_fd_no_brs: bool,
     },
     /// Measure the harness's building blocks.
     Bench {
@@ -561,7 +569,7 @@ fn run(cli: Cli) -> Result<bool> {
             process("controller", &config, scenarios::proc::controller::run)
         }
         Command::Bridge { config } => process("bridge", &config, scenarios::proc::bridge::run),
-        Command::Check { scenarios } => check(&scenarios),
+        Command::Check { scenarios, wire } => check(&scenarios, wire.as_deref()),
         Command::Dbc { fd, out } => {
             let text = scenarios::can_tools::dbc_text(fd);
             match out {
@@ -575,10 +583,13 @@ fn run(cli: Cli) -> Result<bool> {
             fd_bitrate,
             period_us,
             json,
+            can_fd_no_brs,
         } => {
             if bitrate == 0 || fd_bitrate == 0 || period_us == 0 {
                 bail!("--bitrate, --fd-bitrate and --period-us must be positive");
             }
+            // Without BRS the data phase runs at the nominal bitrate.
+            let fd_bitrate = if can_fd_no_brs { bitrate } else { fd_bitrate };
             let r = scenarios::can_tools::busload(bitrate, fd_bitrate, period_us);
             if let Some(p) = &json {
                 let text = serde_json::to_string_pretty(&r).context("cannot serialise")?;
@@ -722,6 +733,13 @@ fn sim(file: &Path, o: SimOptions) -> Result<bool> {
         let t0 = Instant::now();
         let record = run_lockstep_over(p, wire)
             .with_context(|| format!("{}: run {}", file.display(), p.label))?;
+        if let Wire::Can(v) = wire {
+            // Values beyond a CAN field were sent saturated: say so (issue 10, item 7).
+            let r = scenarios::can_tools::ranges_of_rows(v, &record.rows);
+            for w in scenarios::can_tools::range_warnings(v, &r) {
+                eprintln!("warning: {}: run {}: {w}", file.display(), p.label);
+            }
+        }
         wall_s += t0.elapsed().as_secs_f64();
         simulated_s += (p.sample_count() - 1) as f64 * p.plant.period_ns as f64 * 1e-9;
         if let (Some(t), Some(path)) = (tracer.as_mut(), trace.as_ref()) {
@@ -829,8 +847,16 @@ fn check_run_values(
 
 /// One file of `hil check`: loads and validates it; returns the line to print. Per-file
 /// checks beyond the document's own (warnings, link-specific checks) belong here.
-fn check_one(file: &Path) -> Result<String> {
+fn check_one(file: &Path, wire: Option<&str>) -> Result<String> {
     let s = scenarios::load(file)?;
+    if let Some(w) = wire {
+        // Warnings, not errors: a field the scenario's values exceed saturates on that wire.
+        let warnings = scenarios::can_tools::check_wire(&s.scenario, w)
+            .with_context(|| format!("{}: --wire {w}", file.display()))?;
+        for line in warnings {
+            eprintln!("{}: warning: {line}", file.display());
+        }
+    }
     Ok(format!(
         "{}: ok ({} runs)",
         file.display(),
@@ -839,10 +865,10 @@ fn check_one(file: &Path) -> Result<String> {
 }
 
 /// `hil check`: every file, each error with its file, a summary line; fails if any failed.
-fn check(files: &[PathBuf]) -> Result<bool> {
+fn check(files: &[PathBuf], wire: Option<&str>) -> Result<bool> {
     let mut failed = 0usize;
     for f in files {
-        match check_one(f) {
+        match check_one(f, wire) {
             Ok(line) => println!("{line}"),
             Err(e) => {
                 failed += 1;
