@@ -733,13 +733,17 @@ fn sim(file: &Path, o: SimOptions) -> Result<bool> {
         let t0 = Instant::now();
         let record = run_lockstep_over(p, wire)
             .with_context(|| format!("{}: run {}", file.display(), p.label))?;
-        if let Wire::Can(v) = wire {
-            // Values beyond a CAN field were sent saturated: say so (issue 10, item 7).
-            let r = scenarios::can_tools::ranges_of_rows(v, &record.rows);
-            for w in scenarios::can_tools::range_warnings(v, &r) {
-                eprintln!("warning: {}: run {}: {w}", file.display(), p.label);
+        // Values beyond a CAN field were sent saturated: counted in the report, and said.
+        let field_saturations = match wire {
+            Wire::Can(v) => {
+                let r = scenarios::can_tools::ranges_of_rows(v, &record.rows);
+                for w in scenarios::can_tools::range_warnings(v, &r) {
+                    eprintln!("warning: {}: run {}: {w}", file.display(), p.label);
+                }
+                Some(r.saturations)
             }
-        }
+            _ => None,
+        };
         wall_s += t0.elapsed().as_secs_f64();
         simulated_s += (p.sample_count() - 1) as f64 * p.plant.period_ns as f64 * 1e-9;
         if let (Some(t), Some(path)) = (tracer.as_mut(), trace.as_ref()) {
@@ -754,6 +758,7 @@ fn sim(file: &Path, o: SimOptions) -> Result<bool> {
             seed: p.seed,
             diverged_at_s: record.diverged_at_s(),
             axes: record.metrics(p, &s.metrics),
+            field_saturations,
         });
     }
     if let (Some(t), Some(path)) = (tracer, trace.as_ref()) {

@@ -24,6 +24,11 @@ pub struct RunReport {
     pub diverged_at_s: Option<f64>,
     /// Metrics per axis.
     pub axes: BTreeMap<AxisName, AxisMetrics>,
+    /// Over a CAN wire (`hil sim --wire can|can-fd`): the values that were sent saturated,
+    /// per field and axis (A, R, P), so a run the frame set distorts says so; absent on the
+    /// direct wire.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field_saturations: Option<bridge::can::protocol::FieldSaturations>,
 }
 
 /// The outcome of one gate on one run.

@@ -61,4 +61,27 @@ fn sim_over_classic_can_warns_about_saturated_values() {
         "{}",
         describe(&o)
     );
+    // And the report counts them: per field and axis (A, R, P), the pitch gyro's first.
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let sat = &r["runs"][0]["field_saturations"];
+    let gyro_p = sat["gyro_lsb"][2].as_u64().unwrap_or_else(|| panic!("{r}"));
+    assert!(
+        gyro_p > 0,
+        "the P gyro field saturated and was counted: {sat}"
+    );
+    // The direct wire carries the values as they are: no such key.
+    let o = hil(&[
+        "sim",
+        "scenarios/three-axis-scan.json",
+        "--controller",
+        "pid",
+        "--json",
+        json.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(r["runs"][0].get("field_saturations").is_none(), "{r}");
 }

@@ -18,7 +18,7 @@
 //! Nothing here allocates: a cycle's frames fit in a [`FrameSet`].
 
 use crc::{Crc, CRC_8_SAE_J1850};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::{
     CanError, Frame, Variant, COMMAND_ID, FD_COMMAND_ID, FD_FEEDBACK_ID, FEEDBACK_IDS, SYNC_ID,
@@ -127,7 +127,7 @@ pub fn advance_cycle(last: Option<(u64, u32)>, c: u32) -> Option<u64> {
 
 /// Values a sender clamped to a field's range, per field and axis (A, R, P), cumulative:
 /// a value out of range is sent saturated, and counted here.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FieldSaturations {
     /// Encoder counts beyond the field (classic: signed 24 bits, +/-16 turns).
     pub encoder_counts: [u64; AXES],

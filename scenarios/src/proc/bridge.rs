@@ -701,6 +701,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         seed: plan.seed,
         diverged_at_s,
         axes,
+        field_saturations: None,
     };
     let report = BridgeReport {
         run: serde_json::to_value(&run)?,

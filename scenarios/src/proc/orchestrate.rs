@@ -353,6 +353,7 @@ fn unmeasured(plan: &crate::runner::RunPlan) -> RunReport {
         seed: plan.seed,
         diverged_at_s: None,
         axes: Default::default(),
+        field_saturations: None,
     }
 }
 
