@@ -40,6 +40,8 @@ fn variant(fd: bool) -> Variant {
 /// Opens a raw CAN socket on `iface` (FD frames enabled when `fd`), non-blocking, with the
 /// given receive filters.
 pub fn open_socket(iface: &str, fd: bool, ids: &[u32]) -> Result<CanFdSocket, LinkError> {
+    // Read the BRS setting now, not at the first frame in the loop (the environment lock).
+    let _ = fd_brs();
     let sock = CanFdSocket::open(iface).map_err(|e| LinkError::Open {
         transport: T,
         detail: open_error(iface, &e),

@@ -73,6 +73,11 @@ enum Command {
         /// With `--link can:IFACE`: the CAN FD frame set instead of classic CAN.
         #[arg(long)]
         can_fd: bool,
+        /// With `--can-fd`: send the FD frames without bit-rate switching (BRS), the data
+        /// phase at the nominal bit rate, for a bus or adapter with no data bit rate set
+        /// (the same as `HIL_CAN_FD_NO_BRS=1`).
+        #[arg(long, requires = "can_fd")]
+        can_fd_no_brs: bool,
         /// Only the runs of this law; repeatable.
         #[arg(long = "controller", value_name = "NAME", value_parser = parse_law)]
         controllers: Vec<LawKind>,
@@ -158,6 +163,9 @@ enum Command {
         /// With `--link can:IFACE`: CAN FD.
         #[arg(long)]
         can_fd: bool,
+        /// With `--can-fd`: FD frames without bit-rate switching (see `hil run --help`).
+        #[arg(long, requires = "can_fd")]
+        can_fd_no_brs: bool,
         /// Only the run of this law (the scenario's first run by default).
         #[arg(long = "controller", value_name = "NAME", value_parser = parse_law)]
         controller: Option<LawKind>,
@@ -223,6 +231,9 @@ enum Command {
         /// The CAN FD frame set.
         #[arg(long)]
         can_fd: bool,
+        /// With `--can-fd`: FD frames without bit-rate switching (see `hil run --help`).
+        #[arg(long, requires = "can_fd")]
+        can_fd_no_brs: bool,
         /// The run whose plant to emulate (its law does not matter; its plant and seed do).
         #[arg(long = "controller", value_name = "NAME", value_parser = parse_law)]
         controller: Option<LawKind>,
@@ -336,13 +347,25 @@ fn parse_law(s: &str) -> Result<LawKind, String> {
 }
 
 fn main() -> ExitCode {
-    // SIGINT, SIGTERM and SIGHUP set the stop flag from the very start (a Ctrl-C during
-    // start-up still ends with a report).
-    if let Err(e) = stop_flag() {
-        eprintln!("error: cannot install the signal handlers: {e:#}");
-        return ExitCode::from(2);
-    }
     let cli = Cli::parse();
+    // The commands that stop on a flag (the real-time loop, its processes): SIGINT, SIGTERM
+    // and SIGHUP set it from the very start, before any work (a Ctrl-C during start-up still
+    // ends with a report). The others keep the default actions: a Ctrl-C stops a `hil sim`.
+    let stops_on_flag = matches!(
+        cli.command,
+        Command::Run { .. }
+            | Command::Soak { .. }
+            | Command::DriveEmulator { .. }
+            | Command::Plant { .. }
+            | Command::Controller { .. }
+            | Command::Bridge { .. }
+    );
+    if stops_on_flag {
+        if let Err(e) = stop_flag() {
+            eprintln!("error: cannot install the signal handlers: {e:#}");
+            return ExitCode::from(2);
+        }
+    }
     match run(cli) {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
@@ -388,6 +411,7 @@ fn run(cli: Cli) -> Result<bool> {
             scenario,
             link,
             can_fd,
+            can_fd_no_brs,
             controllers,
             seeds,
             duration,
@@ -411,6 +435,7 @@ fn run(cli: Cli) -> Result<bool> {
         } => {
             scenarios::limits::check_priority(priority).map_err(anyhow::Error::msg)?;
             let link = scenarios::proc::LinkSpec::parse(&link, can_fd)?;
+            no_brs(can_fd_no_brs);
             let deadline_us = deadline_us.unwrap_or(match &link {
                 scenarios::proc::LinkSpec::Can { fd: false, .. } => 800,
                 _ => 500,
@@ -455,6 +480,7 @@ fn run(cli: Cli) -> Result<bool> {
             duration,
             link,
             can_fd,
+            can_fd_no_brs,
             controller,
             seed,
             controller_lib,
@@ -468,6 +494,7 @@ fn run(cli: Cli) -> Result<bool> {
             quiet,
         } => {
             let link = scenarios::proc::LinkSpec::parse(&link, can_fd)?;
+            no_brs(can_fd_no_brs);
             let loaded = scenarios::load(&scenario)?;
             let s = &loaded.scenario;
             let duration_s = duration
@@ -540,11 +567,13 @@ fn run(cli: Cli) -> Result<bool> {
             scenario,
             link,
             can_fd,
+            can_fd_no_brs,
             controller,
             seed,
             duration,
         } => {
             let link = scenarios::proc::LinkSpec::parse(&link, can_fd)?;
+            no_brs(can_fd_no_brs);
             anyhow::ensure!(
                 matches!(link, scenarios::proc::LinkSpec::Can { .. }),
                 "a drive emulator lives on a CAN bus: --link can:IFACE"
@@ -852,6 +881,14 @@ fn check_run_values(
 
 /// One file of `hil check`: loads and validates it; returns the line to print. Per-file
 /// checks beyond the document's own (warnings, link-specific checks) belong here.
+/// `--can-fd-no-brs`: this process and the ones it starts send FD frames without BRS.
+fn no_brs(on: bool) {
+    if on {
+        // Before any thread of the run starts: the processes it spawns inherit it.
+        std::env::set_var(bridge::socketcan_link::NO_BRS_ENV, "1");
+    }
+}
+
 fn check_one(file: &Path, wire: Option<&str>) -> Result<String> {
     let s = scenarios::load(file)?;
     if let Some(w) = wire {

@@ -466,8 +466,15 @@ fn a_period_without_telemetry_is_missing_in_the_trace_and_left_out_of_the_metric
     );
     assert!(n("lost_telemetry") >= n("missing_telemetry"), "{t}");
     let trace = Csv::read(&Path::new(run["run_dir"].as_str().unwrap()).join("trace.csv"));
-    let mut missing = 0;
+    let (mut missing, mut no_truth) = (0, 0);
     for row in &trace.rows {
+        if trace.cell(row, "A_angle_rad").is_empty() {
+            // A period whose truth the bridge lost (a busy machine can starve it): every
+            // cell empty, counted apart (`missing_truth`).
+            no_truth += 1;
+            assert_eq!(trace.cell(row, "A_ref_rad"), "", "a row without truth");
+            continue;
+        }
         if trace.cell(row, "A_ref_rad").is_empty() {
             missing += 1;
             for c in ["A_ref_rad_s", "A_u", "A_u_eq", "A_s", "R_ref_rad", "P_u"] {
@@ -481,6 +488,7 @@ fn a_period_without_telemetry_is_missing_in_the_trace_and_left_out_of_the_metric
         n("missing_telemetry"),
         "the trace marks every one: {t}"
     );
+    assert_eq!(no_truth, n("missing_truth"), "rows without truth: {t}");
     // The metrics are those of the periods that have data: max |e1| and max |e2| of axis A
     // (a sine) over [0.2 s, 3 s], recomputed here from the present rows, bit for bit.
     let deg = 180.0 / std::f64::consts::PI;

@@ -59,7 +59,8 @@ pub const CLASSIC_ECHO_BITS: u32 = 4;
 /// 14-15: bits 4-19 of k).
 pub const FD_ECHO_BITS: u32 = 20;
 /// The most earlier cycles [`CommandDecoder`] tries a command's CRC against (a window of
-/// 2^16 x 16 periods, 17.5 min at 1 ms, in classic CAN; 2^36 periods in FD).
+/// 2^16 x 16 periods, 17.5 min at 1 ms, in classic CAN; in FD 2^32 periods, 49.7 days at
+/// 1 ms: the CRC covers k mod 2^32, so cycles 2^32 apart are the same command).
 pub const MAX_ALIAS_CANDIDATES: u64 = 1 << 16;
 
 /// Status bits in the frames (the high nibble of byte 1, classic; the axis status byte, FD).
@@ -796,7 +797,7 @@ pub fn quantize_command(v: Variant, c: &CommandMsg) -> CommandMsg {
 /// decoder re-arms (measured, classic: at once after outages up to 1,000 cycles; 93
 /// commands refused after 4,096, 685 after 65,536; FD: at once up to 2^20). So a command for an earlier cycle is never
 /// accepted after any outage (back to [`MAX_ALIAS_CANDIDATES`] echo periods: 17.5 min at 1 ms
-/// in classic CAN, 2^36 periods in FD).
+/// in classic CAN, 2^32 periods in FD, where the CRC's k mod 2^32 repeats).
 #[derive(Debug, Clone)]
 pub struct CommandDecoder {
     variant: Variant,

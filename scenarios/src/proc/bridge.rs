@@ -67,8 +67,10 @@ pub struct NoiseAttribution {
 /// samples it skipped; those are `stale_samples`.)
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MonitorLoss {
-    /// Samples of the plant's periods, from k = 0 to its last, the bridge never saw.
-    pub samples: u64,
+    /// Samples of the plant's periods, from k = 0 to its last, the bridge never saw; `null`
+    /// over CAN, where the samples travel on the bus and not on iceoryx2 (the bus listener
+    /// counts its frames: `lost_frames`).
+    pub samples: Option<u64>,
     /// Truth records likewise (the same as `timing.lost_truth`).
     pub truth: u64,
 }
@@ -525,7 +527,9 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
             if cfg.no_plant {
                 // No plant emulator: the drive's feedback on the bus is the only record.
                 for smp in b.take_samples() {
-                    a.on_truth(truth_from_bus(&smp, n));
+                    let t = truth_from_bus(&smp, n);
+                    seen[2].observe(t.seq);
+                    a.on_truth(t);
                 }
             }
         }
@@ -649,7 +653,8 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
             unattributed: a.windows_dropped.0 + a.windows_dropped.1,
         },
         monitor_loss: MonitorLoss {
-            samples: seen[0].missing_before(end_k),
+            samples: matches!(cfg.link, super::LinkSpec::Iceoryx2)
+                .then(|| seen[0].missing_before(end_k)),
             truth: seen[2].missing_before(end_k),
         },
         periods_planned: n,
