@@ -8,20 +8,12 @@ use std::path::Path;
 use serde_json::Value;
 
 mod common;
-use common::{describe, hil};
+use common::{describe, hil, json, s};
 
 const WHY: &str = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)";
 
 fn iface() -> String {
     std::env::var("HIL_CAN_IFACE").unwrap_or_else(|_| "vcan0".into())
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn json(p: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
 fn lockstep_equals_sim(fd: bool) {
