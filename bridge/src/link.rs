@@ -51,6 +51,11 @@ pub trait PlantEnd {
         let _ = deadline_ns;
         Ok(None)
     }
+    /// The values this end sent saturated, per field and axis, for a transport whose fields
+    /// have a range (CAN); `None` for one that carries the values as they are.
+    fn field_saturations(&self) -> Option<crate::can::protocol::FieldSaturations> {
+        None
+    }
 }
 
 /// The controller's end.
@@ -59,6 +64,11 @@ pub trait ControllerEnd {
     fn recv_sample(&mut self, deadline_ns: u64) -> Result<Option<SampleMsg>, LinkError>;
     /// Publishes one command and wakes the plant.
     fn send_command(&mut self, command: &CommandMsg) -> Result<(), LinkError>;
+    /// The values this end sent saturated (the demand field), for a transport whose fields
+    /// have a range (CAN); `None` for one that carries the values as they are.
+    fn field_saturations(&self) -> Option<crate::can::protocol::FieldSaturations> {
+        None
+    }
 }
 
 /// What a sequence number says about the stream it arrived in.

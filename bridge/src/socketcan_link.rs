@@ -246,6 +246,10 @@ impl CanPlantEnd {
 }
 
 impl PlantEnd for CanPlantEnd {
+    fn field_saturations(&self) -> Option<crate::can::protocol::FieldSaturations> {
+        Some(self.tx.saturations)
+    }
+
     fn send_sample(&mut self, sample: &SampleMsg) -> Result<(), LinkError> {
         self.expected = sample.seq;
         for f in encode_sample(self.v, sample, &mut self.tx).iter() {
@@ -312,6 +316,10 @@ impl CanDriveEnd {
 }
 
 impl PlantEnd for CanDriveEnd {
+    fn field_saturations(&self) -> Option<crate::can::protocol::FieldSaturations> {
+        Some(self.tx.saturations)
+    }
+
     fn send_sample(&mut self, sample: &SampleMsg) -> Result<(), LinkError> {
         self.expected = sample.seq;
         for f in encode_sample(self.v, sample, &mut self.tx)
@@ -398,6 +406,10 @@ impl CanControllerEnd {
 }
 
 impl ControllerEnd for CanControllerEnd {
+    fn field_saturations(&self) -> Option<crate::can::protocol::FieldSaturations> {
+        Some(self.tx.saturations)
+    }
+
     fn recv_sample(&mut self, deadline_ns: u64) -> Result<Option<SampleMsg>, LinkError> {
         while let Some(f) = next_data_frame(&self.sock, deadline_ns, &mut self.errors)? {
             match self.asm.push(&f) {

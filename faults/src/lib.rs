@@ -757,6 +757,10 @@ fn corrupt_command(c: &mut CommandMsg, r: u32) {
 }
 
 impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
+    fn field_saturations(&self) -> Option<bridge::can::protocol::FieldSaturations> {
+        self.inner.field_saturations()
+    }
+
     fn send_sample(&mut self, sample: &SampleMsg) -> Result<(), LinkError> {
         self.t_s = sample.plant_time_ns as f64 * 1e-9;
         if self.entries.is_empty() {

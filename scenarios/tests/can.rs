@@ -63,6 +63,19 @@ fn lockstep_equals_sim(fd: bool) {
     }
     let o = hil(&args);
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    // The values sent saturated are counted over the real bus too (the plant's sample fields,
+    // the controller's demand), and the 1 s run is a prefix of the 4 s sim: no more than it.
+    let sat = &json(&report)["runs"][0]["field_saturations"];
+    let sim_sat = &json(&dir.path().join("s.json"))["runs"][0]["field_saturations"];
+    for field in ["encoder_counts", "gyro_lsb", "demand"] {
+        for i in 0..3 {
+            let (r, m) = (sat[field][i].as_u64(), sim_sat[field][i].as_u64());
+            assert!(
+                r.is_some() && m.is_some() && r <= m,
+                "{field}[{i}]: run {sat} against sim {sim_sat}"
+            );
+        }
+    }
     let sim = std::fs::read_to_string(&sim).unwrap();
     let run = std::fs::read_to_string(&run).unwrap();
     let run_lines: Vec<&str> = run.lines().collect();

@@ -400,6 +400,29 @@ impl Assembler {
     }
 }
 
+/// Over CAN, the values sent saturated: the sample fields as the plant (or the drive
+/// emulator) counted them, the demand as the controller did. `None` over iceoryx2, and when
+/// either side's count is missing (not measured, never zero).
+fn link_saturations(cfg: &RunConfig) -> Option<bridge::can::protocol::FieldSaturations> {
+    if cfg.no_plant {
+        return None; // the drive's own sample fields are not the harness's to count
+    }
+    let plant: bridge::can::protocol::FieldSaturations = serde_json::from_value(
+        super::read_json(&cfg.file("plant-timing.json"))?
+            .get("field_saturations")?
+            .clone(),
+    )
+    .ok()?;
+    let ctrl: bridge::can::protocol::FieldSaturations = serde_json::from_value(super::read_json(
+        &cfg.file(super::controller::LINK_SATURATIONS_FILE),
+    )?)
+    .ok()?;
+    Some(bridge::can::protocol::FieldSaturations {
+        demand: ctrl.demand,
+        ..plant
+    })
+}
+
 /// Runs the bridge until the plant's last record (or `stop`), then writes the report.
 pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
     let (scenario, plan) = cfg.plan()?;
@@ -706,7 +729,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
         seed: plan.seed,
         diverged_at_s,
         axes,
-        field_saturations: None,
+        field_saturations: link_saturations(cfg),
     };
     let report = BridgeReport {
         run: serde_json::to_value(&run)?,

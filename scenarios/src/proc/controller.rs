@@ -180,12 +180,30 @@ fn run_loop<L: ControllerEnd>(
         }
     }
     allocs.finish(cfg, "controller")?;
+    write_link_saturations(cfg, link.field_saturations())?;
     Ok(ControllerCounters {
         steps,
         gaps: seq.gaps,
         duplicates: seq.duplicates,
         stale,
     })
+}
+
+/// The file the controller leaves over CAN: the demands it sent saturated
+/// (`FieldSaturations`, only `demand` is the controller's), read by the bridge's report.
+pub const LINK_SATURATIONS_FILE: &str = "controller-link.json";
+
+fn write_link_saturations(
+    cfg: &RunConfig,
+    s: Option<bridge::can::protocol::FieldSaturations>,
+) -> Result<()> {
+    if let Some(s) = s {
+        super::write_atomic(
+            &cfg.file(LINK_SATURATIONS_FILE),
+            serde_json::to_string_pretty(&s)?.as_bytes(),
+        )?;
+    }
+    Ok(())
 }
 
 /// The bench: no plant emulator on the bus, so the controller is the cycle master. Each
@@ -284,6 +302,7 @@ fn run_cycle_master(
     // Leave the drive with no demand: one more cycle whose command is zero.
     link.send_sync(k)?;
     link.send_command(&zero(k))?;
+    write_link_saturations(cfg, link.field_saturations())?;
     Ok(ControllerCounters {
         steps,
         gaps: misses,

@@ -41,6 +41,10 @@ pub struct PlantTiming {
     /// Samples the link refused to send (a CAN bus-off).
     #[serde(default)]
     pub send_errors: u64,
+    /// Over CAN: the sample values (encoder counts, gyro LSB) sent saturated, per field and
+    /// axis; absent over iceoryx2, which carries the values as they are.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field_saturations: Option<bridge::can::protocol::FieldSaturations>,
 }
 
 /// Counters of a plant run.
@@ -348,6 +352,7 @@ fn run_loop<L: PlantEnd>(
         late_commands: c.late_commands,
         safe_state_entries: c.safe_state_entries,
         send_errors,
+        field_saturations: link.field_saturations(),
     };
     super::write_atomic(
         &cfg.file("plant-timing.json"),
