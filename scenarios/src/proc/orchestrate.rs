@@ -129,19 +129,28 @@ fn trace_end(cfg: &RunConfig) -> Option<(u64, u64)> {
         .ok()?;
         return Some((last?, st.records));
     }
-    let text = std::fs::read(cfg.file("trace.csv")).ok()?;
-    let whole = &text[..text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1)];
-    let mut lines = whole.split(|&b| b == b'\n').filter(|l| !l.is_empty());
-    let header = std::str::from_utf8(lines.next()?).ok()?;
+    // Streamed, line by line: only whole lines (ending in a newline) count, and memory does
+    // not grow with the trace.
+    use std::io::BufRead;
+    let mut r = std::io::BufReader::new(std::fs::File::open(cfg.file("trace.csv")).ok()?);
+    let mut line = Vec::new();
+    let mut whole_line = |r: &mut std::io::BufReader<std::fs::File>| -> Option<String> {
+        line.clear();
+        r.read_until(b'\n', &mut line).ok()?;
+        (line.last() == Some(&b'\n')).then(|| String::from_utf8_lossy(&line).trim_end().to_string())
+    };
+    let header = whole_line(&mut r)?;
     let col = header.split(',').position(|c| c == "k")?;
     let mut n = 0u64;
     let mut last = None;
-    for l in lines {
+    while let Some(l) = whole_line(&mut r) {
+        if l.is_empty() {
+            continue;
+        }
         n += 1;
         last = Some(l);
     }
-    let last = std::str::from_utf8(last?).ok()?;
-    Some((last.split(',').nth(col)?.parse().ok()?, n))
+    Some((last?.split(',').nth(col)?.parse().ok()?, n))
 }
 
 /// The whole report of `hil run`.
