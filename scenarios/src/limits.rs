@@ -4,8 +4,26 @@
 
 /// The longest run the harness accepts, s (about 115 days): a duration must give a period
 /// count that fits and a run that ends. Neither `hil sim` nor `hil run` reserves memory per
-/// period up front, so the bound is about time, not memory.
+/// period up front; `hil run` and `hil soak` stream every period to disk, so their bound is
+/// about time. `hil sim` keeps its runs' rows in memory: [`MAX_SIM_PERIODS`].
 pub const MAX_DURATION_S: f64 = 1e7;
+
+/// The most periods one `hil sim` run holds (its rows stay in memory for the metrics and
+/// the trace, about 600 bytes each: 6 GB here, 2.8 h at 1 ms). A longer lockstep run is
+/// refused before it starts (`hil run --lockstep` streams instead) rather than aborted when
+/// the allocator gives up.
+pub const MAX_SIM_PERIODS: u64 = 10_000_000;
+
+/// Checks that a `hil sim` run of `periods` periods fits in memory ([`MAX_SIM_PERIODS`]).
+pub fn check_sim_periods(periods: u64) -> Result<(), String> {
+    if periods <= MAX_SIM_PERIODS {
+        Ok(())
+    } else {
+        Err(format!(
+            "{periods} periods; `hil sim` holds at most {MAX_SIM_PERIODS} periods of a run in              memory (use `hil run --lockstep`, which streams, for a longer lockstep run)"
+        ))
+    }
+}
 
 /// Checks a run's duration against the scenario's period: finite, at least one whole period
 /// and at most [`MAX_DURATION_S`]. Returns what was expected on failure.

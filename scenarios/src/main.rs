@@ -725,6 +725,10 @@ fn sim(file: &Path, o: SimOptions) -> Result<bool> {
         seeds: (!seeds.is_empty()).then_some(seeds),
     };
     let plans = plan(s, &filter).with_context(|| format!("{}", file.display()))?;
+    for p in &plans {
+        scenarios::limits::check_sim_periods(p.sample_count())
+            .map_err(|e| anyhow::anyhow!("{}: duration_s: run {}: {e}", file.display(), p.label))?;
+    }
     // Lockstep applies the plant-side faults only; say which ones it leaves out.
     let skipped: Vec<String> = s
         .faults

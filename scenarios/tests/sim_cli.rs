@@ -477,3 +477,22 @@ fn out_of_range_flags_are_refused_before_any_work() {
         describe(&o)
     );
 }
+
+/// A lockstep run longer than `hil sim` can hold in memory is refused before any work, with
+/// the file and the field, instead of aborting on an allocation hours later.
+#[test]
+fn a_sim_longer_than_memory_holds_is_refused_before_it_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut doc = read_json(&root().join("scenarios/paper-sine.json"));
+    doc["duration_s"] = serde_json::json!(1.0e5); // 1e8 periods at 1 ms
+    let file = dir.path().join("long.json");
+    std::fs::write(&file, serde_json::to_string_pretty(&doc).unwrap()).unwrap();
+    let o = hil(&["sim", file.to_str().unwrap(), "-q"]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("long.json") && e.contains("duration_s") && e.contains("holds at most"),
+        "{}",
+        describe(&o)
+    );
+}
