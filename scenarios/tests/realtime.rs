@@ -645,3 +645,56 @@ fn the_bridge_memory_does_not_grow_with_the_run() {
         "the bridge's peak memory grew from {short} KiB (5 s) to {long} KiB (60 s)"
     );
 }
+
+/// The controller counts the samples it never received from k = 0 (`lost_samples`), not only
+/// the gaps after its first: stopped from before the plant starts, its subscription
+/// overflows and the first sample it gets is a late one.
+#[test]
+fn samples_the_controller_lost_before_its_first_are_counted_from_k_0() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    let child = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args([
+            "run",
+            "scenarios/paper-sine.json",
+            "--controller",
+            "pid",
+            "--duration",
+            "3",
+            "--json",
+            s(&dir.path().join("r.json")),
+            "--out",
+            s(&runs),
+            "-q",
+        ])
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let controller = wait_pid(&runs, "controller");
+    kill(controller, "-STOP");
+    let _plant = wait_pid(&runs, "plant");
+    std::thread::sleep(Duration::from_millis(1_500));
+    kill(controller, "-CONT");
+    let o = child.wait_with_output().unwrap();
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let r = json(&dir.path().join("r.json"));
+    let t = &r["runs"][0]["timing"];
+    let lost = t["lost_samples"].as_u64().unwrap_or_else(|| panic!("{t}"));
+    // The controller's first telemetry is of the first sample it got: every period before it
+    // is a sample it lost (or skipped as stale), and none of them may be missing from the count.
+    let trace = Csv::read(&Path::new(r["runs"][0]["run_dir"].as_str().unwrap()).join("trace.csv"));
+    let first_answered = trace
+        .rows
+        .iter()
+        .find(|row| !trace.cell(row, "A_ref_rad").is_empty())
+        .map(|row| trace.cell(row, "k").parse::<u64>().unwrap())
+        .unwrap_or_else(|| panic!("no period with telemetry: {t}"));
+    assert!(first_answered > 0, "the stop delayed the controller: {t}");
+    assert!(
+        lost + t["stale_samples"].as_u64().unwrap() >= first_answered,
+        "{first_answered} samples before the controller's first answer, {lost} counted lost: {t}"
+    );
+}

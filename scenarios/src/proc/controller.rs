@@ -89,7 +89,14 @@ fn run_loop<L: ControllerEnd>(
     )?;
     super::mark_ready(cfg, "controller")?;
 
-    let mut seq = SeqTracker::default();
+    // The run's first controller counts every sample from k = 0 it never received; one
+    // restarted after a crash joins the run late and counts from its first.
+    let restarted = std::env::var_os(super::CONTROLLER_RESTART_ENV).is_some();
+    let mut seq = if restarted {
+        SeqTracker::default()
+    } else {
+        SeqTracker::starting_at(0)
+    };
     let mut stale = 0u64;
     let mut corrupt = 0u64;
     let mut send_errors = 0u64;

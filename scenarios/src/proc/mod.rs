@@ -223,6 +223,11 @@ pub fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
 /// The environment variable that carries the orchestrator's pid to the processes of a run.
 pub const ORCHESTRATOR_PID_ENV: &str = "HIL_ORCHESTRATOR_PID";
 
+/// Set (to `1`) for a controller the orchestrator restarted after a crash fault: it joins a
+/// run in progress, so the samples before its first are not its losses. The first controller
+/// of a run counts every sample from k = 0 it never received (`lost_samples`).
+pub const CONTROLLER_RESTART_ENV: &str = "HIL_CONTROLLER_RESTART";
+
 /// A process of a run stops when the orchestrator that started it dies (`kill -9`, a crash):
 /// the kernel sends it SIGTERM (`PR_SET_PDEATHSIG`), which sets the stop flag as Ctrl-C does
 /// (the plant sends its last record flagged abort and holds no demand, the bridge writes

@@ -192,9 +192,18 @@ struct Proc {
 
 impl Proc {
     fn spawn(name: &'static str, cfg_path: &Path) -> Result<Self> {
+        Self::spawn_restarted(name, cfg_path, false)
+    }
+
+    /// `restart`: a controller restarted after a crash fault ([`super::CONTROLLER_RESTART_ENV`]).
+    fn spawn_restarted(name: &'static str, cfg_path: &Path, restart: bool) -> Result<Self> {
         use std::os::unix::process::CommandExt;
         let exe = std::env::current_exe().context("cannot find the hil executable")?;
-        let child = Command::new(exe)
+        let mut cmd = Command::new(exe);
+        if restart {
+            cmd.env(super::CONTROLLER_RESTART_ENV, "1");
+        }
+        let child = cmd
             .arg(name)
             .arg("--config")
             .arg(cfg_path)
@@ -224,12 +233,16 @@ impl Proc {
 
     /// The controller under test: `hil controller`, or the user's executable (`sh -c`), which
     /// gets the run's configuration in `HIL_RUN_CONFIG` (see docs/soak.md).
-    fn spawn_controller(cfg: &RunConfig, cfg_path: &Path) -> Result<Self> {
+    fn spawn_controller(cfg: &RunConfig, cfg_path: &Path, restart: bool) -> Result<Self> {
         use std::os::unix::process::CommandExt;
         let Some(super::ControllerBuild::Command { command }) = &cfg.controller_build else {
-            return Self::spawn("controller", cfg_path);
+            return Self::spawn_restarted("controller", cfg_path, restart);
         };
-        let child = Command::new("sh")
+        let mut cmd = Command::new("sh");
+        if restart {
+            cmd.env(super::CONTROLLER_RESTART_ENV, "1");
+        }
+        let child = cmd
             .arg("-c")
             .arg(command)
             .env("HIL_RUN_CONFIG", cfg_path)
@@ -423,7 +436,7 @@ fn run_one_processes(
     } else {
         None
     };
-    let mut ctrl = Proc::spawn_controller(cfg, &cfg_path)?;
+    let mut ctrl = Proc::spawn_controller(cfg, &cfg_path, false)?;
     let mut ready = Ok(true);
     if cfg.no_plant {
         // The controller starts the cycles itself: it needs the bridge listening first.
@@ -498,8 +511,10 @@ fn run_one_processes(
                 Some(Action::Restart) => {
                     // Re-synchronisation: a fresh controller takes the newest sample.
                     let _ = std::fs::remove_file(cfg.file("controller.ready"));
-                    let old =
-                        std::mem::replace(&mut procs[ci], Proc::spawn_controller(cfg, &cfg_path)?);
+                    let old = std::mem::replace(
+                        &mut procs[ci],
+                        Proc::spawn_controller(cfg, &cfg_path, true)?,
+                    );
                     let mut r = old.result();
                     r.stopped = true;
                     ended.push(r);
