@@ -126,7 +126,13 @@ fn kill_9_of_the_orchestrator_stops_all_three_and_the_bridge_leaves_its_report()
         .iter()
         .map(|n| wait_pid(&run, n))
         .collect();
-    std::thread::sleep(Duration::from_millis(1500));
+    // Killed once the trace holds 600 periods (a busy machine only makes that wait longer).
+    let t0 = Instant::now();
+    while std::fs::read_to_string(run.join("trace.csv")).map_or(0, |t| t.lines().count()) < 601
+        && t0.elapsed() < Duration::from_secs(30)
+    {
+        std::thread::sleep(Duration::from_millis(50));
+    }
     signal(child.id() as i32, nix::sys::signal::Signal::SIGKILL);
     let _ = child.wait();
     // A liveness bound, not a latency one: the scenario would run for another minute.
