@@ -229,6 +229,32 @@ fn start_run(dir: &Path, duration: &str) -> (std::process::Child, PathBuf) {
     (child, runs)
 }
 
+/// Starts a real-time `hil run` of paper-sine (pid) for `duration` s in the background, its
+/// report in `dir/r.json` and its folder under `dir/runs`.
+fn start_paper_sine(dir: &Path, duration: &str) -> (std::process::Child, PathBuf) {
+    let runs = dir.join("runs");
+    let child = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args([
+            "run",
+            "scenarios/paper-sine.json",
+            "--controller",
+            "pid",
+            "--duration",
+            duration,
+            "--json",
+            s(&dir.join("r.json")),
+            "--out",
+            s(&runs),
+            "-q",
+        ])
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    (child, runs)
+}
+
 /// Waits for `<runs>/run-*/<name>.ready` and returns the pid in it.
 fn wait_pid(runs: &Path, name: &str) -> i32 {
     let t0 = Instant::now();
@@ -507,26 +533,7 @@ fn a_period_without_telemetry_is_missing_in_the_trace_and_left_out_of_the_metric
 fn records_lost_before_the_bridge_got_its_first_are_counted_from_k_0() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
-    let runs = dir.path().join("runs");
-    let child = Command::new(env!("CARGO_BIN_EXE_hil"))
-        .args([
-            "run",
-            "scenarios/paper-sine.json",
-            "--controller",
-            "pid",
-            "--duration",
-            "6",
-            "--json",
-            s(&dir.path().join("r.json")),
-            "--out",
-            s(&runs),
-            "-q",
-        ])
-        .current_dir(root())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (child, runs) = start_paper_sine(dir.path(), "6");
     let bridge = wait_pid(&runs, "bridge");
     kill(bridge, "-STOP");
     let _plant = wait_pid(&runs, "plant");
@@ -653,26 +660,7 @@ fn the_bridge_memory_does_not_grow_with_the_run() {
 fn samples_the_controller_lost_before_its_first_are_counted_from_k_0() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
-    let runs = dir.path().join("runs");
-    let child = Command::new(env!("CARGO_BIN_EXE_hil"))
-        .args([
-            "run",
-            "scenarios/paper-sine.json",
-            "--controller",
-            "pid",
-            "--duration",
-            "3",
-            "--json",
-            s(&dir.path().join("r.json")),
-            "--out",
-            s(&runs),
-            "-q",
-        ])
-        .current_dir(root())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (child, runs) = start_paper_sine(dir.path(), "3");
     let controller = wait_pid(&runs, "controller");
     kill(controller, "-STOP");
     let _plant = wait_pid(&runs, "plant");
