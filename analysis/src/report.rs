@@ -37,6 +37,13 @@ pub struct RunReport {
     // Default: absent for the built-in laws (not written).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub build_contract: Option<run_folder::BuildContract>,
+    /// `hil sim` of a scenario with loss faults (`link_drop`, `link_burst_loss`, and on a CAN
+    /// wire `can_bus_off`): what they did to the loop (samples and commands lost, periods
+    /// without a command, the controller's own lost-sample count, the safe state); absent
+    /// without such faults and in the real-time reports (their `timing` has the same).
+    // Default: absent without loss faults (not written).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link_losses: Option<sim::runner::LinkLosses>,
 }
 
 impl RunReport {
@@ -57,6 +64,7 @@ impl RunReport {
             axes,
             field_saturations: None,
             build_contract: None,
+            link_losses: None,
         }
     }
 }

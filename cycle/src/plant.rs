@@ -165,6 +165,8 @@ struct Period {
     sample_sent_ns: u64,
     got: Option<(CommandMsg, u64)>,
     heard: bool,
+    /// A fault lost the period's sample or command on purpose ([`PlantCycle::lost_on_link`]).
+    lost: bool,
 }
 
 /// The plant's period as a state machine: deadline policy, command acceptance, watchdog,
@@ -344,12 +346,23 @@ impl PlantCycle {
         CommandVerdict::Ahead
     }
 
+    /// A link fault lost this period's sample or command, by plant time and seed (a lockstep
+    /// run's `link_drop`, `link_burst_loss` or `can_bus_off`): no command is coming, and in
+    /// lockstep the period ends as a miss (the command held, the watchdog counting, the safe
+    /// state after `safe_after_misses`), exactly as the real-time loop ends it at its
+    /// deadline, instead of ending the run ([`NoCommand`]). In real time the deadline does
+    /// the same, and this changes nothing.
+    pub fn lost_on_link(&mut self) {
+        self.period.lost = true;
+    }
+
     /// Closes the period, in this order:
     /// 1. a controller heard from (any intact command) is remembered for the catch-up;
     /// 2. an overrun is counted and flagged, answered or not (never a deadline miss);
     /// 3. with its command: the watchdog arms, the command is held, the misses in a row
-    ///    reset, one more on-time command; without: in lockstep (not aborting) the run ends
-    ///    ([`NoCommand`], nothing changed); else the on-time run resets and the watchdog
+    ///    reset, one more on-time command; without: in lockstep (not aborting, not
+    ///    [`lost_on_link`](Self::lost_on_link)) the run ends ([`NoCommand`], nothing
+    ///    changed); else the on-time run resets and the watchdog
     ///    counts the period (late or not: a drive whose controller is silent that long stops,
     ///    however the time passed), and a period the plant was on time for is a deadline
     ///    miss, flagged;
@@ -369,7 +382,7 @@ impl PlantCycle {
             aborting: false,
         });
         let k = start.k;
-        if p.got.is_none() && self.is_lockstep() && !start.aborting {
+        if p.got.is_none() && self.is_lockstep() && !start.aborting && !p.lost {
             return Err(NoCommand { k });
         }
         if p.heard {

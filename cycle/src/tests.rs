@@ -620,6 +620,44 @@ fn lockstep_waits_for_each_command_and_never_misses() {
 }
 
 #[test]
+fn a_lockstep_period_lost_on_the_link_is_a_miss_and_the_watchdog_counts_it() {
+    let mut cycle = lockstep();
+    let start = |k| PeriodStart {
+        k,
+        planned_ns: 0,
+        wake_ns: 0,
+        last: false,
+        aborting: false,
+    };
+    cycle.begin(start(0));
+    cycle.sample_sent(0, 0);
+    cycle.command(&command(0), 1);
+    cycle.end().unwrap();
+    // 20 periods lost (an outage): each a miss with the command held, then the safe state.
+    for k in 1..=20 {
+        cycle.begin(start(k));
+        cycle.sample_sent(k, 0);
+        cycle.lost_on_link();
+        let end = cycle
+            .end()
+            .expect("a lost period is a miss, not the end of the run");
+        assert_eq!(end.counters.deadline_misses, k);
+        assert_ne!(end.flags & TruthMsg::FLAG_MISS, 0);
+        if k < 20 {
+            assert_eq!(end.demand, command(0).u(), "held at k = {k}");
+            assert_eq!(end.entered_safe, None);
+        } else {
+            assert_eq!(end.entered_safe, Some(20));
+            assert_eq!(end.demand, [0.0; 3]);
+        }
+    }
+    // The next period not lost and not answered is the end of a lockstep run again.
+    cycle.begin(start(21));
+    cycle.sample_sent(21, 0);
+    assert_eq!(cycle.end(), Err(NoCommand { k: 21 }));
+}
+
+#[test]
 fn last_and_aborted_periods_are_flagged_and_not_stepped() {
     let mut cycle = lockstep();
     let wake = cycle.begin(PeriodStart {

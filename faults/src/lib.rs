@@ -42,7 +42,7 @@ pub mod detect;
 mod link;
 mod plant;
 
-pub use link::{link_events, FaultyPlantEnd};
+pub use link::{applies_in_lockstep, link_events, FaultyPlantEnd};
 pub use plant::PlantFaults;
 
 pub use detect::{Detection, Excuses, FaultEvidence, LinkEventCounts};

@@ -65,6 +65,23 @@ pub struct FaultyPlantEnd<L> {
     /// Counts of each [`link_events`] kind since the last [`FaultyPlantEnd::take_events`],
     /// packed one byte per kind (saturating), so that two corruptions in one period count two.
     events: u64,
+    /// A lockstep run ([`FaultyPlantEnd::lockstep`]): only the losses apply, and a period
+    /// whose sample or command was lost ends its wait at once.
+    lockstep: bool,
+    /// This period's sample or command was lost by a fault (since the last sample sent).
+    period_lost: bool,
+}
+
+/// Whether a fault is a loss that a lockstep run applies: a message lost is a period without
+/// its command, decided by plant time and the seed alone. Corruption, duplicates, reordering
+/// and delay are judged by the real-time loop's clock and queues, and a lockstep run skips
+/// them (`hil sim` and `hil run --lockstep` say so).
+pub fn applies_in_lockstep(fault: &Fault, bus: bool) -> bool {
+    match fault {
+        Fault::LinkDrop { .. } | Fault::LinkBurstLoss {} => true,
+        Fault::CanBusOff {} => bus,
+        _ => false,
+    }
 }
 
 impl<L: PlantEnd> FaultyPlantEnd<L> {
@@ -85,7 +102,40 @@ impl<L: PlantEnd> FaultyPlantEnd<L> {
             delayed: [(0, CommandMsg::default()); DELAY_SLOTS],
             delayed_len: 0,
             events: 0,
+            lockstep: false,
+            period_lost: false,
         }
+    }
+
+    /// The plant's end for a lockstep run (`hil sim`, `hil run --lockstep`): only the faults
+    /// of `entries` that [`applies_in_lockstep`] (with `bus`: a CAN wire, where a
+    /// `can_bus_off` is the plant's end of the bus silent for its window, in plant time:
+    /// nothing sent, nothing received, the same periods in both); the run's last sample
+    /// (flagged last or abort) always goes through, since it ends the run; and a period whose
+    /// sample or command was lost does not wait for its command
+    /// ([`FaultyPlantEnd::period_lost`]).
+    pub fn lockstep(inner: L, entries: &[FaultEntry], seed: u64, bus: bool) -> Self {
+        let mut end = Self::new(inner, &[], seed);
+        end.entries = entries
+            .iter()
+            .cloned()
+            .enumerate()
+            .filter(|(_, e)| applies_in_lockstep(&e.fault, bus))
+            .collect();
+        end.rngs = end.entries.iter().map(|(i, _)| stream(seed, *i)).collect();
+        end.lockstep = true;
+        end
+    }
+
+    /// Whether this period's sample or command was lost by a fault (since the last sample
+    /// sent): in lockstep no command is coming for it.
+    pub fn period_lost(&self) -> bool {
+        self.period_lost
+    }
+
+    /// The transport wrapped.
+    pub fn inner_mut(&mut self) -> &mut L {
+        &mut self.inner
     }
 
     /// What the faults did since the last call: per kind of [`link_events`], how many
@@ -122,10 +172,9 @@ impl<L: PlantEnd> FaultyPlantEnd<L> {
 
     /// Whether a message going `way` is lost: a burst of loss, or a drop drawn.
     fn lost(&mut self, way: fn(Direction) -> bool) -> bool {
-        let burst = self
-            .entries
-            .iter()
-            .any(|(_, e)| matches!(e.fault, Fault::LinkBurstLoss {}) && e.active(self.t_s));
+        let burst = self.entries.iter().any(|(_, e)| {
+            matches!(e.fault, Fault::LinkBurstLoss {} | Fault::CanBusOff {}) && e.active(self.t_s)
+        });
         // Drawn even in a burst, so the drop pattern does not depend on the burst.
         let drop = self.hit(|f| match f {
             Fault::LinkDrop {
@@ -190,11 +239,15 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
 
     fn send_sample(&mut self, sample: &SampleMsg) -> Result<(), LinkError> {
         self.t_s = sample.plant_time_ns as f64 * 1e-9;
+        self.period_lost = false;
         if self.entries.is_empty() {
             return self.inner.send_sample(sample);
         }
-        if self.lost(Direction::samples) {
+        let ends_run = sample.flags & (SampleMsg::FLAG_LAST | SampleMsg::FLAG_ABORT) != 0;
+        // Drawn for the last sample too, so the pattern does not depend on where the run ends.
+        if self.lost(Direction::samples) && !(self.lockstep && ends_run) {
             self.note(link_events::SAMPLE_DROPPED);
+            self.period_lost = true;
             return Ok(());
         }
         let mut s = *sample;
@@ -237,6 +290,10 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
         if self.entries.is_empty() {
             return self.inner.recv_command(deadline_ns);
         }
+        if self.lockstep && self.period_lost {
+            // The sample never went out: no command is coming for this period.
+            return Ok(None);
+        }
         loop {
             let now = rt::monotonic_ns();
             if let Some(c) = self.release_delayed(now) {
@@ -256,6 +313,10 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
             };
             if self.lost(Direction::commands) {
                 self.note(link_events::COMMAND_DROPPED);
+                if self.lockstep {
+                    self.period_lost = true;
+                    return Ok(None);
+                }
                 continue;
             }
             let mut c = c;

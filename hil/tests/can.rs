@@ -8,7 +8,7 @@ use std::path::Path;
 use serde_json::Value;
 
 mod common;
-use common::{describe, hil, json, s};
+use common::{describe, hil, json, root, s};
 
 const WHY: &str = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)";
 
@@ -104,6 +104,104 @@ fn lockstep_over_classic_can_equals_hil_sim_with_the_can_scaling() {
 #[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
 fn lockstep_over_can_fd_equals_hil_sim_with_the_can_fd_scaling() {
     lockstep_equals_sim(true);
+}
+
+/// Issue 10, item 5: a lockstep run over the real bus with a bus-off of 1,000 periods (the
+/// plant's end of the bus silent for the window, by plant time) equals `hil sim --wire` with
+/// the same outage, bit for bit: after it the controller resynchronises on the plant's full
+/// cycle counter, and the 1,000 lost samples are counted as 1,000.
+fn lockstep_bus_off_equals_sim(fd: bool) {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(root().join("scenarios/bench-sine.json")).unwrap();
+    let mut doc: Value = serde_json::from_str(&text).unwrap();
+    doc["name"] = "bench-sine-bus-off".into();
+    doc["faults"] = serde_json::json!([
+        { "start_s": 0.3, "duration_s": 1.0, "fault": { "can_bus_off": {} } }
+    ]);
+    doc["soak"] = serde_json::json!({ "rearm_after_commands": 10 });
+    let scenario = dir.path().join("bench-sine-bus-off.json");
+    std::fs::write(&scenario, doc.to_string()).unwrap();
+    let wire = if fd { "can-fd" } else { "can" };
+    let (sim, run) = (dir.path().join("sim.csv"), dir.path().join("run.csv"));
+    let o = hil(&[
+        "sim",
+        s(&scenario),
+        "--controller",
+        "proposed",
+        "--seed",
+        "3",
+        "--wire",
+        wire,
+        "--trace",
+        s(&sim),
+        "--json",
+        s(&dir.path().join("s.json")),
+        "-q",
+    ]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let losses = json(&dir.path().join("s.json"))["runs"][0]["link_losses"].clone();
+    assert_eq!(losses["samples_lost"], 1000, "{losses}");
+    let link = format!("can:{}", iface());
+    let (report, runs) = (dir.path().join("r.json"), dir.path().join("runs"));
+    let mut args = vec![
+        "run",
+        s(&scenario),
+        "--link",
+        &link,
+        "--lockstep",
+        "--controller",
+        "proposed",
+        "--seed",
+        "3",
+        "--trace",
+        s(&run),
+        "--json",
+        s(&report),
+        "--out",
+        s(&runs),
+        "-q",
+    ];
+    if fd {
+        args.push("--can-fd");
+    }
+    let o = hil(&args);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let sim = std::fs::read_to_string(&sim).unwrap();
+    let run = std::fs::read_to_string(&run).unwrap();
+    assert_eq!(run.lines().count(), 2002, "one header and 2001 periods");
+    for (i, (a, b)) in sim.lines().zip(run.lines()).enumerate() {
+        assert_eq!(
+            a, b,
+            "line {i}: the lockstep run over {link} with a 1000-period bus-off differs from hil sim --wire {wire}"
+        );
+    }
+    let r = json(&report);
+    let t = &r["runs"][0]["timing"];
+    assert_eq!(t["lost_samples"], 1000, "the controller's count: {t}");
+    assert_eq!(t["injected_sample_drops"], 1000, "{t}");
+    assert_eq!(
+        t["deadline_misses"], losses["periods_without_command"],
+        "{t}"
+    );
+    for k in ["crc_errors", "counter_errors"] {
+        assert_eq!(t[k], 0, "{k}: {t}");
+    }
+    println!(
+        "{wire}: lockstep bus-off of 1000 periods: {} lines identical to hil sim",
+        run.lines().count()
+    );
+}
+
+#[test]
+#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
+fn a_lockstep_bus_off_of_1000_periods_over_classic_can_equals_hil_sim() {
+    lockstep_bus_off_equals_sim(false);
+}
+
+#[test]
+#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
+fn a_lockstep_bus_off_of_1000_periods_over_can_fd_equals_hil_sim() {
+    lockstep_bus_off_equals_sim(true);
 }
 
 #[test]

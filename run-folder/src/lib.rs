@@ -645,6 +645,14 @@ pub struct Timing {
     /// and law-term cells empty; not in the tracking metrics.
     #[serde(default)]
     pub missing_telemetry: u64,
+    /// Samples the scenario's link faults dropped and duplicated on purpose (the plant's
+    /// `link_event_counts`, summed over the truth records received): the part of
+    /// `lost_samples` and `duplicate_samples` that is the injection's, not the link's.
+    // Default: reports written before the key existed (nothing injected known).
+    #[serde(default)]
+    pub injected_sample_drops: u64,
+    #[serde(default)]
+    pub injected_sample_duplicates: u64,
     /// On a CAN link: the measured bus load, %, with worst-case bit stuffing at 1 Mbit/s
     /// (and 5 Mbit/s data for CAN FD).
     // Default (this and the four below): absent over iceoryx2 (not written).

@@ -69,6 +69,9 @@ struct Assembler {
     /// Rows written without truth, and with truth but without telemetry.
     missing_truth: u64,
     missing_telemetry: u64,
+    /// Samples the link faults dropped and duplicated on purpose (summed from the truth).
+    injected_sample_drops: u64,
+    injected_sample_duplicates: u64,
     trace_rows: u64,
     trace: Option<TraceWriter<BufWriter<File>>>,
     /// Soak mode: the streamed MCAP trace instead of the CSV and the rows in memory.
@@ -124,6 +127,15 @@ impl Assembler {
     }
 
     fn on_truth(&mut self, t: TruthMsg) {
+        let count = |bit: u64| {
+            faults::link_events::count(
+                t.link_events,
+                t.link_event_counts,
+                bit.trailing_zeros() as usize,
+            )
+        };
+        self.injected_sample_drops += count(faults::link_events::SAMPLE_DROPPED);
+        self.injected_sample_duplicates += count(faults::link_events::SAMPLE_DUPLICATED);
         self.newest_truth = Some(self.newest_truth.map_or(t.seq, |n| n.max(t.seq)));
         if t.flags & TruthMsg::FLAG_LAST != 0 {
             self.complete = t.flags & TruthMsg::FLAG_ABORT == 0;
@@ -395,6 +407,8 @@ fn assembler(
         period_ns: plan.plant.period_ns,
         missing_truth: 0,
         missing_telemetry: 0,
+        injected_sample_drops: 0,
+        injected_sample_duplicates: 0,
         trace_rows: 0,
         trace,
         mcap,
@@ -626,6 +640,8 @@ fn timing_of(
         lost_telemetry: seen.telemetry.missing_before(end_k),
         missing_truth: a.missing_truth,
         missing_telemetry: a.missing_telemetry,
+        injected_sample_drops: a.injected_sample_drops,
+        injected_sample_duplicates: a.injected_sample_duplicates,
         bus_load_pct: None,
         crc_errors: None,
         counter_errors: None,

@@ -53,20 +53,36 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
     // The link faults act on the plant's side of whatever transport closes the loop.
     match &cfg.link {
         LinkSpec::Iceoryx2 => {
-            let mut link = FaultyPlantEnd::new(node.plant_end()?, &plan.faults, plan.seed);
+            let mut link = faulty(cfg, node.plant_end()?, &plan, false);
             run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
         }
         LinkSpec::Can { iface, fd } if cfg.plant_is_drive => {
             let drive = transport::socketcan_link::CanDriveEnd::open(iface, *fd)?;
-            let mut link = FaultyPlantEnd::new(drive, &plan.faults, plan.seed);
+            let mut link = faulty(cfg, drive, &plan, true);
             run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
         }
         LinkSpec::Can { iface, fd } => {
             let end =
                 transport::socketcan_link::CanPlantEnd::open(iface, *fd, &plan.present_axes())?;
-            let mut link = FaultyPlantEnd::new(end, &plan.faults, plan.seed);
+            let mut link = faulty(cfg, end, &plan, true);
             run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
         }
+    }
+}
+
+/// The link faults around the plant's end: in real time all of them, on the loop's clock; in
+/// lockstep the losses alone, by plant time (`hil sim`'s, so that the runs are equal), with a
+/// `can_bus_off` on a CAN bus as the plant's end silent for its window.
+fn faulty<L: PlantEnd>(
+    cfg: &RunConfig,
+    end: L,
+    plan: &scenarios::plan::RunPlan,
+    can: bool,
+) -> FaultyPlantEnd<L> {
+    if cfg.lockstep {
+        FaultyPlantEnd::lockstep(end, &plan.faults, plan.seed, can)
+    } else {
+        FaultyPlantEnd::new(end, &plan.faults, plan.seed)
     }
 }
 
@@ -218,6 +234,9 @@ impl<L: PlantEnd> PlantIo<'_, L> {
             if cycle.command(&cmd, monotonic_ns()) == CommandVerdict::Accepted {
                 break;
             }
+        }
+        if self.link.period_lost() {
+            cycle.lost_on_link();
         }
         let end = match cycle.end() {
             Ok(end) => end,

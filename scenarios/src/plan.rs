@@ -37,7 +37,18 @@ pub struct RunPlan {
     /// The loop's command delay a lockstep run models, periods (the scenario's
     /// `command_delay`; 0 when absent).
     pub command_delay_periods: u64,
+    /// The plant's watchdog: consecutive periods without their command before the safe
+    /// state ([`DEFAULT_SAFE_AFTER_MISSES`], `hil run --safe-after-misses`'s default; `hil sim
+    /// --safe-after-misses`). A lockstep run misses commands only where a loss fault drops
+    /// them.
+    pub safe_after_misses: u64,
+    /// The plant leaves its safe state after this many on-time commands (the scenario's
+    /// `soak.rearm_after_commands`); latched when `None`.
+    pub rearm_after_commands: Option<u64>,
 }
+
+/// The plant's watchdog default, periods: 20 ms at 1 ms (`hil run --safe-after-misses`).
+pub const DEFAULT_SAFE_AFTER_MISSES: u64 = 20;
 
 impl RunPlan {
     /// Which axes the plant simulates, in wire order.
@@ -164,6 +175,8 @@ pub fn plan(s: &Scenario, filter: &RunFilter) -> Result<Vec<RunPlan>, PlanError>
                 build_params: build_params.clone(),
                 faults: s.faults.clone(),
                 command_delay_periods,
+                safe_after_misses: DEFAULT_SAFE_AFTER_MISSES,
+                rearm_after_commands: s.soak.as_ref().and_then(|k| k.rearm_after_commands),
             });
         }
     }

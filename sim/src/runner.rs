@@ -6,6 +6,7 @@ use cycle::{
     RxDecision, RxPolicy, SeqOrigin,
 };
 use plant_emulator::{AxisSample, PlantError};
+use transport::link::{ControllerEnd, PlantEnd};
 use transport::AXES;
 
 use crate::node::{AxisStep, ControllerNode, PlantNode};
@@ -40,6 +41,27 @@ pub struct RunRecord {
     /// The step of the controller build that failed (an error code, a non-finite command):
     /// the run stopped there, `rows` end with the period before.
     pub controller_failure: Option<controller_ffi::StepFailure>,
+    /// What the scenario's loss faults did (`None` when it has none that a lockstep run
+    /// applies).
+    pub link_losses: Option<LinkLosses>,
+}
+
+/// What a lockstep run's loss faults (`link_drop`, `link_burst_loss`, and on a CAN wire
+/// `can_bus_off`) did to the loop, counted by the plant and the controller as the processes
+/// count them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct LinkLosses {
+    /// Samples the link lost (never reached the controller).
+    pub samples_lost: u64,
+    /// Commands the link lost (computed, never reached the plant).
+    pub commands_lost: u64,
+    /// Periods the plant got no command for and held the last one (or zero when safe).
+    pub periods_without_command: u64,
+    /// Samples the controller never received, by its own count (sequence gaps).
+    pub controller_lost_samples: u64,
+    /// Times the plant's watchdog put it in its safe state, and times it left it.
+    pub safe_state_entries: u64,
+    pub safe_state_exits: u64,
 }
 
 impl RunRecord {
@@ -80,6 +102,9 @@ pub enum RunError {
     /// The controller build failed a step.
     #[error("controller: {0}")]
     Controller(String),
+    /// The in-memory link between the nodes refused a message.
+    #[error("link: {0}")]
+    Link(#[from] transport::link::LinkError),
 }
 
 /// Checks that every axis's sensors match the CAN protocol's fixed scaling (the feedback
@@ -124,6 +149,7 @@ pub fn run_lockstep_over(plan: &RunPlan, wire: Wire) -> Result<RunRecord, RunErr
 fn trace_row(
     truth: &plant_emulator::PlantSample,
     steps: [Option<crate::node::AxisStep>; AXES],
+    stepped: bool,
 ) -> TraceRow {
     let mut row = TraceRow {
         k: truth.k,
@@ -137,15 +163,17 @@ fn trace_row(
             step: step.unwrap_or_default(),
         });
     }
+    row.missing_telemetry = !stepped;
     row
 }
 
-/// The plant's period in `hil sim`: lockstep, nothing waited for (each command is there).
-fn sim_cycle_config() -> PlantCycleConfig {
+/// The plant's period in `hil sim`: lockstep, nothing waited for (each command is there,
+/// unless a loss fault dropped it), with the plan's watchdog (`hil run --lockstep`'s).
+fn sim_cycle_config(plan: &RunPlan) -> PlantCycleConfig {
     PlantCycleConfig {
         policy: DeadlinePolicy::Lockstep { peer_timeout_ns: 0 },
-        safe_after_misses: u64::MAX,
-        rearm_after_commands: None,
+        safe_after_misses: plan.safe_after_misses,
+        rearm_after_commands: plan.rearm_after_commands,
     }
 }
 
@@ -189,8 +217,17 @@ pub fn run_lockstep_with(
     let can_err = |e: transport::can::CanError| RunError::Can(e.to_string());
     // The state machines of `hil plant` and `hil controller`, lockstep: each period's command
     // arrives on time, so the run is the processes' lockstep run.
-    let mut cycle = PlantCycle::new(sim_cycle_config());
+    let mut cycle = PlantCycle::new(sim_cycle_config(plan));
     let mut rx = ControllerRx::new(sim_rx_config(n), 0);
+    // The nodes talk through an in-memory link with the plant's link faults around its end,
+    // as `hil plant` does (lockstep: the losses, by plant time; on a CAN wire a `can_bus_off`
+    // too), so a scheduled outage is the same periods here and over a real bus. One thread
+    // drives both ends: every receive polls (deadline 0) and finds what was just sent.
+    let (plant_end, mut ctrl_end) = transport::link::inproc::pair(4)?;
+    let mut link =
+        faults::FaultyPlantEnd::lockstep(plant_end, &plan.faults, plan.seed, can.is_some());
+    // Samples and commands the link lost.
+    let mut events = [0u64; 2];
     for k in 0..n {
         let wake = cycle.begin(PeriodStart {
             k,
@@ -203,48 +240,79 @@ pub fn run_lockstep_with(
         sample.flags |= wake.sample_flags;
         sample.seal();
         let seq = sample.seq;
-        if let Some((v, tx, asm, _, _)) = can.as_mut() {
-            let mut got = None;
-            for f in encode_sample(*v, &sample, tx).iter() {
-                if let Some(s) = asm.push(f).map_err(can_err)? {
-                    got = Some(s);
-                }
-            }
-            sample = got.ok_or_else(|| RunError::Can(format!("sample {k} did not decode")))?;
-        }
+        link.send_sample(&sample)?;
         let _ = cycle.sample_sent(seq, 0);
-        rx.received(sample, 0);
         let mut steps = [None; AXES];
-        if let RxDecision::Step(sample) = rx.take() {
-            let (mut cmd, st) = match ctrl.step(&sample) {
-                Ok(x) => x,
-                Err(e) => match e.step_failure() {
-                    // The build failed this step: the run ends here, the failure recorded.
-                    Some(f) => return Ok(finished(rows, &ctrl, Some(f))),
-                    None => return Err(RunError::Controller(e.to_string())),
-                },
-            };
-            steps = st;
-            rx.stamp(&mut cmd);
-            cmd.seal();
-            if let Some((v, _, _, tx, dec)) = can.as_mut() {
-                let f = encode_command(*v, &cmd, tx);
-                cmd = dec
-                    .push(&f, k)
-                    .map_err(can_err)?
-                    .ok_or_else(|| RunError::Can(format!("command {k} did not decode")))?;
+        let mut stepped = false;
+        if let Some(mut sample) = ctrl_end.recv_sample(0)? {
+            if let Some((v, tx, asm, _, _)) = can.as_mut() {
+                let mut got = None;
+                for f in encode_sample(*v, &sample, tx).iter() {
+                    if let Some(s) = asm.push(f).map_err(can_err)? {
+                        got = Some(s);
+                    }
+                }
+                sample = got.ok_or_else(|| RunError::Can(format!("sample {k} did not decode")))?;
             }
-            let _ = cycle.command(&cmd, 0);
+            rx.received(sample, 0);
+            if let RxDecision::Step(sample) = rx.take() {
+                let (mut cmd, st) = match ctrl.step(&sample) {
+                    Ok(x) => x,
+                    Err(e) => match e.step_failure() {
+                        // The build failed this step: the run ends here, the failure recorded.
+                        Some(f) => return Ok(finished(rows, &ctrl, Some(f), None)),
+                        None => return Err(RunError::Controller(e.to_string())),
+                    },
+                };
+                steps = st;
+                stepped = true;
+                rx.stamp(&mut cmd);
+                cmd.seal();
+                if let Some((v, _, _, tx, dec)) = can.as_mut() {
+                    let f = encode_command(*v, &cmd, tx);
+                    cmd = dec
+                        .push(&f, k)
+                        .map_err(can_err)?
+                        .ok_or_else(|| RunError::Can(format!("command {k} did not decode")))?;
+                }
+                ctrl_end.send_command(&cmd)?;
+            }
         }
+        while let Some(cmd) = link.recv_command(0)? {
+            if cycle.command(&cmd, 0) == cycle::CommandVerdict::Accepted {
+                break;
+            }
+        }
+        if link.period_lost() {
+            cycle.lost_on_link();
+        }
+        let ev = link.take_events();
+        events[0] += faults::link_events::count(0, ev, 0);
+        events[1] += faults::link_events::count(0, ev, 1);
         let end = cycle
             .end()
             .map_err(|e| RunError::Controller(e.to_string()))?;
-        rows.push(trace_row(&truth, steps));
+        rows.push(trace_row(&truth, steps, stepped));
         if end.apply {
             let _ = plant.apply_u(end.demand);
         }
     }
-    Ok(finished(rows, &ctrl, None))
+    let applied = plan
+        .faults
+        .iter()
+        .any(|e| faults::applies_in_lockstep(&e.fault, can.is_some()));
+    let losses = applied.then(|| {
+        let c = cycle.counters();
+        LinkLosses {
+            samples_lost: events[0],
+            commands_lost: events[1],
+            periods_without_command: c.deadline_misses,
+            controller_lost_samples: rx.counters().gaps,
+            safe_state_entries: c.safe_state_entries,
+            safe_state_exits: c.safe_state_exits,
+        }
+    });
+    Ok(finished(rows, &ctrl, None, losses))
 }
 
 /// The record of a run that ended (at its last period, or at a build's failed step).
@@ -252,10 +320,12 @@ fn finished(
     rows: Vec<TraceRow>,
     ctrl: &ControllerNode,
     controller_failure: Option<controller_ffi::StepFailure>,
+    link_losses: Option<LinkLosses>,
 ) -> RunRecord {
     RunRecord {
         rows,
         build: ctrl.build_run(),
         controller_failure,
+        link_losses,
     }
 }

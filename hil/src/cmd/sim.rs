@@ -65,6 +65,10 @@ pub struct Args {
     /// (the one `hil run --deadline-us` gives the real-time loop).
     #[arg(long, default_value_t = 500, value_name = "US")]
     pub deadline_us: u64,
+    /// The plant's watchdog: consecutive periods without a command (lost by a loss fault)
+    /// before its safe state, as `hil run --safe-after-misses`.
+    #[arg(long, default_value_t = scenarios::plan::DEFAULT_SAFE_AFTER_MISSES, value_name = "N")]
+    pub safe_after_misses: u64,
     /// Print only the verdict line.
     #[arg(long, short)]
     pub quiet: bool,
@@ -116,20 +120,28 @@ fn validate(args: Args) -> Result<Job> {
             }
         }
     }
-    super::check_run_values(&loaded, None, Some(args.deadline_us), None)?;
+    super::check_run_values(
+        &loaded,
+        None,
+        Some(args.deadline_us),
+        Some(args.safe_after_misses),
+    )?;
+    for p in &mut plans {
+        p.safe_after_misses = args.safe_after_misses;
+    }
     let build = super::controller_build_arg(args.controller_lib.as_deref(), None)?;
     for p in &plans {
         scenarios::limits::check_sim_periods(p.sample_count())
             .map_err(|e| anyhow::anyhow!("{}: duration_s: run {}: {e}", file.display(), p.label))?;
-    }
-    if !args.quiet {
-        warn_skipped_faults(s);
     }
     let wire = match args.wire.as_str() {
         "can" => Wire::Can(transport::can::Variant::Classic),
         "can-fd" => Wire::Can(transport::can::Variant::Fd),
         _ => Wire::Direct,
     };
+    if !args.quiet {
+        warn_skipped_faults(s, matches!(wire, Wire::Can(_)));
+    }
     let axes: Vec<Axis> = s.axes.keys().copied().collect();
     let tracer = match &args.trace {
         Some(p) => Some(open_trace(p, &axes)?),
@@ -145,18 +157,21 @@ fn validate(args: Args) -> Result<Job> {
     })
 }
 
-/// Lockstep applies the plant-side faults only; says which ones it leaves out.
-fn warn_skipped_faults(s: &scenarios::Scenario) {
+/// Lockstep applies the plant-side faults and the losses (`link_drop`, `link_burst_loss`,
+/// on a CAN wire `can_bus_off`); says which ones it leaves out.
+fn warn_skipped_faults(s: &scenarios::Scenario, can: bool) {
     let skipped: Vec<String> = s
         .faults
         .iter()
         .filter(|e| e.fault.is_link() || e.fault.is_process() || e.fault.is_can())
+        .filter(|e| !faults::applies_in_lockstep(&e.fault, can))
         .map(|e| format!("{} at {} s", e.fault.kind(), e.start_s))
         .collect();
     if !skipped.is_empty() {
         eprintln!(
-            "hil sim: {} of the scenario's faults act on the link, the processes or the bus and \
-             are not applied in lockstep (`hil soak` injects them): {}",
+            "hil sim: {} of the scenario's faults act on the link's timing, the processes or \
+             the bus and are not applied in lockstep (`hil soak` injects them; lockstep applies \
+             the losses: link_drop, link_burst_loss, and can_bus_off on a CAN wire): {}",
             skipped.len(),
             skipped.join(", ")
         );
@@ -209,6 +224,7 @@ fn execute(job: &mut Job) -> Result<Outcome> {
         out.runs.push(RunReport {
             field_saturations,
             build_contract: build_contract(&record, job.args.deadline_us),
+            link_losses: record.link_losses,
             ..RunReport::of_plan(p, record.diverged_at_s(), axes)
         });
     }

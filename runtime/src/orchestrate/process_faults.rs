@@ -38,7 +38,15 @@ pub(super) enum Action {
 }
 
 impl ProcessFaults {
-    pub(super) fn new(entries: &[faults::FaultEntry], link: &crate::LinkSpec) -> Self {
+    /// The process and bus faults of `entries`. In a `lockstep` run over CAN the plant does
+    /// the `can_bus_off`s itself, by plant time (its end of the bus silent for the window:
+    /// see `faults::FaultyPlantEnd::lockstep`): they are logged here as done then, and the
+    /// interface is left up.
+    pub(super) fn new(
+        entries: &[faults::FaultEntry],
+        link: &crate::LinkSpec,
+        lockstep: bool,
+    ) -> Self {
         let entries: Vec<(usize, faults::FaultEntry)> = entries
             .iter()
             .cloned()
@@ -49,7 +57,7 @@ impl ProcessFaults {
             crate::LinkSpec::Can { iface, .. } => Some(iface.clone()),
             crate::LinkSpec::Iceoryx2 => None,
         };
-        Self {
+        let mut faults = Self {
             state: vec![Phase::Pending; entries.len()],
             log: entries
                 .iter()
@@ -67,7 +75,21 @@ impl ProcessFaults {
             killed: false,
             iface,
             error_writer: None,
+        };
+        if lockstep && faults.iface.is_some() {
+            for (j, (_, e)) in faults.entries.iter().enumerate() {
+                if matches!(e.fault, faults::Fault::CanBusOff {}) {
+                    faults.state[j] = Phase::Over;
+                    let log = &mut faults.log[j];
+                    log.injected_at_s = Some(e.start_s);
+                    log.ended_at_s = Some(e.end_s());
+                    log.note = "lockstep: the plant's end of the bus silent for the window, \
+                                in plant time (nothing sent or received); the interface left up"
+                        .into();
+                }
+            }
         }
+        faults
     }
 
     pub(super) fn killed_by_fault(&self) -> bool {

@@ -284,11 +284,14 @@ fn run_failures(
     }
     if let Some(t) = &r.timing {
         timing_gates(g, r, t, gates);
-        if t.lost_samples > 0 || t.duplicate_samples > 0 {
-            of_run(Failure::LinkLoss {
-                lost: t.lost_samples,
-                duplicated: t.duplicate_samples,
-            });
+        // The link's own losses: beyond what the scenario's link faults dropped and
+        // duplicated on purpose (those are the faults' effects, judged by their gates).
+        let lost = t.lost_samples.saturating_sub(t.injected_sample_drops);
+        let duplicated = t
+            .duplicate_samples
+            .saturating_sub(t.injected_sample_duplicates);
+        if lost > 0 || duplicated > 0 {
+            of_run(Failure::LinkLoss { lost, duplicated });
         }
     }
     for (name, v) in &r.loop_allocations {

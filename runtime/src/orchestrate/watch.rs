@@ -82,7 +82,7 @@ impl<'a> Watch<'a> {
             died_at = Some(Instant::now());
         }
         let (_, plan) = cfg.plan()?;
-        let injector = ProcessFaults::new(&plan.faults, &cfg.link);
+        let injector = ProcessFaults::new(&plan.faults, &cfg.link, cfg.lockstep);
         let progress = cfg.soak.then(|| SoakProgress::new(plan.sample_count()));
         let steal = if cfg.soak {
             let path = folder.host_steal();
