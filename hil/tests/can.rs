@@ -183,9 +183,11 @@ fn lockstep_bus_off_equals_sim(fd: bool) {
         t["deadline_misses"], losses["periods_without_command"],
         "{t}"
     );
-    for k in ["crc_errors", "counter_errors"] {
-        assert_eq!(t[k], 0, "{k}: {t}");
-    }
+    assert_eq!(t["crc_errors"], 0, "{t}");
+    // The bus monitor saw the outage as it is: 1,000 cycles without a SYNC, one jump of the
+    // SYNC counter across them (the protocol counts a jump as one counter irregularity).
+    assert_eq!(t["bus"]["lost_cycles"], 1000, "{t}");
+    assert_eq!(t["counter_errors"], 1, "{t}");
     println!(
         "{wire}: lockstep bus-off of 1000 periods: {} lines identical to hil sim",
         run.lines().count()

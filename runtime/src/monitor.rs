@@ -197,6 +197,16 @@ impl Assembler {
         }
     }
 
+    /// Marks every period from the next one to write up to `end_k` (exclusive) as without
+    /// truth: the periods after the last truth received, at the end of the run.
+    fn mark_trailing(&mut self, end_k: u64) -> Result<()> {
+        while self.next < end_k {
+            self.record_missing_truth(self.next)?;
+            self.next += 1;
+        }
+        Ok(())
+    }
+
     fn record_missing_truth(&mut self, k: u64) -> Result<()> {
         self.missing_truth += 1;
         if let Some(w) = self.trace.as_mut() {
@@ -535,6 +545,11 @@ fn drain(
 /// soak's last `status.json`, and the interval log's last, partial interval.
 fn finish_outputs(cfg: &RunConfig, a: &mut Assembler) -> Result<()> {
     a.emit(true)?;
+    // The periods the plant ran after the last truth the bridge got (its own count, in
+    // `plant-timing.json`) are marked too: the trace has a row for every period it ran.
+    if let Some(periods) = cfg.folder().plant_timing().get().map(|t| t.periods) {
+        a.mark_trailing(periods)?;
+    }
     if let Some(w) = a.trace.take() {
         w.finish()?;
     }
