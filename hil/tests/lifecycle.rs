@@ -498,4 +498,56 @@ fn a_full_disk_as_out_still_gives_the_reports_elsewhere_with_the_cause() {
         assert!(xml.contains("No space left on device"), "{mode}: {xml}");
         let _ = std::fs::remove_dir_all(&out);
     }
+    // The disk full before the run starts: no run folder can be written, nothing runs, and
+    // the reports elsewhere still say why (every metric missing, never zero).
+    let mut filler = std::fs::File::create(full.join("filler")).unwrap();
+    let block = vec![0u8; 64 * 1024];
+    while std::io::Write::write_all(&mut filler, &block).is_ok() {}
+    drop(filler);
+    for mode in ["run", "soak"] {
+        let json_path = dir.path().join(format!("{mode}-0.json"));
+        let junit_path = dir.path().join(format!("{mode}-0.xml"));
+        let mut args = vec![
+            mode,
+            "scenarios/paper-sine.json",
+            "--duration",
+            "1",
+            "--no-rt",
+        ];
+        if mode == "run" {
+            args.extend(["--controller", "pid"]);
+        }
+        let out = full.join(format!("{mode}-0"));
+        args.extend([
+            "--out",
+            s(&out),
+            "--json",
+            s(&json_path),
+            "--junit",
+            s(&junit_path),
+            "-q",
+        ]);
+        let o = Command::new(hil_bin())
+            .args(&args)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{mode}, full before: {}",
+            describe(&o)
+        );
+        let r = json(&json_path);
+        let text = r["failures"].to_string();
+        assert!(
+            text.contains("not started: the run folder could not be written")
+                && text.contains("No space left on device"),
+            "{mode}, full before: {text}"
+        );
+        let run = &r["runs"][0];
+        assert!(run["timing"].is_null(), "{mode}: {run}");
+        let xml = std::fs::read_to_string(&junit_path).unwrap();
+        assert!(xml.contains("No space left on device"), "{mode}: {xml}");
+    }
 }

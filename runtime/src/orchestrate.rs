@@ -67,7 +67,7 @@ pub struct RunOptions {
     pub soak: bool,
 }
 
-pub use report::{RtReport, RtRunReport, TraceStop, STARTUP_INTERRUPTED};
+pub use report::{RtReport, RtRunReport, TraceStop, NOT_STARTED, STARTUP_INTERRUPTED};
 pub use run_folder::{InjectionLog, MemoryUse, MemoryWatch, ProcessExit};
 
 /// Runs one plan as three processes. Returns the run's report entry. Whatever the way out
@@ -93,7 +93,12 @@ fn run_one_processes(
     expected_s: f64,
     stop: &AtomicBool,
 ) -> Result<RtRunReport> {
-    let cfg_path = write_run_folder(cfg, scenario)?;
+    let cfg_path = match write_run_folder(cfg, scenario) {
+        Ok(p) => p,
+        // A full disk or a read-only `--out`: nothing can run, and the reports elsewhere
+        // (`--json`, `--junit`) say why.
+        Err(e) => return report::not_started(cfg, &e),
+    };
     if stop.load(Ordering::Relaxed) {
         return startup_interrupted(cfg, Vec::new());
     }

@@ -228,16 +228,8 @@ impl<L: PlantEnd> PlantIo<'_, L> {
         sample.sent_ns = monotonic_ns();
         sample.seal();
         self.send_sample(cycle, &sample, k)?;
-        // Wait for command k.
         let deadline_ns = cycle.sample_sent(sample.seq, sample.sent_ns);
-        while let Some(cmd) = self.allocs.link(|| self.link.recv_command(deadline_ns))? {
-            if cycle.command(&cmd, monotonic_ns()) == CommandVerdict::Accepted {
-                break;
-            }
-        }
-        if self.link.period_lost() {
-            cycle.lost_on_link();
-        }
+        self.receive_command(cycle, deadline_ns)?;
         let end = match cycle.end() {
             Ok(end) => end,
             Err(NoCommand { k }) => bail!(
@@ -292,6 +284,20 @@ impl<L: PlantEnd> PlantIo<'_, L> {
             sched_wait_total_ns: sched_wait.unwrap_or(0),
         };
         self.allocs.link(|| self.truth_pub.send(&record))?;
+        Ok(())
+    }
+
+    /// Waits for the period's command until `deadline_ns` (or until one is accepted); a
+    /// period whose sample or command a lockstep loss fault dropped ends at once, a miss.
+    fn receive_command(&mut self, cycle: &mut PlantCycle, deadline_ns: u64) -> Result<()> {
+        while let Some(cmd) = self.allocs.link(|| self.link.recv_command(deadline_ns))? {
+            if cycle.command(&cmd, monotonic_ns()) == CommandVerdict::Accepted {
+                break;
+            }
+        }
+        if self.link.period_lost() {
+            cycle.lost_on_link();
+        }
         Ok(())
     }
 

@@ -7,6 +7,7 @@ use cycle::{
 };
 use plant_emulator::{AxisSample, PlantError};
 use transport::link::{ControllerEnd, PlantEnd};
+use transport::wire::{CommandMsg, SampleMsg};
 use transport::AXES;
 
 use crate::node::{AxisStep, ControllerNode, PlantNode};
@@ -91,6 +92,16 @@ pub enum Wire {
     Can(transport::can::Variant),
 }
 
+impl Wire {
+    /// Whether a lockstep run over this wire applies `fault`: the losses (`link_drop`,
+    /// `link_burst_loss`, and on a CAN wire `can_bus_off`), by plant time; see
+    /// `faults::FaultyPlantEnd::lockstep`. The plant-side faults always apply (they are in
+    /// the plant node).
+    pub fn applies(self, fault: &faults::Fault) -> bool {
+        faults::applies_in_lockstep(fault, matches!(self, Wire::Can(_)))
+    }
+}
+
 /// A run that cannot be executed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -145,25 +156,25 @@ pub fn run_lockstep_over(plan: &RunPlan, wire: Wire) -> Result<RunRecord, RunErr
     run_lockstep_with(plan, wire, ctrl)
 }
 
-/// The trace row of a period: the plant's truth and what the controller did on each axis.
+/// The trace row of a period: the plant's truth and what the controller did on each axis
+/// (`None`: it did not step, and its cells are missing, never zero).
 fn trace_row(
     truth: &plant_emulator::PlantSample,
-    steps: [Option<crate::node::AxisStep>; AXES],
-    stepped: bool,
+    steps: Option<[Option<crate::node::AxisStep>; AXES]>,
 ) -> TraceRow {
     let mut row = TraceRow {
         k: truth.k,
         t_ns: truth.t_ns,
         axes: [None; AXES],
-        missing_telemetry: false,
+        missing_telemetry: steps.is_none(),
     };
+    let steps = steps.unwrap_or([None; AXES]);
     for ((slot, p), step) in row.axes.iter_mut().zip(truth.axes).zip(steps) {
         *slot = p.map(|plant| AxisRow {
             plant,
             step: step.unwrap_or_default(),
         });
     }
-    row.missing_telemetry = !stepped;
     row
 }
 
@@ -187,6 +198,106 @@ fn sim_rx_config(n: u64) -> ControllerRxConfig {
     }
 }
 
+/// The CAN frame protocol between the nodes (`Wire::Can`): each sample and command is encoded
+/// into frames and decoded again, with each direction's counters, as the SocketCAN ends do.
+struct CanWire {
+    v: transport::can::Variant,
+    sample_tx: transport::can::protocol::TxCounters,
+    asm: transport::can::protocol::SampleAssembler,
+    command_tx: transport::can::protocol::TxCounters,
+    dec: transport::can::protocol::CommandDecoder,
+}
+
+fn can_err(e: transport::can::CanError) -> RunError {
+    RunError::Can(e.to_string())
+}
+
+impl CanWire {
+    fn new(plan: &RunPlan, v: transport::can::Variant) -> Result<Self, RunError> {
+        check_can_scaling(plan)?;
+        Ok(Self {
+            v,
+            sample_tx: Default::default(),
+            asm: transport::can::protocol::SampleAssembler::new(
+                v,
+                plan.present_axes(),
+                plan.plant.period_ns,
+            ),
+            command_tx: Default::default(),
+            dec: transport::can::protocol::CommandDecoder::new(v),
+        })
+    }
+
+    /// Sample `k` through the frames, as the controller's end assembles it.
+    fn sample(&mut self, sample: &SampleMsg, k: u64) -> Result<SampleMsg, RunError> {
+        let mut got = None;
+        for f in transport::can::protocol::encode_sample(self.v, sample, &mut self.sample_tx).iter()
+        {
+            if let Some(s) = self.asm.push(f).map_err(can_err)? {
+                got = Some(s);
+            }
+        }
+        got.ok_or_else(|| RunError::Can(format!("sample {k} did not decode")))
+    }
+
+    /// The command answering sample `k` through its frame, as the plant's end decodes it.
+    fn command(&mut self, cmd: &CommandMsg, k: u64) -> Result<CommandMsg, RunError> {
+        let f = transport::can::protocol::encode_command(self.v, cmd, &mut self.command_tx);
+        self.dec
+            .push(&f, k)
+            .map_err(can_err)?
+            .ok_or_else(|| RunError::Can(format!("command {k} did not decode")))
+    }
+}
+
+/// What the controller's node did in a period.
+// Returned by value and matched at once, never stored: boxing the steps would allocate in
+// every period.
+#[allow(clippy::large_enum_variant)]
+enum CtrlPeriod {
+    /// It stepped on the period's sample and sent its command.
+    Stepped([Option<AxisStep>; AXES]),
+    /// No sample reached it (lost by a fault).
+    Idle,
+    /// The controller build failed its step: the run ends here.
+    Failed(controller_ffi::StepFailure),
+}
+
+/// The controller's side of period `k`, as `hil controller` does it in lockstep: the sample
+/// received (through the frames on a CAN wire), stepped on, the command sent back.
+fn controller_period(
+    k: u64,
+    ctrl: &mut ControllerNode,
+    rx: &mut ControllerRx,
+    end: &mut transport::link::inproc::InprocControllerEnd,
+    can: &mut Option<CanWire>,
+) -> Result<CtrlPeriod, RunError> {
+    let Some(mut sample) = end.recv_sample(0)? else {
+        return Ok(CtrlPeriod::Idle);
+    };
+    if let Some(c) = can.as_mut() {
+        sample = c.sample(&sample, k)?;
+    }
+    rx.received(sample, 0);
+    let RxDecision::Step(sample) = rx.take() else {
+        return Ok(CtrlPeriod::Idle);
+    };
+    let (mut cmd, steps) = match ctrl.step(&sample) {
+        Ok(x) => x,
+        Err(e) => match e.step_failure() {
+            Some(f) => return Ok(CtrlPeriod::Failed(f)),
+            None => return Err(RunError::Controller(e.to_string())),
+        },
+    };
+    rx.stamp(&mut cmd);
+    cmd.seal();
+    if let Some(c) = can.as_mut() {
+        cmd = c.command(&cmd, k)?;
+    }
+    end.send_command(&cmd)?;
+    Ok(CtrlPeriod::Stepped(steps))
+}
+
 /// [`run_lockstep_over`] with a given controller ([`ControllerNode::of_plan`]: the built-in
 /// laws or a controller build, behind the same interface).
 pub fn run_lockstep_with(
@@ -194,27 +305,14 @@ pub fn run_lockstep_with(
     wire: Wire,
     mut ctrl: ControllerNode,
 ) -> Result<RunRecord, RunError> {
-    use transport::can::protocol::{
-        encode_command, encode_sample, CommandDecoder, SampleAssembler, TxCounters,
-    };
     let mut plant = PlantNode::of_plan(plan)?.with_command_delay(plan.command_delay_periods);
     let n = plan.sample_count();
     // Grown as the run goes: a long duration must not reserve memory per period up front.
     let mut rows = Vec::with_capacity(n.min(1 << 16) as usize);
     let mut can = match wire {
         Wire::Direct => None,
-        Wire::Can(v) => {
-            check_can_scaling(plan)?;
-            Some((
-                v,
-                TxCounters::default(),
-                SampleAssembler::new(v, plan.present_axes(), plan.plant.period_ns),
-                TxCounters::default(),
-                CommandDecoder::new(v),
-            ))
-        }
+        Wire::Can(v) => Some(CanWire::new(plan, v)?),
     };
-    let can_err = |e: transport::can::CanError| RunError::Can(e.to_string());
     // The state machines of `hil plant` and `hil controller`, lockstep: each period's command
     // arrives on time, so the run is the processes' lockstep run.
     let mut cycle = PlantCycle::new(sim_cycle_config(plan));
@@ -227,7 +325,7 @@ pub fn run_lockstep_with(
     let mut link =
         faults::FaultyPlantEnd::lockstep(plant_end, &plan.faults, plan.seed, can.is_some());
     // Samples and commands the link lost.
-    let mut events = [0u64; 2];
+    let mut lost = [0u64; 2];
     for k in 0..n {
         let wake = cycle.begin(PeriodStart {
             k,
@@ -239,45 +337,14 @@ pub fn run_lockstep_with(
         let (mut sample, truth) = plant.sample();
         sample.flags |= wake.sample_flags;
         sample.seal();
-        let seq = sample.seq;
         link.send_sample(&sample)?;
-        let _ = cycle.sample_sent(seq, 0);
-        let mut steps = [None; AXES];
-        let mut stepped = false;
-        if let Some(mut sample) = ctrl_end.recv_sample(0)? {
-            if let Some((v, tx, asm, _, _)) = can.as_mut() {
-                let mut got = None;
-                for f in encode_sample(*v, &sample, tx).iter() {
-                    if let Some(s) = asm.push(f).map_err(can_err)? {
-                        got = Some(s);
-                    }
-                }
-                sample = got.ok_or_else(|| RunError::Can(format!("sample {k} did not decode")))?;
-            }
-            rx.received(sample, 0);
-            if let RxDecision::Step(sample) = rx.take() {
-                let (mut cmd, st) = match ctrl.step(&sample) {
-                    Ok(x) => x,
-                    Err(e) => match e.step_failure() {
-                        // The build failed this step: the run ends here, the failure recorded.
-                        Some(f) => return Ok(finished(rows, &ctrl, Some(f), None)),
-                        None => return Err(RunError::Controller(e.to_string())),
-                    },
-                };
-                steps = st;
-                stepped = true;
-                rx.stamp(&mut cmd);
-                cmd.seal();
-                if let Some((v, _, _, tx, dec)) = can.as_mut() {
-                    let f = encode_command(*v, &cmd, tx);
-                    cmd = dec
-                        .push(&f, k)
-                        .map_err(can_err)?
-                        .ok_or_else(|| RunError::Can(format!("command {k} did not decode")))?;
-                }
-                ctrl_end.send_command(&cmd)?;
-            }
-        }
+        let _ = cycle.sample_sent(sample.seq, 0);
+        let steps = match controller_period(k, &mut ctrl, &mut rx, &mut ctrl_end, &mut can)? {
+            CtrlPeriod::Stepped(steps) => Some(steps),
+            CtrlPeriod::Idle => None,
+            // The build failed this step: the run ends here, the failure recorded.
+            CtrlPeriod::Failed(f) => return Ok(finished(rows, &ctrl, Some(f), None)),
+        };
         while let Some(cmd) = link.recv_command(0)? {
             if cycle.command(&cmd, 0) == cycle::CommandVerdict::Accepted {
                 break;
@@ -287,32 +354,43 @@ pub fn run_lockstep_with(
             cycle.lost_on_link();
         }
         let ev = link.take_events();
-        events[0] += faults::link_events::count(0, ev, 0);
-        events[1] += faults::link_events::count(0, ev, 1);
+        lost[0] += faults::link_events::count(0, ev, 0);
+        lost[1] += faults::link_events::count(0, ev, 1);
         let end = cycle
             .end()
             .map_err(|e| RunError::Controller(e.to_string()))?;
-        rows.push(trace_row(&truth, steps, stepped));
+        rows.push(trace_row(&truth, steps));
         if end.apply {
             let _ = plant.apply_u(end.demand);
         }
     }
+    let losses = link_losses(plan, can.is_some(), lost, &cycle, &rx);
+    Ok(finished(rows, &ctrl, None, losses))
+}
+
+/// What the loss faults did, when the plan has any that a lockstep run applies.
+fn link_losses(
+    plan: &RunPlan,
+    can: bool,
+    lost: [u64; 2],
+    cycle: &PlantCycle,
+    rx: &ControllerRx,
+) -> Option<LinkLosses> {
     let applied = plan
         .faults
         .iter()
-        .any(|e| faults::applies_in_lockstep(&e.fault, can.is_some()));
-    let losses = applied.then(|| {
+        .any(|e| faults::applies_in_lockstep(&e.fault, can));
+    applied.then(|| {
         let c = cycle.counters();
         LinkLosses {
-            samples_lost: events[0],
-            commands_lost: events[1],
+            samples_lost: lost[0],
+            commands_lost: lost[1],
             periods_without_command: c.deadline_misses,
             controller_lost_samples: rx.counters().gaps,
             safe_state_entries: c.safe_state_entries,
             safe_state_exits: c.safe_state_exits,
         }
-    });
-    Ok(finished(rows, &ctrl, None, losses))
+    })
 }
 
 /// The record of a run that ended (at its last period, or at a build's failed step).

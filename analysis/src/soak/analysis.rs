@@ -131,6 +131,8 @@ pub struct Analyzer {
     /// The loop's timing (the fold the live monitor uses too).
     timing: TimingFold,
     max_consecutive_outside: u64,
+    /// Deadline misses inside the closed windows the machine caused.
+    machine_window_misses: u64,
     unexpected_safe_s: Option<f64>,
     unexpected: Vec<UnexpectedSafeState>,
     /// Plant time and overrun counter at the controller's last telemetry.
@@ -215,6 +217,7 @@ impl Analyzer {
             expect_safe_state: s.timing_gates.expect_safe_state,
             timing: TimingFold::new(),
             max_consecutive_outside: 0,
+            machine_window_misses: 0,
             unexpected_safe_s: None,
             unexpected: Vec::new(),
             last_ctrl: (0.0, 0),
@@ -692,6 +695,39 @@ mod tests {
         assert!(h.recovered);
         assert!(gate(&g, "harness stall at 4.910 s").unwrap().passed);
         assert!(gate(&g, "harness stalls <=").is_none_or(|g| g.passed));
+    }
+
+    #[test]
+    fn deadline_misses_over_the_bound_only_in_the_machines_windows_are_its_evidence() {
+        // 30 misses in the window the 30 ms of steal opened: over a bound of 10, all the
+        // machine's (measured), so the gate's failure is machine evidence, not a failure.
+        let (mut s, p) = setup();
+        s.timing_gates.max_deadline_misses = Some(10);
+        let a = run_in(
+            (s.clone(), p.clone()),
+            steal_at_5s(30.0),
+            0,
+            0.0,
+            0.0,
+            |_, _| {},
+        );
+        assert_eq!(a.machine_window_misses(), 30);
+        let g = a.gates(&s, "x", 0, &[]);
+        let miss = gate(&g, "deadline misses <= 10").unwrap();
+        assert!(!miss.passed);
+        assert_eq!(
+            miss.kind,
+            crate::report::GateKind::MachineEvidence,
+            "{miss:?}"
+        );
+        assert!(!miss.fails_the_run(), "{miss:?}");
+        // The same misses without the steal: nothing says it was the machine, a failure.
+        let a = run_in((s.clone(), p), steal_at_5s(10.0), 0, 0.0, 0.0, |_, _| {});
+        assert_eq!(a.machine_window_misses(), 0);
+        let g = a.gates(&s, "x", 0, &[]);
+        let miss = gate(&g, "deadline misses <= 10").unwrap();
+        assert!(!miss.passed);
+        assert!(miss.fails_the_run(), "{miss:?}");
     }
 
     #[test]

@@ -100,6 +100,28 @@ pub struct SoakReport {
 pub fn build(dir: &Path) -> Result<SoakReport> {
     // The run's own folder, wherever it was moved to.
     let (folder, cfg) = RunFolder::open(dir)?;
+    build_of(dir, &folder, &cfg)
+}
+
+/// The report of a soak whose run folder could not be written at all (a full disk, a
+/// read-only `--out`), from its configuration in memory: nothing ran, so nothing was
+/// recorded (every figure missing, the run's gates failed on `0 periods`), and `reason` (the
+/// orchestrator's stop reason, with the I/O error) is its first failure.
+pub fn build_unwritten(cfg: &run_folder::RunConfig, reason: &str) -> Result<SoakReport> {
+    let dir = cfg.run_dir.clone();
+    let folder = RunFolder::new(&dir);
+    let mut r = build_of(&dir, &folder, cfg)?;
+    r.failures.insert(
+        0,
+        Failure::Stopped {
+            reason: reason.to_string(),
+        },
+    );
+    r.verdict = Verdict::Fail;
+    Ok(r)
+}
+
+fn build_of(dir: &Path, folder: &RunFolder, cfg: &run_folder::RunConfig) -> Result<SoakReport> {
     let (s, plan) = cfg.plan()?;
     let scenario_source = match cfg.scenario()?.1 {
         true => format!("{} (the run's own resolved copy)", run_folder::names::SCENARIO),

@@ -140,7 +140,7 @@ fn validate(args: Args) -> Result<Job> {
         _ => Wire::Direct,
     };
     if !args.quiet {
-        warn_skipped_faults(s, matches!(wire, Wire::Can(_)));
+        warn_skipped_faults(s, wire);
     }
     let axes: Vec<Axis> = s.axes.keys().copied().collect();
     let tracer = match &args.trace {
@@ -159,12 +159,12 @@ fn validate(args: Args) -> Result<Job> {
 
 /// Lockstep applies the plant-side faults and the losses (`link_drop`, `link_burst_loss`,
 /// on a CAN wire `can_bus_off`); says which ones it leaves out.
-fn warn_skipped_faults(s: &scenarios::Scenario, can: bool) {
+fn warn_skipped_faults(s: &scenarios::Scenario, wire: Wire) {
     let skipped: Vec<String> = s
         .faults
         .iter()
         .filter(|e| e.fault.is_link() || e.fault.is_process() || e.fault.is_can())
-        .filter(|e| !faults::applies_in_lockstep(&e.fault, can))
+        .filter(|e| !wire.applies(&e.fault))
         .map(|e| format!("{} at {} s", e.fault.kind(), e.start_s))
         .collect();
     if !skipped.is_empty() {

@@ -114,8 +114,12 @@ fn soak_once(
         .runs
         .first()
         .context("the soak ran no run (interrupted before it started?)")?;
-    // The report is built from the run folder alone, as `hil report` would.
-    let mut r = analysis::soak::report::build(Path::new(&run.run_dir))?;
+    // The report is built from the run folder alone, as `hil report` would; a folder that
+    // could not be written at all (a full disk) leaves the configuration in memory only.
+    let mut r = match (&run.unwritten_config, &run.stop_reason) {
+        (Some(cfg), Some(why)) => analysis::soak::report::build_unwritten(cfg, why)?,
+        _ => analysis::soak::report::build(Path::new(&run.run_dir))?,
+    };
     // What only the orchestrator knows: its own writes to the folder failed (a full disk).
     for f in rt
         .failures

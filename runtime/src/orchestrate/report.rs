@@ -42,6 +42,10 @@ pub struct RtRunReport {
     /// otherwise.
     pub trace_stopped: Option<TraceStop>,
     pub run_dir: String,
+    /// The run's configuration, when its folder could not be written (there is no `run.json`
+    /// to read it back from): what a soak's report is then built from. Not in the report.
+    #[serde(skip)]
+    pub unwritten_config: Option<Box<RunConfig>>,
 }
 
 /// Where the trace of a run whose folder could not be written stops.
@@ -150,8 +154,37 @@ pub(super) fn startup_interrupted(cfg: &RunConfig, mut procs: Vec<Proc>) -> Resu
         io_errors: Vec::new(),
         trace_stopped: None,
         run_dir: cfg.run_dir.display().to_string(),
+        unwritten_config: None,
     })
 }
+
+/// The entry of a run that could not start because its folder could not be written (a full
+/// disk, a read-only `--out`): nothing ran, nothing was measured (every metric missing, never
+/// zero), and the cause is the run's stop reason and its I/O error, so that the `--json` and
+/// `--junit` reports (written elsewhere) say why.
+pub(super) fn not_started(cfg: &RunConfig, error: &anyhow::Error) -> Result<RtRunReport> {
+    let (_, plan) = cfg.plan()?;
+    let why = format!("{error:#}");
+    Ok(RtRunReport {
+        run: unmeasured(&plan),
+        timing: None,
+        plant_timing: None,
+        rt: Default::default(),
+        processes: Vec::new(),
+        cpu: Default::default(),
+        loop_allocations: Default::default(),
+        complete: false,
+        interrupted: false,
+        stop_reason: Some(format!("{NOT_STARTED}: {why}")),
+        io_errors: vec![why],
+        trace_stopped: None,
+        run_dir: cfg.run_dir.display().to_string(),
+        unwritten_config: Some(Box::new(cfg.clone())),
+    })
+}
+
+/// The stop reason of a run whose folder could not be written.
+pub const NOT_STARTED: &str = "not started: the run folder could not be written";
 
 /// A run's entry in the report, from the files its processes left in the run folder: the
 /// bridge's report (the metrics and the timing), each process's real-time settings, CPU time
@@ -213,6 +246,7 @@ pub(super) fn run_report(
         interrupted: aborted || stop.load(Ordering::Relaxed),
         stop_reason: None,
         run_dir: cfg.run_dir.display().to_string(),
+        unwritten_config: None,
     })
 }
 

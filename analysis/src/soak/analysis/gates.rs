@@ -150,6 +150,18 @@ impl Analyzer {
         }
         if let Some(m) = g.max_deadline_misses {
             b.deadline_misses(m, t.deadline_misses);
+            // As `hil run` judges it with its noise canary: misses beyond the bound that all
+            // fell in windows the machine caused (measured) say nothing of the controller.
+            let machine = self.machine_window_misses();
+            if t.deadline_misses > m && t.deadline_misses.saturating_sub(machine) <= m {
+                b.machine_evidence(format!(
+                    "machine evidence: {machine} of the {} deadline misses fell in windows the \
+                     machine caused (steal or run-queue wait measured); the other {} are within \
+                     the bound",
+                    t.deadline_misses,
+                    t.deadline_misses - machine.min(t.deadline_misses)
+                ));
+            }
         }
         b.finish()
     }

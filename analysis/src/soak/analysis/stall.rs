@@ -577,10 +577,26 @@ impl Analyzer {
                 Attribution::Controller => self.controller_windows_total += 1,
                 _ => self.stalls_total += 1,
             }
+            if h.attribution == Attribution::Machine {
+                self.machine_window_misses += h.deadline_misses;
+            }
             if self.stalls.len() < MAX_LISTED {
                 self.stalls.push(h);
             }
         }
+    }
+
+    /// The deadline misses inside every window the machine caused (measured: steal, or a
+    /// thread's run-queue wait), the open one as of the last period: all of them, listed or
+    /// not.
+    pub fn machine_window_misses(&self) -> u64 {
+        let open = self
+            .stall
+            .clone()
+            .and_then(|st| judge_stall(st, self.period_s, self.period_ns))
+            .filter(|h| h.attribution == Attribution::Machine)
+            .map_or(0, |h| h.deadline_misses);
+        self.machine_window_misses + open
     }
 
     /// The windows the machine caused (measured: steal, or a thread's run-queue wait), of
