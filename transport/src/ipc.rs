@@ -102,7 +102,11 @@ impl IpcNode {
         self.node
             .service_builder(&self.service_name(topic)?)
             .publish_subscribe::<P>()
-            .max_publishers(2)
+            // Exactly one publisher per service, the process that owns it: a second process
+            // (another command source) cannot open one (issue 14). A restarted controller
+            // gets its publisher once the killed one's resources are removed
+            // (`remove_dead_nodes`, done by the orchestrator before the restart).
+            .max_publishers(1)
             .max_subscribers(4)
             .max_nodes(8)
             .history_size(0)

@@ -167,6 +167,8 @@ impl<'a> Watch<'a> {
             let now_s = (monotonic_ns() as f64 - t0 as f64) * 1e-9;
             match self.injector.poll(now_s, &self.procs[self.ci]) {
                 Some(Action::Restart) => {
+                    // The killed controller's publishers go first: each service admits one.
+                    transport::ipc::remove_dead_nodes();
                     // Re-synchronisation: a fresh controller takes the newest sample.
                     let _ = std::fs::remove_file(self.folder.ready("controller"));
                     let old = std::mem::replace(
