@@ -22,8 +22,11 @@ use scenarios::doc::{Axis, MetricWindows};
 use scenarios::plan::RunPlan;
 use sim::runner::{RunRecord, TraceRow};
 
-/// Per-axis columns, in order; each is prefixed with the axis name (`A_angle_rad`).
-pub const AXIS_COLUMNS: [&str; 18] = [
+/// Per-axis columns, in order; each is prefixed with the axis name (`A_angle_rad`). `u` is what
+/// the controller demanded, `applied_u` what the plant's drive was given over the period
+/// (the held command, zero in the safe state, after the actuator faults): the two differ
+/// whenever the plant did not take the controller's command.
+pub const AXIS_COLUMNS: [&str; 19] = [
     "ref_rad",
     "ref_rad_s",
     "angle_rad",
@@ -42,6 +45,7 @@ pub const AXIS_COLUMNS: [&str; 18] = [
     "d1h",
     "d2h",
     "status",
+    "applied_u",
 ];
 
 /// Writes trace rows for a fixed set of axes.
@@ -78,14 +82,15 @@ impl<W: Write> TraceWriter<W> {
                         let p = &x.plant;
                         write!(
                             self.out,
-                            ",,,{},{},{},{},{},{},,,,,,,,,,{}",
+                            ",,,{},{},{},{},{},{},,,,,,,,,,{},{}",
                             p.angle_rad,
                             p.rate_rad_s,
                             p.measured_angle_rad,
                             p.measured_rate_rad_s,
                             p.encoder_counts,
                             p.current_a,
-                            p.status
+                            p.status,
+                            x.applied_u
                         )?;
                     }
                     Some(x) => {
@@ -93,7 +98,7 @@ impl<W: Write> TraceWriter<W> {
                         let t = &o.terms;
                         write!(
                             self.out,
-                            ",{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                            ",{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                             s.reference.pos_rad,
                             s.reference.vel_rad_s,
                             p.angle_rad,
@@ -111,7 +116,8 @@ impl<W: Write> TraceWriter<W> {
                             t.d_hat[0],
                             t.d_hat[1],
                             t.d_hat[2],
-                            p.status
+                            p.status,
+                            x.applied_u
                         )?;
                     }
                     None => {

@@ -126,6 +126,9 @@ pub enum Failure {
     ProcessDied { process: String, status: String },
     /// Samples lost and duplicated on the link.
     LinkLoss { lost: u64, duplicated: u64 },
+    /// Messages on the run's services that were not from its processes (their keyed MAC was
+    /// not the run's): refused, never used; someone else published into the loop.
+    Forged { commands: u64, samples: u64 },
     /// A real-time loop allocated.
     LoopAllocated { process: String, allocations: u64 },
     /// The run folder could not be written and the trace on disk stops here.
@@ -245,6 +248,11 @@ impl std::fmt::Display for Failure {
                     "{lost} samples lost and {duplicated} duplicated on the link"
                 )
             }
+            Failure::Forged { commands, samples } => write!(
+                f,
+                "{commands} commands and {samples} samples on the run's services were not from \
+                 its processes (their keyed MAC was not the run's): refused, never used"
+            ),
             Failure::LoopAllocated {
                 process,
                 allocations,

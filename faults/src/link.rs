@@ -237,6 +237,10 @@ impl<L: PlantEnd> PlantEnd for FaultyPlantEnd<L> {
         self.inner.field_saturations()
     }
 
+    fn forged(&self) -> u64 {
+        self.inner.forged()
+    }
+
     fn send_sample(&mut self, sample: &SampleMsg) -> Result<(), LinkError> {
         self.t_s = sample.plant_time_ns as f64 * 1e-9;
         self.period_lost = false;

@@ -22,7 +22,7 @@
 //!
 //! Every transport is driven through [`PlantEnd`]/[`ControllerEnd`] only, the same loop for
 //! each. The sockets carry the messages' bytes, written field by field in little-endian order
-//! ([`transport::codec`]): 152 and 88 bytes, the sizes of the shared-memory payloads; a receive
+//! ([`transport::codec`]): 168 and 104 bytes, the sizes of the shared-memory payloads; a receive
 //! waits in `ppoll` until its deadline, as iceoryx2's does. Every receive gives up after
 //! [`TIMEOUT`], so a bench never hangs; the error names the transport.
 //!
@@ -569,7 +569,7 @@ mod tests {
     #[test]
     fn the_report_names_the_transports_as_the_datagram_link_does() {
         assert_eq!(TRANSPORTS, ["iceoryx2", "unix_datagram", "udp_loopback"]);
-        assert_eq!((SAMPLE_BYTES, COMMAND_BYTES), (152, 88));
+        assert_eq!((SAMPLE_BYTES, COMMAND_BYTES), (168, 104));
     }
 
     #[test]

@@ -45,8 +45,8 @@ fn bench_link_reports_three_transports() {
     let r: Value = serde_json::from_str(&text).unwrap();
     assert_eq!(r["count"], 300);
     assert_eq!(r["period_us"], 0);
-    assert_eq!(r["message_bytes"]["sample"], 152);
-    assert_eq!(r["message_bytes"]["command"], 88);
+    assert_eq!(r["message_bytes"]["sample"], 168);
+    assert_eq!(r["message_bytes"]["command"], 104);
     for side in ["initiator", "echo"] {
         for key in ["priority", "affinity", "mlock", "dma_latency"] {
             assert!(

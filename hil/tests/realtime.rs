@@ -196,9 +196,20 @@ fn a_real_time_run_loses_and_duplicates_nothing_and_reports_its_timing() {
         }
     }
     // The harness's real-time loops allocate nothing (the link's own allocations are apart).
+    // Counted over the run: every plant period after the first few; the controller's steps
+    // (a busy machine makes it skip stale samples, so only a share of them is certain).
+    let plant_periods = t["plant_periods"].as_u64().unwrap();
     for p in ["plant", "controller"] {
         let a = &run["loop_allocations"][p];
-        assert!(a["periods"].as_u64().is_some_and(|n| n > 1900), "{a}");
+        let (n, from) = (
+            a["periods"].as_u64().unwrap(),
+            a["from_period"].as_u64().unwrap(),
+        );
+        if p == "plant" {
+            assert_eq!(n + from, plant_periods, "{a}");
+        } else {
+            assert!(n > 0 && n + from <= plant_periods, "{a}");
+        }
         assert_eq!(a["allocations"], 0, "the {p} loop allocated: {a}");
     }
     // The HdrHistogram interval log: a header and one interval per second.

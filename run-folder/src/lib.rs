@@ -107,9 +107,21 @@ pub const PROCESSES: [&str; 3] = ["plant", "controller", "bridge"];
 pub const LOOP_PROCESSES: [&str; 2] = ["plant", "controller"];
 
 /// Writes `bytes` to `path` through a temporary file and a rename: a reader never sees half.
+///
+/// The file is the user's alone (mode 0600): `run.json` holds the run's link key.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
     let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(&tmp)
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    f.write_all(bytes)
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
@@ -378,6 +390,12 @@ pub struct RunConfig {
     pub format_version: u32,
     /// Unique per run: names the iceoryx2 services.
     pub run_id: String,
+    /// The run's link key, 64 hex digits (`transport::wire::LinkKey`): every iceoryx2 sample
+    /// and command of the run carries its keyed MAC. Drawn for each run; only in this file
+    /// (mode 0600), never on a command line or in an environment.
+    // Default: folders written before the key existed (no MAC).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link_key: Option<String>,
     /// The link that closes the loop.
     pub link: LinkSpec,
     /// The scenario file.
@@ -653,6 +671,14 @@ pub struct Timing {
     pub injected_sample_drops: u64,
     #[serde(default)]
     pub injected_sample_duplicates: u64,
+    /// Commands the plant refused and samples the controller refused because their keyed MAC
+    /// was not the run's (`run.json`'s `link_key`): messages not from the run's processes,
+    /// never used; any is a failure.
+    // Default: reports written before the keys existed (no MAC).
+    #[serde(default)]
+    pub forged_commands: u64,
+    #[serde(default)]
+    pub forged_samples: u64,
     /// On a CAN link: the measured bus load, %, with worst-case bit stuffing at 1 Mbit/s
     /// (and 5 Mbit/s data for CAN FD).
     // Default (this and the four below): absent over iceoryx2 (not written).
@@ -774,6 +800,7 @@ mod tests {
         RunConfig {
             format_version: RUN_FORMAT_VERSION,
             run_id: "t".into(),
+            link_key: None,
             link: LinkSpec::Iceoryx2,
             scenario: "s.json".into(),
             plan_index: 0,

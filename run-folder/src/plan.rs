@@ -10,7 +10,13 @@ use crate::RunConfig;
 impl RunConfig {
     /// The iceoryx2 configuration of the run.
     pub fn ipc(&self) -> IpcConfig {
-        IpcConfig::new(self.run_id.clone(), self.lockstep)
+        // A key that does not parse is no key: the other processes' MACs then fail, and the
+        // run stops on it, loudly.
+        let key = self
+            .link_key
+            .as_deref()
+            .and_then(|h| transport::wire::LinkKey::from_hex(h).ok());
+        IpcConfig::new(self.run_id.clone(), self.lockstep).with_key(key)
     }
 
     /// The scenario the run ran: the folder's own resolved copy (`scenario.json`, written by

@@ -302,6 +302,7 @@ fn answer<L: ControllerEnd>(
     record.rx_duplicates = cmd.rx_duplicates;
     record.rx_stale = cmd.rx_stale;
     record.rx_corrupt = rx.counters().corrupt;
+    record.rx_forged = link.forged();
     m.clocks.record(cmd.compute_ns, cpu_step, &mut record);
     m.allocs.link(|| telemetry.send(&record))?;
     Ok(())

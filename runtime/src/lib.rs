@@ -115,7 +115,9 @@ impl LoopAllocations {
     /// Call at the top of each period.
     #[inline]
     pub fn period(&mut self, k: u64) {
-        if k == Self::WARM_UP {
+        // The first period at or after the warm-up (a controller may never see sample
+        // `WARM_UP` itself: skipped as stale on a busy machine).
+        if k >= Self::WARM_UP && self.start.is_none() {
             self.start = Some(crate::alloc_count::allocations());
             self.from_period = k;
         }
@@ -197,6 +199,8 @@ pub fn drive_emulator_config(
     Ok(RunConfig {
         format_version: run_folder::RUN_FORMAT_VERSION,
         run_id,
+        // The drive emulator speaks CAN only: no iceoryx2 loop to sign.
+        link_key: None,
         link,
         scenario: scenario.to_path_buf(),
         plan_index: 0,

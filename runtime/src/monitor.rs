@@ -283,6 +283,7 @@ impl Assembler {
             *slot = axis_sample_of(&t.axes[i]).map(|plant| AxisRow {
                 plant,
                 step: tel.map(|x| axis_step_of(&x.axes[i])).unwrap_or_default(),
+                applied_u: t.applied_u[i],
             });
         }
         if let Some(w) = self.trace.as_mut() {
@@ -657,6 +658,8 @@ fn timing_of(
         missing_telemetry: a.missing_telemetry,
         injected_sample_drops: a.injected_sample_drops,
         injected_sample_duplicates: a.injected_sample_duplicates,
+        forged_commands: a.last_truth.map_or(0, |t| t.forged_commands),
+        forged_samples: c.rx_forged,
         bus_load_pct: None,
         crc_errors: None,
         counter_errors: None,

@@ -214,6 +214,8 @@ fn run_config(
     RunConfig {
         format_version: run_folder::RUN_FORMAT_VERSION,
         run_id: run_id.clone(),
+        // Set by the caller, who draws it.
+        link_key: None,
         link: o.link.clone(),
         scenario: o.scenario.clone(),
         plan_index,
@@ -275,7 +277,12 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RtReport> {
             runs.len(),
             monotonic_ns() % 1_000_000_000
         );
-        let cfg = run_config(o, &s, rt, &out_dir, run_id, p.seed, *idx);
+        // A fresh key per run: its processes' messages carry its MAC.
+        let key = transport::wire::LinkKey::random().map_err(anyhow::Error::msg)?;
+        let cfg = RunConfig {
+            link_key: Some(key.to_hex()),
+            ..run_config(o, &s, rt, &out_dir, run_id, p.seed, *idx)
+        };
         *idx += 1;
         runs.push(run_one(&cfg, &document, s.duration_s, stop)?);
     }

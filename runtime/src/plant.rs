@@ -282,6 +282,7 @@ impl<L: PlantEnd> PlantIo<'_, L> {
             link_event_counts: link_events,
             axes: truth_axes(&truth),
             sched_wait_total_ns: sched_wait.unwrap_or(0),
+            forged_commands: self.link.forged(),
         };
         self.allocs.link(|| self.truth_pub.send(&record))?;
         Ok(())

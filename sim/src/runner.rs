@@ -18,6 +18,9 @@ use scenarios::plan::RunPlan;
 pub struct AxisRow {
     pub plant: AxisSample,
     pub step: AxisStep,
+    /// What the plant's drive was given over the period (the held command, zero in the safe
+    /// state, after the actuator faults); the controller's demand is `step.output.u`.
+    pub applied_u: f64,
 }
 
 /// One period of a run.
@@ -161,6 +164,7 @@ pub fn run_lockstep_over(plan: &RunPlan, wire: Wire) -> Result<RunRecord, RunErr
 fn trace_row(
     truth: &plant_emulator::PlantSample,
     steps: Option<[Option<crate::node::AxisStep>; AXES]>,
+    applied_u: [f64; AXES],
 ) -> TraceRow {
     let mut row = TraceRow {
         k: truth.k,
@@ -169,10 +173,17 @@ fn trace_row(
         missing_telemetry: steps.is_none(),
     };
     let steps = steps.unwrap_or([None; AXES]);
-    for ((slot, p), step) in row.axes.iter_mut().zip(truth.axes).zip(steps) {
+    for (((slot, p), step), applied_u) in row
+        .axes
+        .iter_mut()
+        .zip(truth.axes)
+        .zip(steps)
+        .zip(applied_u)
+    {
         *slot = p.map(|plant| AxisRow {
             plant,
             step: step.unwrap_or_default(),
+            applied_u,
         });
     }
     row
@@ -359,10 +370,13 @@ pub fn run_lockstep_with(
         let end = cycle
             .end()
             .map_err(|e| RunError::Controller(e.to_string()))?;
-        rows.push(trace_row(&truth, steps));
-        if end.apply {
-            let _ = plant.apply_u(end.demand);
-        }
+        // What the drive is given over the period (as `hil plant` records it).
+        let applied_u = if end.apply {
+            plant.apply_u(end.demand)
+        } else {
+            end.demand
+        };
+        rows.push(trace_row(&truth, steps, applied_u));
     }
     let losses = link_losses(plan, can.is_some(), lost, &cycle, &rx);
     Ok(finished(rows, &ctrl, None, losses))

@@ -70,13 +70,18 @@ fn a_lockstep_run_with_a_delay_differs_from_one_without_and_zero_is_todays_run()
     assert_eq!(late.rows.len(), today.rows.len());
     // The controller sees the same first sample, so its first command is the same; the plant
     // then moves differently.
+    let plant_of = |r: &sim::runner::TraceRow| r.axes.map(|a| a.map(|x| x.plant));
     let first_diff = today
         .rows
         .iter()
         .zip(&late.rows)
-        .position(|(a, b)| a != b)
+        .position(|(a, b)| plant_of(a) != plant_of(b))
         .expect("a 5-period delay changes the run");
     assert!(first_diff >= 1, "sample 0 is measured before any command");
+    // What the drive was given differs from the first period: the delay line holds zero.
+    let applied = |r: &sim::runner::TraceRow| r.axes[0].map(|x| x.applied_u);
+    assert_eq!(applied(&late.rows[0]), Some(0.0));
+    assert_ne!(applied(&today.rows[0]), Some(0.0));
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! sockets, [`crate::datagram_link`]): [`SampleMsg`] and [`CommandMsg`] written field by
 //! field, in declaration order, little-endian, no padding beyond the structs' own `reserved`.
 //!
-//! The encodings are [`SAMPLE_BYTES`] (152) and [`COMMAND_BYTES`] (88) bytes long, the sizes of
+//! The encodings are [`SAMPLE_BYTES`] (168) and [`COMMAND_BYTES`] (104) bytes long, the sizes of
 //! the `repr(C)` structs that iceoryx2 copies into shared memory, so every transport carries
 //! the same number of bytes. Every bit of every field survives a round trip (NaN payloads and
 //! signed zeros included). Nothing here allocates.
@@ -10,9 +10,9 @@
 use crate::wire::{AxisCommand, AxisFeedback, CommandMsg, SampleMsg, AXES};
 
 /// Bytes of an encoded [`SampleMsg`] (its `repr(C)` size).
-pub const SAMPLE_BYTES: usize = 152;
+pub const SAMPLE_BYTES: usize = 168;
 /// Bytes of an encoded [`CommandMsg`] (its `repr(C)` size).
-pub const COMMAND_BYTES: usize = 88;
+pub const COMMAND_BYTES: usize = 104;
 
 /// Writes little-endian fields into a buffer, front to back.
 struct Put<'a> {
@@ -82,6 +82,7 @@ pub fn encode_sample(s: &SampleMsg, buf: &mut [u8; SAMPLE_BYTES]) {
     }
     p.u32(s.flags);
     p.u32(s.crc);
+    p.bytes(s.mac);
     debug_assert_eq!(p.pos, SAMPLE_BYTES);
 }
 
@@ -102,6 +103,7 @@ pub fn decode_sample(buf: &[u8; SAMPLE_BYTES]) -> SampleMsg {
     }
     let flags = t.u32();
     let crc = t.u32();
+    let mac = t.bytes();
     debug_assert_eq!(t.pos, SAMPLE_BYTES);
     SampleMsg {
         seq,
@@ -110,6 +112,7 @@ pub fn decode_sample(buf: &[u8; SAMPLE_BYTES]) -> SampleMsg {
         axes,
         flags,
         crc,
+        mac,
     }
 }
 
@@ -128,6 +131,7 @@ pub fn encode_command(c: &CommandMsg, buf: &mut [u8; COMMAND_BYTES]) {
     }
     p.u32(c.crc);
     p.u32(c.reserved);
+    p.bytes(c.mac);
     debug_assert_eq!(p.pos, COMMAND_BYTES);
 }
 
@@ -147,6 +151,7 @@ pub fn decode_command(buf: &[u8; COMMAND_BYTES]) -> CommandMsg {
     }
     let crc = t.u32();
     let reserved = t.u32();
+    let mac = t.bytes();
     debug_assert_eq!(t.pos, COMMAND_BYTES);
     CommandMsg {
         seq,
@@ -159,6 +164,7 @@ pub fn decode_command(buf: &[u8; COMMAND_BYTES]) -> CommandMsg {
         axes,
         crc,
         reserved,
+        mac,
     }
 }
 
@@ -181,6 +187,7 @@ mod tests {
             sent_ns: 123_456_789,
             flags: SampleMsg::FLAG_LAST,
             crc: 0xdead_beef,
+            mac: [0xa5; crate::wire::MAC_LEN],
             ..SampleMsg::default()
         };
         for (i, a) in s.axes.iter_mut().enumerate() {
@@ -197,7 +204,11 @@ mod tests {
         let mut buf = [0u8; SAMPLE_BYTES];
         encode_sample(&s, &mut buf);
         assert_eq!(&buf[..8], &7u64.to_le_bytes());
-        assert_eq!(&buf[SAMPLE_BYTES - 4..], &0xdead_beefu32.to_le_bytes());
+        assert_eq!(
+            &buf[SAMPLE_BYTES - 20..SAMPLE_BYTES - 16],
+            &0xdead_beefu32.to_le_bytes()
+        );
+        assert_eq!(&buf[SAMPLE_BYTES - 16..], &[0xa5; crate::wire::MAC_LEN]);
         assert_eq!(decode_sample(&buf), s);
     }
 
@@ -218,11 +229,12 @@ mod tests {
             ],
             crc: 0x1234_5678,
             reserved: 9,
+            mac: [7; crate::wire::MAC_LEN],
         };
         let mut buf = [0u8; COMMAND_BYTES];
         encode_command(&c, &mut buf);
         assert_eq!(
-            &buf[COMMAND_BYTES - 16..COMMAND_BYTES - 8],
+            &buf[COMMAND_BYTES - 32..COMMAND_BYTES - 24],
             &1e-300f64.to_le_bytes()
         );
         assert_eq!(decode_command(&buf), c);
@@ -254,8 +266,9 @@ mod tests {
             axes in [arb_axis_feedback(), arb_axis_feedback(), arb_axis_feedback()],
             flags in any::<u32>(),
             crc in any::<u32>(),
+            mac in any::<[u8; crate::wire::MAC_LEN]>(),
         ) -> SampleMsg {
-            SampleMsg { seq, plant_time_ns, sent_ns, axes, flags, crc }
+            SampleMsg { seq, plant_time_ns, sent_ns, axes, flags, crc, mac }
         }
     }
 
@@ -265,6 +278,7 @@ mod tests {
             u in [arb_f64(), arb_f64(), arb_f64()],
             crc in any::<u32>(),
             reserved in any::<u32>(),
+            mac in any::<[u8; crate::wire::MAC_LEN]>(),
         ) -> CommandMsg {
             CommandMsg {
                 seq: ints[0],
@@ -277,6 +291,7 @@ mod tests {
                 axes: u.map(|u| AxisCommand { u }),
                 crc,
                 reserved,
+                mac,
             }
         }
     }
@@ -294,6 +309,7 @@ mod tests {
             ]);
         }
         v.extend([u64::from(s.flags), u64::from(s.crc)]);
+        v.extend(s.mac.iter().map(|&b| u64::from(b)));
         v
     }
 
@@ -309,6 +325,7 @@ mod tests {
         ];
         v.extend(c.axes.iter().map(|a| a.u.to_bits()));
         v.extend([u64::from(c.crc), u64::from(c.reserved)]);
+        v.extend(c.mac.iter().map(|&b| u64::from(b)));
         v
     }
 

@@ -272,7 +272,7 @@ mod tests {
         let e = c.recv_sample(monotonic_ns() + 1_000_000_000).unwrap_err();
         assert!(
             e.to_string()
-                .contains("unix_datagram receive failed: a datagram of 10 bytes where 152"),
+                .contains("unix_datagram receive failed: a datagram of 10 bytes where 168"),
             "{e}"
         );
     }

@@ -43,6 +43,9 @@ pub struct IpcConfig {
     pub lockstep: bool,
     /// Capacity of the bridge's subscriber buffers, in messages (4096 = 4 s at 1 kHz).
     pub monitor_buffer: usize,
+    /// The run's key: every sample and command carries its keyed MAC, and one without it is
+    /// refused (counted, never used). `None`: no MAC (tests, benchmarks).
+    pub key: Option<crate::wire::LinkKey>,
 }
 
 impl IpcConfig {
@@ -52,7 +55,13 @@ impl IpcConfig {
             run_id: run_id.into(),
             lockstep,
             monitor_buffer: 4096,
+            key: None,
         }
+    }
+
+    /// The same, with the run's key.
+    pub fn with_key(self, key: Option<crate::wire::LinkKey>) -> Self {
+        Self { key, ..self }
     }
 
     /// `hil/<run-id>/<topic>`.
@@ -175,6 +184,8 @@ impl IpcNode {
             sample_event: self.notifier("sample-event")?,
             command_sub: self.subscriber("command", 64)?,
             command_event: self.listener("command-event")?,
+            key: self.cfg.key.clone(),
+            forged: 0,
         })
     }
 
@@ -197,6 +208,8 @@ impl IpcNode {
             command_pub: self.publisher("command")?,
             command_event: self.notifier("command-event")?,
             busy_poll,
+            key: self.cfg.key.clone(),
+            forged: 0,
         })
     }
 
@@ -292,6 +305,9 @@ pub struct IpcPlantEnd {
     sample_event: Notifier<ipc::Service>,
     command_sub: Subscriber<ipc::Service, CommandMsg, ()>,
     command_event: Listener<ipc::Service>,
+    key: Option<crate::wire::LinkKey>,
+    /// Commands refused: their MAC was not the run key's.
+    forged: u64,
 }
 
 /// A publisher of one record type (truth, telemetry) with no event.
@@ -307,7 +323,11 @@ impl<P: Debug + ZeroCopySend + Copy + 'static> IpcPublisher<P> {
 
 impl PlantEnd for IpcPlantEnd {
     fn send_sample(&mut self, sample: &SampleMsg) -> Result<(), LinkError> {
-        send(&self.sample_pub, sample)?;
+        let mut s = *sample;
+        if let Some(k) = &self.key {
+            k.sign_sample(&mut s);
+        }
+        send(&self.sample_pub, &s)?;
         self.sample_event.notify().map_err(|e| LinkError::Send {
             transport: T,
             detail: format!("notify: {e:?}"),
@@ -316,7 +336,20 @@ impl PlantEnd for IpcPlantEnd {
     }
 
     fn recv_command(&mut self, deadline_ns: u64) -> Result<Option<CommandMsg>, LinkError> {
-        recv_until(&self.command_sub, &self.command_event, deadline_ns, false)
+        loop {
+            let got = recv_until(&self.command_sub, &self.command_event, deadline_ns, false)?;
+            match (got, &self.key) {
+                (Some(c), Some(k)) if !k.verify_command(&c) => {
+                    // Not from the run's controller: refused, counted, never applied.
+                    self.forged += 1;
+                }
+                (got, _) => return Ok(got),
+            }
+        }
+    }
+
+    fn forged(&self) -> u64 {
+        self.forged
     }
 }
 
@@ -328,20 +361,40 @@ pub struct IpcControllerEnd {
     command_pub: Publisher<ipc::Service, CommandMsg, ()>,
     command_event: Notifier<ipc::Service>,
     busy_poll: bool,
+    key: Option<crate::wire::LinkKey>,
+    /// Samples refused: their MAC was not the run key's.
+    forged: u64,
 }
 
 impl ControllerEnd for IpcControllerEnd {
     fn recv_sample(&mut self, deadline_ns: u64) -> Result<Option<SampleMsg>, LinkError> {
-        recv_until(
-            &self.sample_sub,
-            &self.sample_event,
-            deadline_ns,
-            self.busy_poll,
-        )
+        loop {
+            let got = recv_until(
+                &self.sample_sub,
+                &self.sample_event,
+                deadline_ns,
+                self.busy_poll,
+            )?;
+            match (got, &self.key) {
+                (Some(s), Some(k)) if !k.verify_sample(&s) => {
+                    // Not from the run's plant: refused, counted, never stepped on.
+                    self.forged += 1;
+                }
+                (got, _) => return Ok(got),
+            }
+        }
+    }
+
+    fn forged(&self) -> u64 {
+        self.forged
     }
 
     fn send_command(&mut self, command: &CommandMsg) -> Result<(), LinkError> {
-        send(&self.command_pub, command)?;
+        let mut c = *command;
+        if let Some(k) = &self.key {
+            k.sign_command(&mut c);
+        }
+        send(&self.command_pub, &c)?;
         self.command_event.notify().map_err(|e| LinkError::Send {
             transport: T,
             detail: format!("notify: {e:?}"),

@@ -61,6 +61,11 @@ pub trait PlantEnd {
     fn field_saturations(&self) -> Option<crate::can::protocol::FieldSaturations> {
         None
     }
+    /// Commands refused so far because their keyed MAC was not the run's
+    /// ([`crate::wire::LinkKey`]); 0 for a transport without one.
+    fn forged(&self) -> u64 {
+        0
+    }
 }
 
 /// The controller's end.
@@ -73,6 +78,11 @@ pub trait ControllerEnd {
     /// have a range (CAN); `None` for one that carries the values as they are.
     fn field_saturations(&self) -> Option<crate::can::protocol::FieldSaturations> {
         None
+    }
+    /// Samples refused so far because their keyed MAC was not the run's; 0 for a transport
+    /// without one.
+    fn forged(&self) -> u64 {
+        0
     }
 }
 

@@ -52,9 +52,43 @@ pub struct SampleMsg {
     /// CRC does not match ([`SampleMsg::is_intact`]). Over CAN the frames carry their own E2E
     /// CRC and the receiving end seals the decoded sample.
     pub crc: u32,
+    /// The run's keyed MAC of every field but this one ([`LinkKey::sign_sample`]): over
+    /// iceoryx2 a sample without the run's key is refused (counted, never used); zero where
+    /// no key is in use (lockstep simulation, CAN: see docs/protocol.md).
+    pub mac: [u8; MAC_LEN],
 }
 
-/// CRC-32 (ISO-HDLC, the Ethernet one) of a message's fields, little-endian, in order.
+/// Bytes of a keyed MAC carried by a message (HMAC-SHA-256 truncated to 128 bits, RFC 2104
+/// section 5: at least half the hash and 80 bits).
+pub const MAC_LEN: usize = 16;
+
+/// Where a message's fields go, little-endian, in order: the CRC-32 and the keyed MAC read the
+/// same bytes.
+trait FieldSink {
+    fn bytes(&mut self, b: &[u8]);
+    fn u64(&mut self, v: u64) -> &mut Self
+    where
+        Self: Sized,
+    {
+        self.bytes(&v.to_le_bytes());
+        self
+    }
+    fn u32(&mut self, v: u32) -> &mut Self
+    where
+        Self: Sized,
+    {
+        self.bytes(&v.to_le_bytes());
+        self
+    }
+    fn f64(&mut self, v: f64) -> &mut Self
+    where
+        Self: Sized,
+    {
+        self.u64(v.to_bits())
+    }
+}
+
+/// CRC-32 (ISO-HDLC, the Ethernet one) of a message's fields.
 struct FieldCrc(crc::Digest<'static, u32>);
 
 static CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
@@ -63,26 +97,124 @@ impl FieldCrc {
     fn new() -> Self {
         Self(CRC32.digest())
     }
-    fn u64(&mut self, v: u64) -> &mut Self {
-        self.0.update(&v.to_le_bytes());
-        self
-    }
-    fn u32(&mut self, v: u32) -> &mut Self {
-        self.0.update(&v.to_le_bytes());
-        self
-    }
-    fn f64(&mut self, v: f64) -> &mut Self {
-        self.u64(v.to_bits())
-    }
     fn finish(self) -> u32 {
         self.0.finalize()
     }
 }
 
+impl FieldSink for FieldCrc {
+    fn bytes(&mut self, b: &[u8]) {
+        self.0.update(b);
+    }
+}
+
+type HmacSha256 = hmac::Hmac<sha2::Sha256>;
+
+impl FieldSink for HmacSha256 {
+    fn bytes(&mut self, b: &[u8]) {
+        hmac::Mac::update(self, b);
+    }
+}
+
+/// A run's secret key for the keyed MAC of its messages (HMAC-SHA-256), drawn from the
+/// operating system for each run and handed to its processes in their 0600 `run.json` only
+/// (never on a command line or in an environment). A CRC detects noise; the MAC detects a
+/// message that did not come from a process holding the key. Allocation-free.
+#[derive(Clone, PartialEq, Eq)]
+pub struct LinkKey([u8; 32]);
+
+impl std::fmt::Debug for LinkKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("LinkKey(..)")
+    }
+}
+
+impl LinkKey {
+    /// A fresh random key (`getrandom`: the kernel's CSPRNG).
+    pub fn random() -> Result<Self, String> {
+        let mut k = [0u8; 32];
+        getrandom::fill(&mut k).map_err(|e| format!("no random key: {e}"))?;
+        Ok(Self(k))
+    }
+
+    /// The key as 64 hex digits (for `run.json`).
+    pub fn to_hex(&self) -> String {
+        self.0.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// The key from 64 hex digits.
+    pub fn from_hex(s: &str) -> Result<Self, String> {
+        let b = s.as_bytes();
+        if b.len() != 64 || !s.is_ascii() {
+            return Err(format!(
+                "a link key is 64 hex digits, got {} characters",
+                s.len()
+            ));
+        }
+        let mut k = [0u8; 32];
+        for (i, out) in k.iter_mut().enumerate() {
+            *out = u8::from_str_radix(&s[2 * i..2 * i + 2], 16)
+                .map_err(|e| format!("a link key is 64 hex digits: {e}"))?;
+        }
+        Ok(Self(k))
+    }
+
+    fn mac(&self, fields: impl FnOnce(&mut HmacSha256)) -> [u8; MAC_LEN] {
+        // An HMAC takes a key of any length: this cannot fail.
+        let Ok(mut h) = <HmacSha256 as hmac::Mac>::new_from_slice(&self.0) else {
+            return [0; MAC_LEN];
+        };
+        fields(&mut h);
+        let full = hmac::Mac::finalize(h).into_bytes();
+        let mut out = [0u8; MAC_LEN];
+        out.copy_from_slice(&full[..MAC_LEN]);
+        out
+    }
+
+    /// `mac` = HMAC-SHA-256(key, every other field of the sample incl. its CRC)[..16]; call
+    /// after [`SampleMsg::seal`].
+    pub fn sign_sample(&self, s: &mut SampleMsg) {
+        s.mac = self.mac(|h| {
+            s.fields(h);
+            h.u32(s.crc);
+        });
+    }
+
+    /// The sample's MAC is the key's (compared in constant time).
+    pub fn verify_sample(&self, s: &SampleMsg) -> bool {
+        let want = self.mac(|h| {
+            s.fields(h);
+            h.u32(s.crc);
+        });
+        ct_eq(&want, &s.mac)
+    }
+
+    /// `mac` = HMAC-SHA-256(key, every other field of the command incl. its CRC)[..16]; call
+    /// after [`CommandMsg::seal`].
+    pub fn sign_command(&self, c: &mut CommandMsg) {
+        c.mac = self.mac(|h| {
+            c.fields(h);
+            h.u32(c.crc);
+        });
+    }
+
+    /// The command's MAC is the key's (compared in constant time).
+    pub fn verify_command(&self, c: &CommandMsg) -> bool {
+        let want = self.mac(|h| {
+            c.fields(h);
+            h.u32(c.crc);
+        });
+        ct_eq(&want, &c.mac)
+    }
+}
+
+/// Equal in time independent of where the first difference is.
+fn ct_eq(a: &[u8; MAC_LEN], b: &[u8; MAC_LEN]) -> bool {
+    a.iter().zip(b).fold(0u8, |d, (x, y)| d | (x ^ y)) == 0
+}
+
 impl SampleMsg {
-    /// The CRC-32 of every field but `crc`.
-    pub fn field_crc(&self) -> u32 {
-        let mut c = FieldCrc::new();
+    fn fields(&self, c: &mut impl FieldSink) {
         c.u64(self.seq).u64(self.plant_time_ns).u64(self.sent_ns);
         for a in &self.axes {
             c.f64(a.angle_rad)
@@ -93,6 +225,12 @@ impl SampleMsg {
                 .u32(a.present);
         }
         c.u32(self.flags);
+    }
+
+    /// The CRC-32 of every field but `crc` and `mac`.
+    pub fn field_crc(&self) -> u32 {
+        let mut c = FieldCrc::new();
+        self.fields(&mut c);
         c.finish()
     }
 
@@ -146,12 +284,14 @@ pub struct CommandMsg {
     pub crc: u32,
     /// Padding, always 0.
     pub reserved: u32,
+    /// The run's keyed MAC of every field but this one ([`LinkKey::sign_command`]): over
+    /// iceoryx2 the plant applies no command without it (a command not from the run's
+    /// controller is refused and counted).
+    pub mac: [u8; MAC_LEN],
 }
 
 impl CommandMsg {
-    /// The CRC-32 of every field but `crc`.
-    pub fn field_crc(&self) -> u32 {
-        let mut c = FieldCrc::new();
+    fn fields(&self, c: &mut impl FieldSink) {
         c.u64(self.seq)
             .u64(self.received_ns)
             .u64(self.sent_ns)
@@ -163,6 +303,12 @@ impl CommandMsg {
             c.f64(a.u);
         }
         c.u32(self.reserved);
+    }
+
+    /// The CRC-32 of every field but `crc` and `mac`.
+    pub fn field_crc(&self) -> u32 {
+        let mut c = FieldCrc::new();
+        self.fields(&mut c);
         c.finish()
     }
 
@@ -245,6 +391,9 @@ pub struct TruthMsg {
     /// The plant thread's cumulative run-queue wait (runnable, not running), ns, read after
     /// the period's command wait, when [`TruthMsg::FLAG_SCHED_WAIT`] says it was measured.
     pub sched_wait_total_ns: u64,
+    /// Commands the plant's link refused because their keyed MAC was not the run's (not from
+    /// the run's controller: [`LinkKey`]), cumulative; never applied.
+    pub forged_commands: u64,
 }
 
 impl TruthMsg {
@@ -318,6 +467,9 @@ pub struct TelemetryMsg {
     pub step_cpu_total_ns: u64,
     pub sched_wait_total_ns: u64,
     pub evidence: u64,
+    /// Samples the controller's link refused because their keyed MAC was not the run's (not
+    /// from the run's plant: [`LinkKey`]), cumulative; never stepped on.
+    pub rx_forged: u64,
 }
 
 impl TelemetryMsg {
@@ -335,8 +487,8 @@ mod tests {
     fn layouts_are_fixed_size_and_padding_free() {
         // 8 + 8 + 8 + 8 + 4 + 4 bytes per axis.
         assert_eq!(std::mem::size_of::<AxisFeedback>(), 40);
-        assert_eq!(std::mem::size_of::<SampleMsg>(), 24 + 3 * 40 + 8);
-        assert_eq!(std::mem::size_of::<CommandMsg>(), 56 + 3 * 8 + 8);
+        assert_eq!(std::mem::size_of::<SampleMsg>(), 24 + 3 * 40 + 8 + MAC_LEN);
+        assert_eq!(std::mem::size_of::<CommandMsg>(), 56 + 3 * 8 + 8 + MAC_LEN);
     }
 
     #[test]
@@ -367,5 +519,54 @@ mod tests {
         assert!(c.is_intact());
         c.axes[0].u = -1.5000000000000002;
         assert!(!c.is_intact());
+    }
+
+    #[test]
+    fn the_mac_is_the_keys_and_catches_any_change_a_resealed_crc_does_not() {
+        let key = LinkKey::random().unwrap();
+        assert_eq!(LinkKey::from_hex(&key.to_hex()).unwrap(), key);
+        assert_eq!(
+            format!("{key:?}"),
+            "LinkKey(..)",
+            "a key must not leak into logs"
+        );
+        for bad in ["", "00", &"g".repeat(64), &"0".repeat(63), &"é".repeat(32)] {
+            let e = LinkKey::from_hex(bad).unwrap_err();
+            assert!(e.contains("64 hex digits"), "{e}");
+        }
+        let mut c = CommandMsg {
+            seq: 11,
+            ..CommandMsg::default()
+        };
+        c.axes[2].u = 0.75;
+        c.seal();
+        key.sign_command(&mut c);
+        assert!(key.verify_command(&c));
+        assert_ne!(c.mac, [0; MAC_LEN]);
+        // Another key's MAC, and no MAC at all, are refused.
+        let other = LinkKey::random().unwrap();
+        assert!(!other.verify_command(&c));
+        let mut unsigned = c;
+        unsigned.mac = [0; MAC_LEN];
+        assert!(!key.verify_command(&unsigned));
+        // A changed command with a correct CRC (anyone can compute one) is refused.
+        let mut forged = c;
+        forged.axes[2].u = 28.0;
+        forged.seal();
+        assert!(forged.is_intact());
+        assert!(!key.verify_command(&forged));
+        let mut s = SampleMsg {
+            seq: 11,
+            ..SampleMsg::default()
+        };
+        s.seal();
+        key.sign_sample(&mut s);
+        assert!(key.verify_sample(&s));
+        for bit in 0..64 {
+            let mut f = s;
+            f.plant_time_ns ^= 1 << bit;
+            f.seal();
+            assert!(!key.verify_sample(&f), "bit {bit}");
+        }
     }
 }

@@ -327,6 +327,12 @@ fn run_failures(
         if lost > 0 || duplicated > 0 {
             of_run(Failure::LinkLoss { lost, duplicated });
         }
+        if t.forged_commands > 0 || t.forged_samples > 0 {
+            of_run(Failure::Forged {
+                commands: t.forged_commands,
+                samples: t.forged_samples,
+            });
+        }
     }
     for (name, v) in &r.loop_allocations {
         let n = serde_json::from_value::<run_folder::LoopAllocationCounts>(v.clone())
@@ -364,8 +370,8 @@ fn run_failures(
 /// What the noise canary measured of a run's deadline misses: whether it ran, and how many
 /// misses it did not put in one of the stalls it saw (unexplained, or beyond its bounded list).
 /// A miss gate of `hil run` that failed only on the machine's misses is the machine's evidence
-/// (the verdict inconclusive), never the controller's failure; without the canary, nothing is
-/// the machine's.
+/// (the verdict inconclusive), never the controller's failure; without the canary, or when a
+/// process of the loop died (the death is the measured cause), nothing is the machine's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct MachineShare {
     measured: bool,
@@ -373,9 +379,9 @@ struct MachineShare {
 }
 
 impl MachineShare {
-    fn of(n: &run_folder::NoiseAttribution) -> Self {
+    fn of(n: &run_folder::NoiseAttribution, a_process_died: bool) -> Self {
         Self {
-            measured: n.canary.is_some(),
+            measured: n.canary.is_some() && !a_process_died,
             not_machine: n.misses_unexplained + n.unattributed,
         }
     }
@@ -400,7 +406,10 @@ fn timing_gates(
     let run = &r.run;
     let mut b = GateBuilder::new(&run.label, run.seed).naming_the_run();
     let noise = &t.machine_noise;
-    let share = MachineShare::of(noise);
+    // A process of the loop that died is the measured cause of the misses after it: the
+    // canary's stalls (a busy machine) do not explain them away.
+    let died = r.processes.iter().any(|p| !p.success && !p.stopped);
+    let share = MachineShare::of(noise, died);
     let note = |what: &str| {
         format!(
             "machine evidence: {what}; {} of {} deadline misses fell in stalls the noise canary measured",
@@ -457,16 +466,20 @@ mod tests {
 
     #[test]
     fn only_misses_the_canary_measured_are_the_machines() {
-        let all = MachineShare::of(&noise(true, 40, 0, 0));
+        let all = MachineShare::of(&noise(true, 40, 0, 0), false);
         assert!(all.all() && all.within(0));
-        let some = MachineShare::of(&noise(true, 40, 3, 0));
+        let some = MachineShare::of(&noise(true, 40, 3, 0), false);
         assert!(!some.all());
         assert!(some.within(3) && !some.within(2));
         // Misses beyond the canary's list were not attributed: not the machine's.
-        let dropped = MachineShare::of(&noise(true, 40, 0, 1));
+        let dropped = MachineShare::of(&noise(true, 40, 0, 1), false);
         assert!(!dropped.all() && !dropped.within(0));
         // No canary, no evidence: nothing is the machine's.
-        let blind = MachineShare::of(&noise(false, 0, 0, 0));
+        let blind = MachineShare::of(&noise(false, 0, 0, 0), false);
         assert!(!blind.all() && !blind.within(100));
+        // A process of the loop died: its death, not the machine, caused the misses, even
+        // where the canary measured stalls over every one (a busy machine).
+        let died = MachineShare::of(&noise(true, 40, 0, 0), true);
+        assert!(!died.all() && !died.within(100));
     }
 }

@@ -388,6 +388,8 @@ impl SampleAssembler {
                 0
             },
             crc: 0,
+            // No room for the run's MAC in the frames: see docs/protocol.md.
+            mac: [0; crate::wire::MAC_LEN],
         };
         // The frames' E2E CRCs checked the transfer: seal what they delivered.
         s.seal();
