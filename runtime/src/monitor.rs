@@ -184,10 +184,19 @@ impl Assembler {
                 }
                 return Ok(());
             };
-            let waiting = slot.telemetry.is_none();
-            let overdue = self
-                .newest_truth
-                .is_some_and(|n| n >= truth.seq + GIVE_UP_AFTER);
+            // Telemetry comes in order: once a later period's is in, this one's never comes.
+            let waiting =
+                slot.telemetry.is_none() && self.last_telemetry.is_none_or(|t| t.seq < truth.seq);
+            // In real time a record later than GIVE_UP_AFTER periods is lost; in lockstep the
+            // plant may run far ahead of a controller that has not yet sent the period's
+            // telemetry (through an outage it does not wait), so only the window bounds it:
+            // the trace never depends on which process the machine ran first.
+            let give_up = if self.lockstep {
+                WINDOW as u64 / 2
+            } else {
+                GIVE_UP_AFTER
+            };
+            let overdue = self.newest_truth.is_some_and(|n| n >= truth.seq + give_up);
             if waiting && !overdue && !flush_all {
                 return Ok(());
             }
