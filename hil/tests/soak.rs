@@ -390,7 +390,8 @@ fn a_missing_controller_library_is_an_error_naming_the_file() {
     assert!(err.contains("/nonexistent/libnothing.so"), "{err}");
 }
 
-/// The pid of the `hil plant` process whose config lies under `out`, once it runs.
+/// The pid of the `hil plant` process whose config lies under `out`, once it runs (by its
+/// environment: the path is not on its command line).
 fn plant_pid_under(out: &Path) -> Option<i32> {
     let out = out.to_str()?;
     std::fs::read_dir("/proc").ok()?.find_map(|e| {
@@ -398,10 +399,15 @@ fn plant_pid_under(out: &Path) -> Option<i32> {
         let pid: i32 = e.file_name().to_str()?.parse().ok()?;
         let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
         let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+        // Its run.json's path is in its environment (HIL_RUN_CONFIG), not on its command line.
+        let environ = std::fs::read(e.path().join("environ")).ok()?;
         let is_plant = args.get(1) == Some(&&b"plant"[..])
-            && args
-                .iter()
-                .any(|a| std::str::from_utf8(a).is_ok_and(|a| a.starts_with(out)));
+            && environ.split(|b| *b == 0).any(|v| {
+                std::str::from_utf8(v).is_ok_and(|v| {
+                    v.strip_prefix("HIL_RUN_CONFIG=")
+                        .is_some_and(|p| p.starts_with(out))
+                })
+            });
         is_plant.then_some(pid)
     })
 }

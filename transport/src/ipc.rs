@@ -15,6 +15,10 @@
 //! is precise (see `shared/notes/realtime-on-this-machine-kind.md`). This is what a WaitSet
 //! does inside (it multiplexes the same descriptor), with one syscall less per wake-up.
 //!
+//! Every node uses this user's private iceoryx2 configuration ([`ipc_config`], module
+//! [`private`]): its root in a 0700 directory of the user's, its files named with the user's
+//! own prefix, the global management segment made 0600.
+//!
 //! In lockstep mode nothing may be lost: subscribers' buffers never overflow and a full buffer
 //! makes the publisher wait. In real time the plant must never block: the oldest entry of a
 //! full buffer is overwritten (and shows as a sequence gap at the receiver).
@@ -31,6 +35,33 @@ use iceoryx2::prelude::*;
 use crate::link::{ControllerEnd, LinkError, PlantEnd};
 use crate::wire::{CommandMsg, SampleMsg, TelemetryMsg, TruthMsg};
 use rt::{monotonic_ns, wait_readable};
+
+pub mod private;
+
+/// This user's iceoryx2 configuration (the root and prefix of [`private`]), checked once per
+/// process: an error names the directory and what was wrong with it.
+pub fn ipc_config() -> Result<&'static Config, LinkError> {
+    static CFG: std::sync::OnceLock<Result<Config, String>> = std::sync::OnceLock::new();
+    CFG.get_or_init(|| {
+        let root = private::root_dir();
+        private::private_root(&root).map_err(|e| e.to_string())?;
+        let iox = root.join("iceoryx2");
+        let iox = format!("{}/", iox.display());
+        let mut c = Config::default();
+        let path = Path::new(iox.as_bytes())
+            .map_err(|e| format!("iceoryx2 directory {iox}: not usable by iceoryx2: {e:?}"))?;
+        c.global.set_root_path(&path);
+        let prefix = private::prefix();
+        c.global.prefix = FileName::new(prefix.as_bytes())
+            .map_err(|e| format!("iceoryx2 prefix {prefix}: {e:?}"))?;
+        Ok(c)
+    })
+    .as_ref()
+    .map_err(|detail| LinkError::Open {
+        transport: T,
+        detail: detail.clone(),
+    })
+}
 
 const T: &str = "iceoryx2";
 
@@ -89,11 +120,24 @@ impl IpcNode {
     /// Creates the node `name` for the run.
     pub fn open(name: &str, cfg: IpcConfig) -> Result<Self, LinkError> {
         set_log_level(LogLevel::Error);
+        let config = ipc_config()?;
         let node = NodeBuilder::new()
             .name(&NodeName::new(name).map_err(err_open)?)
+            .config(config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(err_open)?;
+        // iceoryx2 creates the global management segment 0666: refuse another user's, make
+        // ours private.
+        let root = private::root_dir().join("iceoryx2");
+        for dir in [std::path::Path::new("/dev/shm"), &root] {
+            private::seal_global_segment(dir, &private::prefix()).map_err(|e| {
+                LinkError::Open {
+                    transport: T,
+                    detail: e.to_string(),
+                }
+            })?;
+        }
         Ok(Self { node, cfg })
     }
 
@@ -434,8 +478,11 @@ impl IpcMonitor {
 /// is skipped.
 pub fn remove_dead_nodes() -> usize {
     set_log_level(LogLevel::Error);
+    let Ok(config) = ipc_config() else {
+        return 0;
+    };
     let mut removed = 0;
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Dead(view) = state {
             if view
                 .blocking_remove_stale_resources(core::time::Duration::from_millis(500))
@@ -456,7 +503,10 @@ pub fn run_services(run_id: &str) -> Vec<String> {
     set_log_level(LogLevel::Error);
     let prefix = IpcConfig::new(run_id, false).service_name("");
     let mut names = Vec::new();
-    let _ = ipc::Service::list(Config::global_config(), |details| {
+    let Ok(config) = ipc_config() else {
+        return names;
+    };
+    let _ = ipc::Service::list(config, |details| {
         let name = details.static_details.name().to_string();
         if name.starts_with(&prefix) {
             names.push(name);
@@ -472,7 +522,10 @@ pub fn node_pids() -> Vec<u32> {
     use iceoryx2::node::NodeView;
     set_log_level(LogLevel::Error);
     let mut pids = Vec::new();
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let Ok(config) = ipc_config() else {
+        return pids;
+    };
+    let _ = Node::<ipc::Service>::list(config, |state| {
         let id = match &state {
             NodeState::Alive(v) => Some(*v.id()),
             NodeState::Dead(v) => Some(*v.id()),

@@ -49,8 +49,9 @@ impl Proc {
         }
         let child = cmd
             .arg(name)
-            .arg("--config")
-            .arg(cfg_path)
+            // Over the environment, not the command line: the run's folder and id stay out
+            // of `ps` (issue 14).
+            .env("HIL_RUN_CONFIG", cfg_path)
             // It stops when this process dies (see `crate::stop_with_orchestrator`).
             .env(crate::ORCHESTRATOR_PID_ENV, std::process::id().to_string())
             .stdin(Stdio::null())
