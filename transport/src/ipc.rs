@@ -131,11 +131,9 @@ impl IpcNode {
         // ours private.
         let root = private::root_dir().join("iceoryx2");
         for dir in [std::path::Path::new("/dev/shm"), &root] {
-            private::seal_global_segment(dir, &private::prefix()).map_err(|e| {
-                LinkError::Open {
-                    transport: T,
-                    detail: e.to_string(),
-                }
+            private::seal_global_segment(dir, &private::prefix()).map_err(|e| LinkError::Open {
+                transport: T,
+                detail: e.to_string(),
             })?;
         }
         Ok(Self { node, cfg })
