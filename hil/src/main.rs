@@ -70,6 +70,9 @@ enum Command {
     Bridge(cmd::process::Args),
     /// Check scenario files without running them.
     Check(cmd::check::Args),
+    /// What this machine grants a real-time run (limits, RT throttling, cpu_dma_latency, CPU
+    /// isolation, the iceoryx2 directory, CAN interfaces) and what to change.
+    Doctor(cmd::doctor::Args),
     /// Print the JSON Schema of scenario files.
     Schema(cmd::schema::Args),
     /// Print the DBC file of the CAN frame protocol (classic, or CAN FD with --fd).
@@ -116,6 +119,7 @@ impl Command {
             Command::Controller(a) => cmd::process::run("controller", a, runtime::controller::run),
             Command::Bridge(a) => cmd::process::run("bridge", a, runtime::monitor::run),
             Command::Check(a) => cmd::check::run(a),
+            Command::Doctor(a) => cmd::doctor::run(a),
             Command::Schema(a) => cmd::schema::run(a),
             Command::Dbc(a) => cmd::can::dbc(a),
             Command::Busload(a) => cmd::can::busload(a),

@@ -323,6 +323,7 @@ fn the_bench_procedure_against_a_drive_emulator_on_vcan() {
             "--link",
             &link,
             "--no-plant",
+            "--allow-root",
             "--max-demand",
             "28",
             "--confirm-torque",

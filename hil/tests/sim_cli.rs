@@ -356,12 +356,36 @@ fn the_bench_mode_refuses_to_send_torque_without_its_safeguards() {
             "refusing without --confirm-torque",
         ),
     ] {
-        let mut a = vec!["run", "scenarios/bench-sine.json"];
+        // --allow-root: each safeguard is checked for itself, also as root.
+        let mut a = vec!["run", "scenarios/bench-sine.json", "--allow-root"];
         a.extend(args);
         let o = hil(&a);
         assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(why), "{err}");
+    }
+    // Root drives no real motor without --allow-root (issue 14).
+    let full = [
+        "run",
+        "scenarios/bench-sine.json",
+        "--no-plant",
+        "--link",
+        "can:can0",
+        "--max-demand",
+        "2",
+        "--confirm-torque",
+    ];
+    let o = hil(&full);
+    let err = String::from_utf8_lossy(&o.stderr);
+    if nix::unistd::geteuid().is_root() {
+        assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+        assert!(err.contains("give --allow-root"), "{err}");
+    } else {
+        assert!(
+            !err.contains("--allow-root"),
+            "a normal user was refused as root: {err}"
+        );
+        eprintln!("not judged: the root refusal (this test runs as a normal user)");
     }
 }
 
@@ -559,4 +583,58 @@ fn a_sim_longer_than_memory_holds_is_refused_before_it_starts() {
         "{}",
         describe(&o)
     );
+}
+
+/// `hil doctor` (issue 14): every check of what a real-time run needs, each with what it
+/// found, its status and, when not ok, the change to make; as root the user check warns.
+#[test]
+fn doctor_reports_what_the_machine_grants_and_what_to_change() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("doctor.json");
+    let o = hil(&["doctor", "--json", out.to_str().unwrap()]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", describe(&o));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let checks = v["checks"].as_array().unwrap();
+    let names: Vec<&str> = checks.iter().map(|c| c["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "user",
+            "rtprio",
+            "memlock",
+            "rt_throttling",
+            "cpu_dma_latency",
+            "cpu_isolation",
+            "iceoryx2_dir",
+            "can"
+        ]
+    );
+    let mut any_not_ok = false;
+    for c in checks {
+        let status = c["status"].as_str().unwrap();
+        assert!(
+            ["ok", "warn", "fail", "not_measured"].contains(&status),
+            "{c}"
+        );
+        assert!(!c["found"].as_str().unwrap().is_empty(), "{c}");
+        if status == "warn" || status == "fail" {
+            any_not_ok = true;
+            assert!(
+                c["fix"].as_str().is_some_and(|f| !f.is_empty()),
+                "no fix: {c}"
+            );
+        }
+    }
+    // The exit code follows the checks: 1 when one warned or failed.
+    assert_eq!(
+        o.status.code(),
+        Some(i32::from(any_not_ok)),
+        "{}",
+        describe(&o)
+    );
+    if nix::unistd::geteuid().is_root() {
+        assert_eq!(checks[0]["status"], "warn", "{}", checks[0]);
+    }
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("iceoryx2_dir"), "{text}");
 }

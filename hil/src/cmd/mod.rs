@@ -6,6 +6,7 @@
 pub mod bench;
 pub mod can;
 pub mod check;
+pub mod doctor;
 pub mod drive;
 pub mod process;
 pub mod report;

@@ -86,6 +86,10 @@ pub struct Args {
     /// With --no-plant: confirms that torque may be sent to the real drive.
     #[arg(long)]
     pub confirm_torque: bool,
+    /// Run as root all the same (a run does not need root; with --no-plant root is refused
+    /// without this flag). `hil doctor` says what a normal user needs.
+    #[arg(long)]
+    pub allow_root: bool,
     /// The controller under test is this build: a shared library implementing
     /// include/hil_controller.h, loaded into the controller process in place of the
     /// built-in laws (each run of the scenario runs it; its parameters per axis are the
@@ -172,6 +176,7 @@ struct Outputs {
 
 /// Every flag checked against its limits and the scenario before any process starts.
 fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
+    super::doctor::check_user(a.no_plant, a.allow_root)?;
     scenarios::limits::check_priority(a.priority).map_err(anyhow::Error::msg)?;
     let link = LinkSpec::parse(&a.link, a.can_fd)?;
     no_brs(a.can_fd_no_brs);

@@ -135,6 +135,7 @@ fn soak_once(
 /// Every flag checked against its limits and the scenario, and the controller build found,
 /// before any process starts.
 fn validate(a: Args) -> Result<RunOptions> {
+    super::doctor::check_user(false, false)?;
     let link = LinkSpec::parse(&a.link, a.can_fd)?;
     no_brs(a.can_fd_no_brs);
     let loaded = scenarios::load(&a.scenario)?;
