@@ -29,8 +29,11 @@ use sim::runner::{AxisRow, TraceRow};
 
 /// Entries kept while a period's messages come together.
 const WINDOW: usize = 8192;
-/// A period whose messages are still incomplete this many periods later is written as is.
-const GIVE_UP_AFTER: u64 = 256;
+/// A period whose messages are still incomplete this many periods later is written as is; in
+/// lockstep half the window (the plant runs through an outage without waiting for a
+/// controller that has not yet sent the period's telemetry: the trace must never depend on
+/// which process the machine ran first).
+const GIVE_UP_AFTER: [u64; 2] = [256, WINDOW as u64 / 2];
 /// Misses and overruns kept for the machine-noise attribution at the end of the run (the
 /// canary keeps a bounded list of gaps too): the oldest beyond this are dropped and counted
 /// as unexplained (`machine_noise.unattributed`), so memory stays constant at any duration.
@@ -173,7 +176,7 @@ impl Assembler {
                 // Nothing of this period yet: wait, unless later periods are in.
                 let behind = self
                     .newest_truth
-                    .is_some_and(|n| n >= self.next + GIVE_UP_AFTER);
+                    .is_some_and(|n| n >= self.next + GIVE_UP_AFTER[0]);
                 if (flush_all || behind) && self.newest_truth.is_some_and(|n| n > self.next) {
                     // The period has no truth: it is marked in the trace (every axis cell
                     // empty) and counted, never filled in.
@@ -187,15 +190,7 @@ impl Assembler {
             // Telemetry comes in order: once a later period's is in, this one's never comes.
             let waiting =
                 slot.telemetry.is_none() && self.last_telemetry.is_none_or(|t| t.seq < truth.seq);
-            // In real time a record later than GIVE_UP_AFTER periods is lost; in lockstep the
-            // plant may run far ahead of a controller that has not yet sent the period's
-            // telemetry (through an outage it does not wait), so only the window bounds it:
-            // the trace never depends on which process the machine ran first.
-            let give_up = if self.lockstep {
-                WINDOW as u64 / 2
-            } else {
-                GIVE_UP_AFTER
-            };
+            let give_up = GIVE_UP_AFTER[usize::from(self.lockstep)];
             let overdue = self.newest_truth.is_some_and(|n| n >= truth.seq + give_up);
             if waiting && !overdue && !flush_all {
                 return Ok(());

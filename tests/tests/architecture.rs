@@ -108,6 +108,8 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "transport",
         ],
     ),
+    // Structured random and mutated inputs for what reads another party's bytes.
+    ("fuzz", &["scenarios", "transport"]),
     // End-to-end tests through the libraries.
     ("hil-tests", &["scenarios"]),
 ];
