@@ -87,6 +87,28 @@ pub fn sleep_until_ns(deadline_ns: u64) {
     }
 }
 
+/// Sleeps until `lead_ns` before `deadline_ns`, then spins on the clock until `deadline_ns`:
+/// the wake-up's lateness (the timer's slack and the scheduler's wake-up, tens of us here) is
+/// paid before the deadline instead of after it. The spin is bounded by `lead_ns` (it never
+/// starts once the deadline has passed), so a SCHED_FIFO thread spins at most
+/// `lead_ns / period` of its CPU, far below RT throttling's 5 %-per-second reserve when the
+/// lead is a few tens of us. Returns the ns spun (the wake mode's CPU cost). `lead_ns = 0`:
+/// [`sleep_until_ns`]. No allocation, no system call while spinning (the vDSO clock).
+pub fn sleep_then_spin_until_ns(deadline_ns: u64, lead_ns: u64) -> u64 {
+    if lead_ns == 0 {
+        sleep_until_ns(deadline_ns);
+        return 0;
+    }
+    sleep_until_ns(deadline_ns.saturating_sub(lead_ns));
+    let spin_from = monotonic_ns();
+    let mut now = spin_from;
+    while now < deadline_ns {
+        std::hint::spin_loop();
+        now = monotonic_ns();
+    }
+    now - spin_from
+}
+
 /// Waits until `fd` is readable or `CLOCK_MONOTONIC` reaches `deadline_ns`, whichever comes
 /// first.
 ///

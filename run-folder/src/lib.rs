@@ -416,6 +416,11 @@ pub struct RunConfig {
     pub safe_after_misses: u64,
     /// The controller spins on the subscriber instead of sleeping on the event.
     pub busy_poll: bool,
+    /// The plant wakes this long before each period and spins to its start
+    /// (`rt::sleep_then_spin_until_ns`); 0: it sleeps to the start. Absent in a `run.json`
+    /// written before it: 0.
+    #[serde(default)]
+    pub wake_lead_us: u64,
     /// Real-time settings per process.
     pub rt_plant: RtRequest,
     pub rt_controller: RtRequest,
@@ -608,6 +613,39 @@ pub struct MonitorLoss {
     pub truth: u64,
 }
 
+/// How the plant woke for its periods, and what it cost (`timing.plant_wake`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantWake {
+    /// `"early_wake_spin"` or `"sleep"`.
+    pub mode: String,
+    /// How long before each period it woke, us (0 when it slept).
+    pub lead_us: u64,
+    /// The spin's share of one CPU over the periods recorded, %.
+    pub spin_cpu_pct: f64,
+}
+
+impl PlantWake {
+    /// A plant that woke `lead_us` early and spun `spin_total_ns` over `periods` periods of
+    /// `period_ns`: `spin_cpu_pct = 100 spin_total_ns / (periods period_ns)`.
+    pub fn of(lead_us: u64, spin_total_ns: u64, periods: u64, period_ns: u64) -> Self {
+        let span_ns = periods.saturating_mul(period_ns);
+        Self {
+            mode: if lead_us > 0 {
+                "early_wake_spin"
+            } else {
+                "sleep"
+            }
+            .into(),
+            lead_us,
+            spin_cpu_pct: if span_ns > 0 {
+                100.0 * spin_total_ns as f64 / span_ns as f64
+            } else {
+                0.0
+            },
+        }
+    }
+}
+
 /// The `timing` object of a run's report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Timing {
@@ -679,6 +717,13 @@ pub struct Timing {
     pub forged_commands: u64,
     #[serde(default)]
     pub forged_samples: u64,
+    /// The plant's wake mode: it woke `lead_us` before each period and spun to its start
+    /// (`"early_wake_spin"`), or slept to it (`"sleep"`: `--wake-lead-us 0`, lockstep, a
+    /// drive woken by the bus); `spin_cpu_pct`, the spin's share of one CPU over the run
+    /// (what the early wake costs).
+    // Default: reports written before the key existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant_wake: Option<PlantWake>,
     /// On a CAN link: the measured bus load, %, with worst-case bit stuffing at 1 Mbit/s
     /// (and 5 Mbit/s data for CAN FD).
     // Default (this and the four below): absent over iceoryx2 (not written).
@@ -811,6 +856,7 @@ mod tests {
             deadline_us: 800,
             safe_after_misses: 20,
             busy_poll: false,
+            wake_lead_us: 0,
             rt_plant: RtRequest::default(),
             rt_controller: RtRequest::default(),
             rt_bridge: RtRequest::default(),

@@ -213,6 +213,8 @@ pub fn drive_emulator_config(
         deadline_us: 800,
         safe_after_misses: 20,
         busy_poll: false,
+        // A drive is woken by the bus's SYNC: no timer to wake early for.
+        wake_lead_us: 0,
         // The emulated drive answers within its deadline like hardware would: real-time
         // priority and locked memory (refusals are reported and it carries on).
         rt_plant: RtRequest {

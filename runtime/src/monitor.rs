@@ -491,7 +491,7 @@ fn drain(
             if cfg.no_plant {
                 // No plant emulator: the drive's feedback on the bus is the only record.
                 for smp in b.take_samples() {
-                    let t = truth_from_bus(&smp, n);
+                    let t = TruthMsg::from_drive_sample(&smp, n);
                     seen.truth.observe(t.seq);
                     a.on_truth(t);
                 }
@@ -664,6 +664,16 @@ fn timing_of(
         injected_sample_duplicates: a.injected_sample_duplicates,
         forged_commands: a.last_truth.map_or(0, |t| t.forged_commands),
         forged_samples: c.rx_forged,
+        // The plant's own timer woke it (not lockstep, not a drive on the bus's SYNC).
+        plant_wake: (!cfg.lockstep && !cfg.no_plant && !cfg.plant_is_drive).then(|| {
+            let t = a.last_truth.unwrap_or_default();
+            run_folder::PlantWake::of(
+                cfg.wake_lead_us,
+                t.wake_spin_total_ns,
+                t.seq + 1,
+                a.period_ns,
+            )
+        }),
         bus_load_pct: None,
         crc_errors: None,
         counter_errors: None,
@@ -765,36 +775,4 @@ fn write_status(cfg: &RunConfig, a: &Assembler) -> Result<()> {
         p99_us: a.interval_p99_us,
         worst_p99_us: a.worst_p99_us,
     })
-}
-
-/// A period's record made from the drive's feedback on the bus, for a run with no plant
-/// emulator: the "true" state is what the drive's sensors say (the report says so).
-fn truth_from_bus(s: &transport::wire::SampleMsg, n: u64) -> TruthMsg {
-    let mut t = TruthMsg {
-        seq: s.seq,
-        plant_time_ns: s.plant_time_ns,
-        command_seq: s.seq,
-        flags: if s.seq + 1 >= n {
-            TruthMsg::FLAG_LAST
-        } else {
-            0
-        },
-        ..TruthMsg::default()
-    };
-    for (out, a) in t.axes.iter_mut().zip(s.axes.iter()) {
-        if a.present == 1 {
-            *out = transport::wire::AxisTruth {
-                angle_rad: a.angle_rad,
-                rate_rad_s: a.rate_rad_s,
-                current_a: 0.0,
-                measured_angle_rad: a.angle_rad,
-                measured_rate_rad_s: a.rate_rad_s,
-                encoder_counts: a.encoder_counts,
-                gyro_lsb: a.gyro_lsb,
-                status: a.status,
-                present: 1,
-            };
-        }
-    }
-    t
 }

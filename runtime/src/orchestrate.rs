@@ -40,6 +40,8 @@ pub struct RunOptions {
     pub deadline_us: u64,
     pub safe_after_misses: u64,
     pub busy_poll: bool,
+    /// The plant's early wake before each period, us (0: none).
+    pub wake_lead_us: u64,
     /// Ask for SCHED_FIFO, CPU pinning, mlockall and cpu_dma_latency.
     pub realtime: bool,
     pub priority: u8,
@@ -226,6 +228,7 @@ fn run_config(
         deadline_us: o.deadline_us,
         safe_after_misses: o.safe_after_misses,
         busy_poll: o.busy_poll,
+        wake_lead_us: o.wake_lead_us,
         rt_plant,
         rt_controller,
         rt_bridge,

@@ -27,7 +27,7 @@ use cycle::{
     PlantCycleConfig, SendErrorAction,
 };
 use faults::FaultyPlantEnd;
-use rt::{monotonic_ns, sleep_until_ns};
+use rt::{monotonic_ns, sleep_then_spin_until_ns};
 use transport::ipc::{IpcNode, IpcPublisher};
 use transport::link::PlantEnd;
 use transport::wire::{SampleMsg, TruthMsg};
@@ -123,6 +123,8 @@ struct PlantIo<'a, L: PlantEnd> {
     h_rt: rt::stats::LatencyHistogram,
     h_wake: rt::stats::LatencyHistogram,
     periods: u64,
+    /// The spin of the early wake so far, ns.
+    wake_spin_ns: u64,
     /// The loop thread's run-queue wait (`rt::sched`), when the kernel has schedstats.
     sched: Option<rt::sched::SchedStat>,
 }
@@ -162,6 +164,7 @@ fn run_loop<L: PlantEnd>(
         h_rt: rt::stats::LatencyHistogram::new(),
         h_wake: rt::stats::LatencyHistogram::new(),
         periods: 0,
+        wake_spin_ns: 0,
         // Opened on the loop's thread, before the loop: each period is one pread.
         sched: rt::sched::SchedStat::open_current_thread().ok(),
     };
@@ -191,7 +194,7 @@ fn run_loop<L: PlantEnd>(
             }
             planned_ns = seen_ns;
         } else if cycle.sleeps() {
-            sleep_until_ns(planned_ns);
+            io.wake_spin_ns += sleep_then_spin_until_ns(planned_ns, cfg.wake_lead_us * 1_000);
         }
         let start = PeriodStart {
             k,
@@ -283,6 +286,7 @@ impl<L: PlantEnd> PlantIo<'_, L> {
             axes: truth_axes(&truth),
             sched_wait_total_ns: sched_wait.unwrap_or(0),
             forged_commands: self.link.forged(),
+            wake_spin_total_ns: self.wake_spin_ns,
         };
         self.allocs.link(|| self.truth_pub.send(&record))?;
         Ok(())

@@ -394,9 +394,44 @@ pub struct TruthMsg {
     /// Commands the plant's link refused because their keyed MAC was not the run's (not from
     /// the run's controller: [`LinkKey`]), cumulative; never applied.
     pub forged_commands: u64,
+    /// The plant's spin before its periods' starts (its early wake), cumulative, ns.
+    pub wake_spin_total_ns: u64,
 }
 
 impl TruthMsg {
+    /// A period's record made from the drive's feedback on the bus, for a run with no plant
+    /// emulator (`n` periods): the "true" state is what the drive's sensors say (the report
+    /// says so).
+    pub fn from_drive_sample(s: &SampleMsg, n: u64) -> TruthMsg {
+        let mut t = TruthMsg {
+            seq: s.seq,
+            plant_time_ns: s.plant_time_ns,
+            command_seq: s.seq,
+            flags: if s.seq + 1 >= n {
+                TruthMsg::FLAG_LAST
+            } else {
+                0
+            },
+            ..TruthMsg::default()
+        };
+        for (out, a) in t.axes.iter_mut().zip(s.axes.iter()) {
+            if a.present == 1 {
+                *out = AxisTruth {
+                    angle_rad: a.angle_rad,
+                    rate_rad_s: a.rate_rad_s,
+                    current_a: 0.0,
+                    measured_angle_rad: a.angle_rad,
+                    measured_rate_rad_s: a.rate_rad_s,
+                    encoder_counts: a.encoder_counts,
+                    gyro_lsb: a.gyro_lsb,
+                    status: a.status,
+                    present: 1,
+                };
+            }
+        }
+        t
+    }
+
     /// Command k did not arrive by its deadline: the previous command was held.
     pub const FLAG_MISS: u32 = 1 << 0;
     /// The plant woke after the whole period had passed (the harness was late, not the

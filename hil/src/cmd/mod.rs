@@ -23,6 +23,10 @@ use anyhow::{Context, Result};
 use controller::LawKind;
 use runtime::LinkSpec;
 
+/// The plant's early wake before each period, us: above the wake-up lateness measured here
+/// (p99 35-70 us), 6 % of one CPU at 1 kHz at most.
+pub const DEFAULT_WAKE_LEAD_US: u64 = 60;
+
 /// `pid`, `nftsmc`, `anftsmc` or `proposed`.
 pub fn parse_law(s: &str) -> Result<LawKind, String> {
     LawKind::from_name(s).ok_or_else(|| {

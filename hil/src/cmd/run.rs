@@ -59,6 +59,11 @@ pub struct Args {
     /// The controller spins on its subscriber instead of sleeping on the event.
     #[arg(long)]
     pub busy_poll: bool,
+    /// The plant wakes this many us before each period and spins to its start, so the
+    /// timer's and the scheduler's wake-up lateness is paid before the period (its CPU cost is
+    /// reported: `timing.plant_wake_spin`); 0: it sleeps to the start.
+    #[arg(long, value_name = "US", default_value_t = super::DEFAULT_WAKE_LEAD_US)]
+    pub wake_lead_us: u64,
     /// Do not ask for SCHED_FIFO, CPU pinning, mlockall or cpu_dma_latency.
     #[arg(long)]
     pub no_rt: bool,
@@ -191,6 +196,15 @@ fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
         Some(deadline_us),
         Some(a.safe_after_misses),
     )?;
+    let period_us = loaded.scenario.period_ns / 1_000;
+    if a.wake_lead_us * 4 > period_us {
+        bail!(
+            "--wake-lead-us: expected at most a quarter of the period ({} us for {}), got {}",
+            period_us / 4,
+            loaded.file.display(),
+            a.wake_lead_us
+        );
+    }
     let build =
         super::controller_build_arg(a.controller_lib.as_deref(), a.controller_cmd.as_deref())?;
     // Before any work: the trace is the bridge's record.
@@ -207,6 +221,7 @@ fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
         deadline_us,
         safe_after_misses: a.safe_after_misses,
         busy_poll: a.busy_poll,
+        wake_lead_us: a.wake_lead_us,
         realtime: !a.no_rt,
         priority: a.priority,
         noise_canary: !a.no_noise_canary,

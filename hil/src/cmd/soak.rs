@@ -165,6 +165,7 @@ fn validate(a: Args) -> Result<RunOptions> {
         deadline_us,
         safe_after_misses: a.safe_after_misses,
         busy_poll: false,
+        wake_lead_us: super::DEFAULT_WAKE_LEAD_US,
         realtime: !a.no_rt,
         priority: 80,
         noise_canary: false,
