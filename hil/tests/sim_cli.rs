@@ -605,6 +605,7 @@ fn doctor_reports_what_the_machine_grants_and_what_to_change() {
             "rt_throttling",
             "cpu_dma_latency",
             "cpu_isolation",
+            "steal_accounting",
             "iceoryx2_dir",
             "can"
         ]

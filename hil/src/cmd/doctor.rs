@@ -277,6 +277,52 @@ fn isolation_check() -> Check {
     }
 }
 
+/// Whether a thread's CPU clock leaves out what the hypervisor stole: the kernel accounts steal
+/// apart (`CONFIG_PARAVIRT_TIME_ACCOUNTING`, in the config when readable) and the hypervisor
+/// reports some (the `steal` column of `/proc/stat`). The controller build's contract judges
+/// its steps in CPU time; with steal in it a sound build could be blamed for the machine.
+fn steal_accounting_check() -> Check {
+    let config = std::process::Command::new("zcat")
+        .arg("/proc/config.gz")
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+        .or_else(|| {
+            let release = read_trim("/proc/sys/kernel/osrelease")?;
+            std::fs::read_to_string(format!("/boot/config-{release}")).ok()
+        });
+    let no_steal_acc = read_trim("/proc/cmdline").is_some_and(|c| c.contains("no-steal-acc"));
+    let steal_ticks = std::fs::read_to_string("/proc/stat").ok().and_then(|s| {
+        let cpu = s.lines().next()?.split_whitespace().collect::<Vec<_>>();
+        cpu.get(8)?.parse::<u64>().ok()
+    });
+    let paravirt = config.map(|c| c.contains("CONFIG_PARAVIRT_TIME_ACCOUNTING=y") && !no_steal_acc);
+    let found = format!(
+        "paravirt steal accounting: {}; steal so far: {}",
+        match paravirt {
+            Some(true) => "on",
+            Some(false) => "off",
+            None => "unknown (no kernel config readable)",
+        },
+        steal_ticks.map_or("unreadable".into(), |t| format!("{t} ticks"))
+    );
+    match (paravirt, steal_ticks) {
+        (Some(false), Some(t)) if t > 0 => check(
+            "steal_accounting",
+            Status::Warn,
+            format!("{found}: a step's CPU time includes what the hypervisor stole"),
+            Some(
+                "a kernel with CONFIG_PARAVIRT_TIME_ACCOUNTING=y (and no `no-steal-acc` on its \
+                 command line)"
+                    .into(),
+            ),
+        ),
+        (Some(_), Some(_)) => check("steal_accounting", Status::Ok, found, None),
+        _ => check("steal_accounting", Status::NotMeasured, found, None),
+    }
+}
+
 fn ipc_dir_check() -> Check {
     let dir = transport::ipc::private::root_dir();
     match transport::ipc::private::private_root(&dir) {
@@ -358,6 +404,7 @@ pub fn checks() -> Vec<Check> {
         throttling_check(),
         dma_latency_check(),
         isolation_check(),
+        steal_accounting_check(),
         ipc_dir_check(),
         can_check(),
     ]
