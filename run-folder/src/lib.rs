@@ -615,7 +615,7 @@ pub struct MonitorLoss {
 
 /// How the plant woke for its periods, and what it cost (`timing.plant_wake`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PlantWake {
+pub struct WakeMode {
     /// `"early_wake_spin"` or `"sleep"`.
     pub mode: String,
     /// How long before each period it woke, us (0 when it slept).
@@ -624,7 +624,7 @@ pub struct PlantWake {
     pub spin_cpu_pct: f64,
 }
 
-impl PlantWake {
+impl WakeMode {
     /// A plant that woke `lead_us` early and spun `spin_total_ns` over `periods` periods of
     /// `period_ns`: `spin_cpu_pct = 100 spin_total_ns / (periods period_ns)`.
     pub fn of(lead_us: u64, spin_total_ns: u64, periods: u64, period_ns: u64) -> Self {
@@ -723,7 +723,12 @@ pub struct Timing {
     /// (what the early wake costs).
     // Default: reports written before the key existed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub plant_wake: Option<PlantWake>,
+    pub plant_wake: Option<WakeMode>,
+    /// The controller's likewise over iceoryx2: it slept to `lead_us` before each sample was
+    /// due and polled the shared memory for it (at most `lead_us` past due, then the event);
+    /// `spin_cpu_pct`, the polling's share of one CPU.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller_wake: Option<WakeMode>,
     /// On a CAN link: the measured bus load, %, with worst-case bit stuffing at 1 Mbit/s
     /// (and 5 Mbit/s data for CAN FD).
     // Default (this and the four below): absent over iceoryx2 (not written).

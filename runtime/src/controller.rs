@@ -98,6 +98,12 @@ fn run_links(
     match &cfg.link {
         LinkSpec::Iceoryx2 => {
             let mut link = node.controller_end(cfg.busy_poll)?;
+            // Busy-polling already never sleeps; lockstep has no time to wake early for.
+            let lead_ns = match cfg.lockstep || cfg.busy_poll {
+                true => 0,
+                false => cfg.wake_lead_us * 1_000,
+            };
+            let early = EarlyWake::new(lead_ns, plan.plant.period_ns);
             run_loop(
                 cfg,
                 plan.sample_count(),
@@ -105,6 +111,7 @@ fn run_links(
                 stop,
                 &mut link,
                 &mut telemetry,
+                early,
             )
         }
         LinkSpec::Can { iface, fd } => {
@@ -124,6 +131,7 @@ fn run_links(
                     stop,
                     &mut link,
                     &mut telemetry,
+                    EarlyWake::new(0, plan.plant.period_ns),
                 )
             }
         }
@@ -158,6 +166,7 @@ fn run_loop<L: ControllerEnd>(
     stop: &AtomicBool,
     link: &mut L,
     telemetry: &mut IpcPublisher<TelemetryMsg>,
+    mut early: EarlyWake,
 ) -> Result<ControllerCounters> {
     let (granted, _dma) = rt::apply(&cfg.rt_controller);
     cfg.folder().rt("controller").write(&granted)?;
@@ -167,13 +176,19 @@ fn run_loop<L: ControllerEnd>(
     let mut m = Meters {
         allocs: super::LoopAllocations::default(),
         clocks: StepClocks::open(),
+        wake_spin_ns: 0,
     };
     loop {
         if stop.load(Ordering::Relaxed) {
             break;
         }
-        // Wake at least every 100 ms to look at the stop flag.
-        let Some(sample) = link.recv_sample(monotonic_ns() + 100_000_000)? else {
+        // Early (when due), else on the event, waking at least every 100 ms to look at the
+        // stop flag.
+        let got = match early.poll(link)? {
+            Some(s) => Some(s),
+            None => link.recv_sample(monotonic_ns() + 100_000_000)?,
+        };
+        let Some(sample) = got else {
             if rx.peer_silent(monotonic_ns()) {
                 bail!(
                     "no sample for {} s: the plant is not running",
@@ -183,6 +198,7 @@ fn run_loop<L: ControllerEnd>(
             continue;
         };
         let received_ns = monotonic_ns();
+        early.seen(&sample);
         rx.received(sample, received_ns);
         m.allocs.period(rx.counters().steps);
         // Newest intact one wins: anything older still queued is stale; a sample whose CRC
@@ -195,6 +211,7 @@ fn run_loop<L: ControllerEnd>(
         let RxDecision::Step(sample) = rx.take() else {
             continue;
         };
+        m.wake_spin_ns = early.spun_ns;
         answer(ctrl, &mut rx, &sample, received_ns, link, &mut m, telemetry)?;
         if rx.is_last(&sample) {
             break;
@@ -209,6 +226,66 @@ fn run_loop<L: ControllerEnd>(
         duplicates: c.duplicates,
         stale: c.stale,
     })
+}
+
+/// The controller's early wake (iceoryx2, real time): the plant sends sample k at
+/// `t0 + t_k` on the shared monotonic clock, so the controller sleeps until `lead_ns` before
+/// the next one is due and polls the shared memory for it (no system call), at most until
+/// `lead_ns` after it is due; then it falls back to the event. The cold wake-up on the
+/// sample's event is paid before the sample instead of after it. `t0` is estimated as the
+/// smallest `sent_ns - plant_time_ns` seen (a late send only raises the difference).
+/// `lead_ns = 0`: off (the event only).
+#[derive(Debug)]
+struct EarlyWake {
+    lead_ns: u64,
+    period_ns: u64,
+    /// The estimate of `t0`, and the plant time of the newest sample.
+    origin_ns: Option<u64>,
+    last_plant_ns: u64,
+    /// The time spent polling, ns (its CPU cost: the thread runs all along).
+    spun_ns: u64,
+}
+
+impl EarlyWake {
+    fn new(lead_ns: u64, period_ns: u64) -> Self {
+        Self {
+            lead_ns,
+            period_ns,
+            origin_ns: None,
+            last_plant_ns: 0,
+            spun_ns: 0,
+        }
+    }
+
+    fn seen(&mut self, s: &SampleMsg) {
+        if self.lead_ns == 0 {
+            return;
+        }
+        let o = s.sent_ns.saturating_sub(s.plant_time_ns);
+        self.origin_ns = Some(self.origin_ns.map_or(o, |m| m.min(o)));
+        self.last_plant_ns = self.last_plant_ns.max(s.plant_time_ns);
+    }
+
+    /// Sleeps to `lead_ns` before the next sample is due and polls for it, bounded; `None`
+    /// when it did not come in the window (or the wake is off, or nothing was seen yet).
+    fn poll<L: ControllerEnd>(&mut self, link: &mut L) -> Result<Option<SampleMsg>> {
+        let Some(origin) = self.origin_ns.filter(|_| self.lead_ns > 0) else {
+            return Ok(None);
+        };
+        let due = origin + self.last_plant_ns + self.period_ns;
+        rt::sleep_until_ns(due.saturating_sub(self.lead_ns));
+        let until = due + self.lead_ns;
+        let from = monotonic_ns();
+        loop {
+            let got = link.recv_sample(0)?;
+            let now = monotonic_ns();
+            if got.is_some() || now >= until {
+                self.spun_ns += now - from;
+                return Ok(got);
+            }
+            std::hint::spin_loop();
+        }
+    }
 }
 
 /// Who held the CPU in the controller's steps (`rt::sched`): the thread's CPU time around
@@ -258,6 +335,8 @@ impl StepClocks {
 struct Meters {
     allocs: super::LoopAllocations,
     clocks: StepClocks,
+    /// The early wake's polling so far, ns.
+    wake_spin_ns: u64,
 }
 
 /// Steps the laws on `sample` and sends the command, then the telemetry record (with the
@@ -303,6 +382,7 @@ fn answer<L: ControllerEnd>(
     record.rx_stale = cmd.rx_stale;
     record.rx_corrupt = rx.counters().corrupt;
     record.rx_forged = link.forged();
+    record.wake_spin_total_ns = m.wake_spin_ns;
     m.clocks.record(cmd.compute_ns, cpu_step, &mut record);
     m.allocs.link(|| telemetry.send(&record))?;
     Ok(())

@@ -44,7 +44,7 @@ const RECOVERY_NS: u64 = 5_000_000;
 /// How often the bridge drains its subscriptions.
 const POLL_NS: u64 = 2_000_000;
 
-pub use run_folder::{BridgeReport, MonitorLoss, NoiseAttribution, Timing};
+pub use run_folder::{BridgeReport, MonitorLoss, NoiseAttribution, Timing, WakeMode};
 
 /// What the bridge saw of each stream of the plant's periods (gaps are records it lost).
 #[derive(Debug, Clone, Copy)]
@@ -667,13 +667,20 @@ fn timing_of(
         // The plant's own timer woke it (not lockstep, not a drive on the bus's SYNC).
         plant_wake: (!cfg.lockstep && !cfg.no_plant && !cfg.plant_is_drive).then(|| {
             let t = a.last_truth.unwrap_or_default();
-            run_folder::PlantWake::of(
+            WakeMode::of(
                 cfg.wake_lead_us,
                 t.wake_spin_total_ns,
                 t.seq + 1,
                 a.period_ns,
             )
         }),
+        // Over iceoryx2 in real time (busy-polling never sleeps: no early wake).
+        controller_wake: (matches!(cfg.link, super::LinkSpec::Iceoryx2) && !cfg.lockstep).then(
+            || {
+                let lead = if cfg.busy_poll { 0 } else { cfg.wake_lead_us };
+                WakeMode::of(lead, c.wake_spin_total_ns, c.seq + 1, a.period_ns)
+            },
+        ),
         bus_load_pct: None,
         crc_errors: None,
         counter_errors: None,

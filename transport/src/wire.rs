@@ -505,6 +505,8 @@ pub struct TelemetryMsg {
     /// Samples the controller's link refused because their keyed MAC was not the run's (not
     /// from the run's plant: [`LinkKey`]), cumulative; never stepped on.
     pub rx_forged: u64,
+    /// The controller's early wake: its polling for samples so far, ns.
+    pub wake_spin_total_ns: u64,
 }
 
 impl TelemetryMsg {
