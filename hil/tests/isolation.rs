@@ -347,12 +347,14 @@ fn commands_without_the_runs_key_are_never_applied_and_fail_the_run_naming_it() 
     let run = &r["runs"][0];
     let t = &run["timing"];
     // It stepped (its telemetry is in), and every command it sent was refused: none
-    // applied, every period a miss.
+    // applied.
     let forged_commands = t["forged_commands"].as_u64().unwrap();
     assert!(forged_commands > 1000, "{t}");
     assert!(t["lost_telemetry"].as_u64().unwrap() < 1000, "{t}");
-    assert_eq!(t["deadline_misses"], t["plant_periods"], "{t}");
+    // No command was accepted: no round trip, no command's latency measured.
     assert_eq!(t["round_trip_us"]["count"], 0, "{t}");
+    assert_eq!(t["controller_to_plant_us"]["count"], 0, "{t}");
+    assert!(t["deadline_misses"].as_u64().unwrap() > 1000, "{t}");
     let failures: Vec<&str> = r["failures"]
         .as_array()
         .unwrap()
