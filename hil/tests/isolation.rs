@@ -11,9 +11,8 @@ mod common;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
 
-use common::{describe, hil_bin, json, root, s};
+use common::{describe, failures, hil_bin, json, root, s, wait_ready};
 
 const INTRUDER: &str = "hil-intruder";
 
@@ -91,20 +90,6 @@ fn shared_hil(dir: &Path) -> PathBuf {
     std::fs::copy(hil_bin(), &p).unwrap();
     std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
     p
-}
-
-/// Waits for `<runs>/run-*/<name>.ready`; returns the run's folder and the pid in it.
-fn wait_ready(runs: &Path, name: &str) -> (PathBuf, i32) {
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(30) {
-        for e in std::fs::read_dir(runs).into_iter().flatten().flatten() {
-            if let Ok(pid) = std::fs::read_to_string(e.path().join(format!("{name}.ready"))) {
-                return (e.path(), pid.trim().parse().unwrap());
-            }
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    panic!("the {name} process never got ready");
 }
 
 /// The shared-memory files of root's runs (the prefix of `transport::ipc::private`).
@@ -355,12 +340,7 @@ fn commands_without_the_runs_key_are_never_applied_and_fail_the_run_naming_it() 
     assert_eq!(t["round_trip_us"]["count"], 0, "{t}");
     assert_eq!(t["controller_to_plant_us"]["count"], 0, "{t}");
     assert!(t["deadline_misses"].as_u64().unwrap() > 1000, "{t}");
-    let failures: Vec<&str> = r["failures"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|f| f.as_str().unwrap())
-        .collect();
+    let failures = failures(&r);
     assert!(
         failures
             .iter()

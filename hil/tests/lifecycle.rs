@@ -238,12 +238,7 @@ fn ctrl_c_during_start_up_gives_a_report_and_leaves_no_iceoryx2_resources() {
         assert_eq!(r["verdict"], "fail", "at {delay_ms} ms: {r}");
         let run = &r["runs"][0];
         assert_eq!(run["interrupted"], true, "at {delay_ms} ms: {r}");
-        let failures: Vec<&str> = r["failures"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|f| f.as_str().unwrap())
-            .collect();
+        let failures = common::failures(&r);
         assert!(
             failures.iter().any(|f| f.contains("interrupted")),
             "at {delay_ms} ms: {failures:?}"
@@ -477,12 +472,7 @@ fn a_full_disk_as_out_still_gives_the_reports_elsewhere_with_the_cause() {
         assert_eq!(o.status.code(), Some(1), "{mode}: {}", describe(&o));
         let r = json(&json_path);
         assert_eq!(r["verdict"], "fail", "{mode}");
-        let failures: Vec<&str> = r["failures"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|f| f.as_str().unwrap())
-            .collect();
+        let failures = common::failures(&r);
         assert!(
             failures
                 .iter()

@@ -291,18 +291,7 @@ fn start_paper_sine(dir: &Path, duration: &str) -> (std::process::Child, PathBuf
 
 /// Waits for `<runs>/run-*/<name>.ready` and returns the pid in it.
 fn wait_pid(runs: &Path, name: &str) -> i32 {
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(30) {
-        if let Ok(rd) = std::fs::read_dir(runs) {
-            for e in rd.flatten() {
-                if let Ok(pid) = std::fs::read_to_string(e.path().join(format!("{name}.ready"))) {
-                    return pid.trim().parse().unwrap();
-                }
-            }
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    panic!("the {name} process never got ready");
+    common::wait_ready(runs, name).1
 }
 
 fn kill(pid: i32, sig: &str) {

@@ -70,6 +70,31 @@ pub fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
+/// The `failures` of a report, as text.
+pub fn failures(r: &serde_json::Value) -> Vec<&str> {
+    r["failures"]
+        .as_array()
+        .expect("a report's failures")
+        .iter()
+        .map(|f| f.as_str().expect("a failure is text"))
+        .collect()
+}
+
+/// Waits (30 s at most) for `<runs>/run-*/<name>.ready`; returns the run's folder and the pid
+/// in it.
+pub fn wait_ready(runs: &Path, name: &str) -> (PathBuf, i32) {
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < std::time::Duration::from_secs(30) {
+        for e in std::fs::read_dir(runs).into_iter().flatten().flatten() {
+            if let Ok(pid) = std::fs::read_to_string(e.path().join(format!("{name}.ready"))) {
+                return (e.path(), pid.trim().parse().unwrap());
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    panic!("the {name} process never got ready");
+}
+
 /// A path as the `&str` a command line takes.
 pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
