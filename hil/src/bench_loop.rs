@@ -59,8 +59,8 @@ pub struct LoopReport {
     pub controller: Option<String>,
     pub slices: u32,
     pub slice_s: f64,
-    /// How both loops' controllers wake for a sample: `event-driven` (an iceoryx2 event,
-    /// the harness's default).
+    /// How both loops' ends wake: `event-driven` (an iceoryx2 event; the harness slices run
+    /// with `--wake-lead-us 0`, not the default early wake, which the bare loop lacks).
     pub wake_mode: &'static str,
     /// The bare 1 kHz ping-pong over iceoryx2, its slices added.
     pub bare: Side,
@@ -105,6 +105,9 @@ fn harness_slice(o: &LoopOptions, i: u32, into: &mut LatencyHistogram) -> Result
     cmd.arg("run")
         .arg(&o.scenario)
         .args(["--duration", &format!("{}", o.slice_s), "--hlog", "--quiet"])
+        // The bare loop's ends are event-driven: so are the harness's here (no early wake),
+        // or the ratio would compare two wake modes.
+        .args(["--wake-lead-us", "0"])
         .arg("--json")
         .arg(&json)
         .arg("--out")
