@@ -198,7 +198,6 @@ fn run_loop<L: ControllerEnd>(
             continue;
         };
         let received_ns = monotonic_ns();
-        early.seen(&sample);
         rx.received(sample, received_ns);
         m.allocs.period(rx.counters().steps);
         // Newest intact one wins: anything older still queued is stale; a sample whose CRC
@@ -211,6 +210,9 @@ fn run_loop<L: ControllerEnd>(
         let RxDecision::Step(sample) = rx.take() else {
             continue;
         };
+        // Only a sample stepped on (intact, the newest) times the next wake: a corrupted one
+        // could say any time.
+        early.seen(&sample);
         m.wake_spin_ns = early.spun_ns;
         answer(ctrl, &mut rx, &sample, received_ns, link, &mut m, telemetry)?;
         if rx.is_last(&sample) {
@@ -257,13 +259,14 @@ impl EarlyWake {
         }
     }
 
+    /// `s`: the sample just stepped on (intact: its CRC and MAC checked).
     fn seen(&mut self, s: &SampleMsg) {
         if self.lead_ns == 0 {
             return;
         }
         let o = s.sent_ns.saturating_sub(s.plant_time_ns);
         self.origin_ns = Some(self.origin_ns.map_or(o, |m| m.min(o)));
-        self.last_plant_ns = self.last_plant_ns.max(s.plant_time_ns);
+        self.last_plant_ns = s.plant_time_ns;
     }
 
     /// Sleeps to `lead_ns` before the next sample is due and polls for it, bounded; `None`
@@ -272,9 +275,16 @@ impl EarlyWake {
         let Some(origin) = self.origin_ns.filter(|_| self.lead_ns > 0) else {
             return Ok(None);
         };
-        let due = origin + self.last_plant_ns + self.period_ns;
+        let due = origin
+            .saturating_add(self.last_plant_ns)
+            .saturating_add(self.period_ns);
+        // Never asleep longer than a period, whatever the estimate says: then the event.
+        let now = monotonic_ns();
+        if due > now.saturating_add(self.period_ns) {
+            return Ok(None);
+        }
         rt::sleep_until_ns(due.saturating_sub(self.lead_ns));
-        let until = due + self.lead_ns;
+        let until = due.saturating_add(self.lead_ns);
         let from = monotonic_ns();
         loop {
             let got = link.recv_sample(0)?;
