@@ -544,3 +544,50 @@ fn master_answer(
     telemetry.send(&record)?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::EarlyWake;
+    use rt::monotonic_ns;
+    use transport::link::PlantEnd;
+    use transport::SampleMsg;
+
+    /// A sample whose times put the next one far in the future (what a damaged one could
+    /// say) never puts the controller to sleep past a period: the poll gives up at once and
+    /// the event-driven wait takes over (soak-faults went silent at its link_corrupt fault).
+    #[test]
+    fn the_early_wake_never_sleeps_past_a_period_whatever_a_sample_says() {
+        let (_plant, mut ctrl) = transport::link::inproc::pair(4).unwrap();
+        let mut w = EarlyWake::new(60_000, 1_000_000);
+        w.seen(&SampleMsg {
+            plant_time_ns: 0,
+            sent_ns: monotonic_ns() + 3_600_000_000_000,
+            ..SampleMsg::default()
+        });
+        let t0 = monotonic_ns();
+        assert_eq!(w.poll(&mut ctrl).unwrap(), None);
+        assert!(monotonic_ns() - t0 < 1_000_000_000, "it slept");
+    }
+
+    /// Due now: it polls, and takes the sample once the plant sent it.
+    #[test]
+    fn the_early_wake_takes_a_sample_that_is_there() {
+        let (mut plant, mut ctrl) = transport::link::inproc::pair(4).unwrap();
+        let mut w = EarlyWake::new(60_000, 1_000_000);
+        // Sample 0 was sent a period ago: sample 1 is due now.
+        w.seen(&SampleMsg {
+            plant_time_ns: 0,
+            sent_ns: monotonic_ns().saturating_sub(1_000_000),
+            ..SampleMsg::default()
+        });
+        let mut s = SampleMsg {
+            seq: 1,
+            plant_time_ns: 1_000_000,
+            ..SampleMsg::default()
+        };
+        s.seal();
+        plant.send_sample(&s).unwrap();
+        assert_eq!(w.poll(&mut ctrl).unwrap().map(|s| s.seq), Some(1));
+        assert!(w.spun_ns < 1_000_000_000);
+    }
+}
