@@ -120,8 +120,21 @@ impl FieldSink for HmacSha256 {
 /// operating system for each run and handed to its processes in their 0600 `run.json` only
 /// (never on a command line or in an environment). A CRC detects noise; the MAC detects a
 /// message that did not come from a process holding the key. Allocation-free.
-#[derive(Clone, PartialEq, Eq)]
-pub struct LinkKey([u8; 32]);
+#[derive(Clone)]
+pub struct LinkKey {
+    key: [u8; 32],
+    /// The HMAC keyed once (its inner and outer pads hashed): each message clones it
+    /// instead of hashing the key again on the real-time path.
+    keyed: HmacSha256,
+}
+
+impl PartialEq for LinkKey {
+    fn eq(&self, other: &Self) -> bool {
+        self.key == other.key
+    }
+}
+
+impl Eq for LinkKey {}
 
 impl std::fmt::Debug for LinkKey {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -134,12 +147,12 @@ impl LinkKey {
     pub fn random() -> Result<Self, String> {
         let mut k = [0u8; 32];
         getrandom::fill(&mut k).map_err(|e| format!("no random key: {e}"))?;
-        Ok(Self(k))
+        Ok(Self::of(k))
     }
 
     /// The key as 64 hex digits (for `run.json`).
     pub fn to_hex(&self) -> String {
-        self.0.iter().map(|b| format!("{b:02x}")).collect()
+        self.key.iter().map(|b| format!("{b:02x}")).collect()
     }
 
     /// The key from 64 hex digits.
@@ -156,14 +169,18 @@ impl LinkKey {
             *out = u8::from_str_radix(&s[2 * i..2 * i + 2], 16)
                 .map_err(|e| format!("a link key is 64 hex digits: {e}"))?;
         }
-        Ok(Self(k))
+        Ok(Self::of(k))
+    }
+
+    fn of(key: [u8; 32]) -> Self {
+        // An HMAC takes a key of any length: this cannot fail.
+        let keyed = <HmacSha256 as hmac::Mac>::new_from_slice(&key)
+            .unwrap_or_else(|_| unreachable!("HMAC accepts any key length"));
+        Self { key, keyed }
     }
 
     fn mac(&self, fields: impl FnOnce(&mut HmacSha256)) -> [u8; MAC_LEN] {
-        // An HMAC takes a key of any length: this cannot fail.
-        let Ok(mut h) = <HmacSha256 as hmac::Mac>::new_from_slice(&self.0) else {
-            return [0; MAC_LEN];
-        };
+        let mut h = self.keyed.clone();
         fields(&mut h);
         let full = hmac::Mac::finalize(h).into_bytes();
         let mut out = [0u8; MAC_LEN];
