@@ -9,9 +9,12 @@
 //! half of them mutations of valid ones (bit flips, truncations, splices, boundary values), at
 //! least 10^6 per target in CI (`hil-fuzz --iterations 1000000`, built with overflow checks),
 //! fewer in the stage-1 test. A failure names the target, the iteration and the seed, which
-//! reproduce it exactly.
+//! reproduce it exactly; an input that runs for [`HANG_AFTER`] is a hang and ends the process
+//! the same way.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -126,16 +129,52 @@ pub fn run(t: &Target, seed: u64, iterations: u64) -> Outcome {
     };
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
-    for i in 0..iterations {
-        if let Err(p) = run_one(t, seed, i) {
-            out.panic_count += 1;
-            if out.panics.len() < 5 {
-                out.panics.push((i, p));
+    // The input being run, and whether the run is over, for the hang watchdog.
+    let current = AtomicU64::new(0);
+    let done = AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        scope.spawn(|| watch_for_hangs(t.name, seed, &current, &done));
+        for i in 0..iterations {
+            current.store(i, Ordering::Relaxed);
+            if let Err(p) = run_one(t, seed, i) {
+                out.panic_count += 1;
+                if out.panics.len() < 5 {
+                    out.panics.push((i, p));
+                }
             }
         }
-    }
+        done.store(true, Ordering::Relaxed);
+    });
     std::panic::set_hook(hook);
     out
+}
+
+/// How long one input may run before it counts as a hang: an input takes microseconds, so
+/// this is only ever reached by a loop that does not end (the first one this found: the
+/// scenario locator on a mismatched bracket).
+pub const HANG_AFTER: Duration = Duration::from_secs(20);
+
+/// Ends the process with exit code 1, naming the input, when one input has run for
+/// [`HANG_AFTER`]: a hang cannot be caught like a panic, and left alone it would spend the
+/// whole CI budget and name nothing.
+fn watch_for_hangs(target: &str, seed: u64, current: &AtomicU64, done: &AtomicBool) {
+    let mut last = u64::MAX;
+    let mut since = Instant::now();
+    while !done.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(100));
+        let now = current.load(Ordering::Relaxed);
+        if now != last {
+            last = now;
+            since = Instant::now();
+        } else if since.elapsed() >= HANG_AFTER {
+            eprintln!(
+                "{target}: iteration {now} (seed {seed}) has run for {} s: a hang \
+                 (reproduce: hil-fuzz --seed {seed} --target {target} --only {now})",
+                HANG_AFTER.as_secs()
+            );
+            std::process::exit(1);
+        }
+    }
 }
 
 /// Runs iteration `i` of `t` from `seed`; `Err` with the panic's message.

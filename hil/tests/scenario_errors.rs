@@ -223,3 +223,19 @@ fn a_duration_is_at_least_one_period_and_at_most_1e7_s() {
         );
     }
 }
+
+/// Found by hil-fuzz: text the parser stops on (a mismatched bracket inside a value, nesting a
+/// million deep) is an error naming the place, never a hang or a stack overflow.
+#[test]
+fn malformed_or_deeply_nested_text_is_an_error_not_a_hang() {
+    let (text, line) = edit(
+        &shipped("paper-sine.json"),
+        "\"phi_max\": 28.0",
+        "\"phi_max\": {]",
+    );
+    let e = error_of(&text);
+    assert!(e.starts_with(&format!("scenarios/x.json:{line}:")), "{e}");
+    let deep = format!("{{\"axes\": {}", "[".repeat(1_000_000));
+    let e = error_of(&deep);
+    assert!(e.starts_with("scenarios/x.json:1:"), "{e}");
+}

@@ -130,9 +130,12 @@ pub fn find_duplicate_key(text: &str) -> Option<DuplicateKey> {
         i: 0,
     };
     let mut found = None;
-    c.dup_value(&FieldPath::root(), &mut found);
+    c.dup_value(&FieldPath::root(), &mut found, 0);
     found
 }
+
+/// The deepest nesting the scanner follows (serde_json itself refuses more than 128 levels).
+const MAX_DEPTH: usize = 256;
 
 struct Cursor<'a> {
     s: &'a [u8],
@@ -172,11 +175,21 @@ impl Cursor<'_> {
         }
     }
 
+    /// Skips one value; `None` on a token that cannot start one (a stray or mismatched `]` or
+    /// `}`), at the end of the text, or past [`MAX_DEPTH`] levels of nesting. Every `Some`
+    /// has moved the cursor forward, so the callers' loops always end.
     fn skip_value(&mut self) -> Option<()> {
+        self.skip_value_at(0)
+    }
+
+    fn skip_value_at(&mut self, depth: usize) -> Option<()> {
         self.ws();
         match self.peek()? {
             b'"' => self.string().map(|_| ()),
             open @ (b'{' | b'[') => {
+                if depth >= MAX_DEPTH {
+                    return None;
+                }
                 let close = if open == b'{' { b'}' } else { b']' };
                 self.i += 1;
                 loop {
@@ -187,26 +200,36 @@ impl Cursor<'_> {
                             return Some(());
                         }
                         b',' | b':' => self.i += 1,
-                        _ => self.skip_value()?,
+                        _ => self.skip_value_at(depth + 1)?,
                     }
                 }
             }
             _ => {
+                let start = self.i;
                 while !matches!(
                     self.peek(),
-                    None | Some(b',' | b'}' | b']' | b' ' | b'\n' | b'\r' | b'\t')
+                    None | Some(b',' | b'}' | b']' | b':' | b' ' | b'\n' | b'\r' | b'\t')
                 ) {
                     self.i += 1;
                 }
-                Some(())
+                (self.i > start).then_some(())
             }
         }
     }
 
     /// Walks the value at the cursor, recording the first duplicate key in `found`; `None`
-    /// when the text is malformed or a duplicate was found (the walk then stops).
-    fn dup_value(&mut self, path: &FieldPath, found: &mut Option<DuplicateKey>) -> Option<()> {
+    /// when the text is malformed, nested past [`MAX_DEPTH`] (serde_json then names the
+    /// error), or a duplicate was found (the walk then stops).
+    fn dup_value(
+        &mut self,
+        path: &FieldPath,
+        found: &mut Option<DuplicateKey>,
+        depth: usize,
+    ) -> Option<()> {
         self.ws();
+        if depth >= MAX_DEPTH && matches!(self.peek(), Some(b'{' | b'[')) {
+            return None;
+        }
         match self.peek()? {
             b'{' => {
                 self.i += 1;
@@ -230,7 +253,7 @@ impl Cursor<'_> {
                         return None;
                     }
                     self.eat(b':')?;
-                    self.dup_value(&path.key(key.clone()), found)?;
+                    self.dup_value(&path.key(key.clone()), found, depth + 1)?;
                     seen.push((key, key_at));
                     self.ws();
                     match self.peek()? {
@@ -249,7 +272,7 @@ impl Cursor<'_> {
                         self.i += 1;
                         return Some(());
                     }
-                    self.dup_value(&path.index(n), found)?;
+                    self.dup_value(&path.index(n), found, depth + 1)?;
                     n += 1;
                     self.ws();
                     match self.peek()? {
@@ -315,6 +338,34 @@ mod tests {
         assert_eq!(line_column(DOC, at), (3, 20));
         let e = locate(DOC, &FieldPath::root().key("e"));
         assert_eq!(line_column(DOC, e), (4, 3));
+    }
+
+    /// Found by hil-fuzz (scenario-loader): a mismatched close inside a skipped value left
+    /// the cursor in place and the scan looped for ever.
+    #[test]
+    fn malformed_text_ends_the_scan_instead_of_looping() {
+        let b = FieldPath::root().key("b");
+        for text in [
+            "{\"a\": {]}, \"b\": 1}",
+            "{\"a\": [}], \"b\": 1}",
+            "{\"a\": [1, }, \"b\": 1}",
+            "{\"a\": {\"x\": ]}, \"b\": 1}",
+            "{\"a\": [[[[[[",
+            "{\"a\": ]",
+        ] {
+            assert!(locate(text, &b) <= text.len(), "{text}");
+            let _ = find_duplicate_key(text);
+        }
+        let deep = format!(
+            "{{\"a\": {}1{}, \"b\": 2}}",
+            "[".repeat(100_000),
+            "]".repeat(100_000)
+        );
+        assert_eq!(
+            locate(&deep, &b),
+            0,
+            "past MAX_DEPTH the scan gives up at the root"
+        );
     }
 
     #[test]
