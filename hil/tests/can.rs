@@ -238,6 +238,11 @@ fn a_real_time_run_over_vcan_loses_and_corrupts_no_frame() {
     let t = &run["timing"];
     assert_eq!(run["complete"], true, "{run}");
     assert_eq!(t["periods"], 3001, "{t}");
+    // CAN frames carry no MAC: the forged counts are not checked, `null`, never a 0 that
+    // reads as "checked, none found".
+    for k in ["forged_commands", "forged_samples"] {
+        assert!(t[k].is_null(), "{k} over CAN: {t}");
+    }
     // Never corrupted, never duplicated.
     for k in ["crc_errors", "duplicate_samples"] {
         assert_eq!(t[k], 0, "{k}: {t}");

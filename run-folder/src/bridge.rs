@@ -138,12 +138,14 @@ pub struct Timing {
     pub injected_sample_duplicates: u64,
     /// Commands the plant refused and samples the controller refused because their keyed MAC
     /// was not the run's (`run.json`'s `link_key`): messages not from the run's processes,
-    /// never used; any is a failure.
-    // Default: reports written before the keys existed (no MAC).
+    /// never used; any is a failure. `null` where nothing was checked: a link without a MAC
+    /// (CAN: docs/protocol.md says what its frames do not protect), or no record of the
+    /// counting end came (the plant's truth, the controller's telemetry).
+    // Default: reports written before the keys existed (nothing checked).
     #[serde(default)]
-    pub forged_commands: u64,
+    pub forged_commands: Option<u64>,
     #[serde(default)]
-    pub forged_samples: u64,
+    pub forged_samples: Option<u64>,
     /// The plant's wake mode: it woke `lead_us` before each period and spun to its start
     /// (`"early_wake_spin"`), or slept to it (`"sleep"`: `--wake-lead-us 0`, lockstep, a
     /// drive woken by the bus); `spin_cpu_pct`, the spin's share of one CPU over the run
@@ -173,6 +175,19 @@ pub struct Timing {
     /// On a CAN link: everything the bus listener counted (error frames, cycles, ...).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bus: Option<transport::socketcan_link::BusReport>,
+}
+
+impl Timing {
+    /// The forged (commands, samples) when any was counted: each a failure of the run. A
+    /// count not checked (`null`) is none found, not a pass of the check: the report keeps
+    /// the `null`.
+    pub fn forged(&self) -> Option<(u64, u64)> {
+        let (c, s) = (
+            self.forged_commands.unwrap_or(0),
+            self.forged_samples.unwrap_or(0),
+        );
+        (c > 0 || s > 0).then_some((c, s))
+    }
 }
 
 /// What the bridge writes: `bridge-report.json` in the run folder.

@@ -632,6 +632,7 @@ fn timing_of(
     let end_k = plant_periods.unwrap_or(0);
     // The receive counters of the newest telemetry received (see `analysis::timing`).
     let c = a.last_telemetry.unwrap_or_default();
+    let authenticated = matches!(cfg.link, super::LinkSpec::Iceoryx2) && cfg.link_key.is_some();
     let f = a.timing.summary();
     let timing = Timing {
         periods: f.periods,
@@ -662,8 +663,13 @@ fn timing_of(
         missing_telemetry: a.missing_telemetry,
         injected_sample_drops: a.injected_sample_drops,
         injected_sample_duplicates: a.injected_sample_duplicates,
-        forged_commands: a.last_truth.map_or(0, |t| t.forged_commands),
-        forged_samples: c.rx_forged,
+        // Counted only where the messages carry the run's MAC: iceoryx2 with a key.
+        forged_commands: authenticated
+            .then(|| a.last_truth.map(|t| t.forged_commands))
+            .flatten(),
+        forged_samples: authenticated
+            .then(|| a.last_telemetry.map(|t| t.rx_forged))
+            .flatten(),
         // The plant's own timer woke it (not lockstep, not a drive on the bus's SYNC).
         plant_wake: (!cfg.lockstep && !cfg.no_plant && !cfg.plant_is_drive).then(|| {
             let t = a.last_truth.unwrap_or_default();

@@ -202,11 +202,8 @@ fn build_of(dir: &Path, folder: &RunFolder, cfg: &run_folder::RunConfig) -> Resu
     // Messages not from the run's processes (their MAC failed), as the bridge counted them.
     if let Some(b) = folder.bridge_report().get() {
         let t = &b.timing;
-        if t.forged_commands > 0 || t.forged_samples > 0 {
-            failures.push(Failure::Forged {
-                commands: t.forged_commands,
-                samples: t.forged_samples,
-            });
+        if let Some((commands, samples)) = t.forged() {
+            failures.push(Failure::Forged { commands, samples });
         }
     }
     // Why the orchestrator stopped the run, when it wrote it (Ctrl-C during start-up).

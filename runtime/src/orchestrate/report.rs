@@ -327,11 +327,8 @@ fn run_failures(
         if lost > 0 || duplicated > 0 {
             of_run(Failure::LinkLoss { lost, duplicated });
         }
-        if t.forged_commands > 0 || t.forged_samples > 0 {
-            of_run(Failure::Forged {
-                commands: t.forged_commands,
-                samples: t.forged_samples,
-            });
+        if let Some((commands, samples)) = t.forged() {
+            of_run(Failure::Forged { commands, samples });
         }
     }
     for (name, v) in &r.loop_allocations {
