@@ -24,6 +24,17 @@ pub struct NoiseAttribution {
     // Default: bridge reports written before the key existed lack it (none dropped).
     #[serde(default)]
     pub unattributed: u64,
+    /// The scenario's `timing_gates.max_round_trip_p99_us`; the round trips over it, and of
+    /// them those whose window (sent to received, widened by the recovery time) holds a gap
+    /// the canary measured (none without the canary; those beyond the bounded list count as
+    /// not explained). `null` without that gate.
+    // Default: bridge reports written before the keys existed.
+    #[serde(default)]
+    pub round_trip_bound_us: Option<f64>,
+    #[serde(default)]
+    pub round_trips_over_bound: Option<u64>,
+    #[serde(default)]
+    pub round_trips_over_explained: Option<u64>,
 }
 
 /// Messages the bridge itself did not see (its subscriptions overflowed): the trace and the

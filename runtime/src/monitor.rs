@@ -13,7 +13,7 @@ use std::io::BufWriter;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
-use rt::noise::{explains, NoiseCanary, NoiseConfig, NoiseReport};
+use rt::noise::{NoiseCanary, NoiseConfig, NoiseReport};
 use rt::stats::LatencyHistogram;
 use rt::{monotonic_ns, sleep_until_ns};
 use transport::ipc::IpcNode;
@@ -45,6 +45,8 @@ const RECOVERY_NS: u64 = 5_000_000;
 const POLL_NS: u64 = 2_000_000;
 
 pub use run_folder::{BridgeReport, MonitorLoss, NoiseAttribution, Timing, WakeMode};
+
+mod noise;
 
 /// What the bridge saw of each stream of the plant's periods (gaps are records it lost).
 #[derive(Debug, Clone, Copy)]
@@ -103,6 +105,13 @@ struct Assembler {
     miss_windows: std::collections::VecDeque<(u64, u64)>,
     overrun_windows: std::collections::VecDeque<(u64, u64)>,
     windows_dropped: (u64, u64),
+    /// The scenario's `timing_gates.max_round_trip_p99_us`, the round trips over it, and the
+    /// newest of their windows (sent, received; bounded like the misses') with the count of
+    /// those dropped: which of them the canary explains is found at the end.
+    round_trip_bound_us: Option<f64>,
+    round_trips_over: u64,
+    slow_round_trips: std::collections::VecDeque<(u64, u64)>,
+    slow_dropped: u64,
     complete: bool,
     aborted: bool,
 }
@@ -245,6 +254,16 @@ impl Assembler {
         }
         if let Some(rt) = times.round_trip_ns {
             self.h_interval.record(rt);
+            if self
+                .round_trip_bound_us
+                .is_some_and(|b| rt as f64 * 1e-3 > b)
+            {
+                self.round_trips_over += 1;
+                if !self.lockstep {
+                    let w = (t.sample_sent_ns, t.command_rx_ns);
+                    push_bounded(&mut self.slow_round_trips, &mut self.slow_dropped, w);
+                }
+            }
         }
         // One interval of the HdrHistogram log per second of plant time.
         if let Some((log, start_k)) = self.hlog.as_mut() {
@@ -321,7 +340,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<BridgeReport> {
     let monitor = node.monitor()?;
     let (trace, mcap, mut bus, canary) = open_outputs(cfg, &scenario, &plan)?;
     let n = plan.sample_count();
-    let mut a = assembler(cfg, &plan, trace, mcap)?;
+    let mut a = assembler(cfg, &scenario, &plan, trace, mcap)?;
     if let Some(b) = bus.as_mut() {
         b.keep_samples(cfg.no_plant);
     }
@@ -411,6 +430,7 @@ fn open_outputs(
 /// (and to the round trip's interval log with `hlog`).
 fn assembler(
     cfg: &RunConfig,
+    scenario: &scenarios::Scenario,
     plan: &scenarios::plan::RunPlan,
     trace: Option<TraceWriter<BufWriter<File>>>,
     mcap: Option<analysis::soak::trace::TraceWriter>,
@@ -460,6 +480,16 @@ fn assembler(
         miss_windows: std::collections::VecDeque::with_capacity(MAX_WINDOWS),
         overrun_windows: std::collections::VecDeque::with_capacity(MAX_WINDOWS),
         windows_dropped: (0, 0),
+        round_trip_bound_us: scenario.timing_gates.max_round_trip_p99_us,
+        round_trips_over: 0,
+        // Allocated once, like the misses' (none without the gate).
+        slow_round_trips: std::collections::VecDeque::with_capacity(
+            match scenario.timing_gates.max_round_trip_p99_us {
+                Some(_) => MAX_WINDOWS,
+                None => 0,
+            },
+        ),
+        slow_dropped: 0,
         complete: false,
         aborted: false,
     })
@@ -579,37 +609,6 @@ fn finish_outputs(cfg: &RunConfig, a: &mut Assembler) -> Result<()> {
     Ok(())
 }
 
-/// Which deadline misses and overruns the machine-noise canary explains: a miss or an overrun
-/// whose window (widened by the recovery time) holds a gap the canary measured.
-fn noise_attribution(a: &Assembler, noise: Option<NoiseReport>) -> Result<NoiseAttribution> {
-    let margin_ns = 100_000;
-    let count = |windows: &std::collections::VecDeque<(u64, u64)>, dropped: u64| -> (u64, u64) {
-        match &noise {
-            Some(r) => {
-                let e = windows
-                    .iter()
-                    .filter(|(s, e)| {
-                        explains(&r.gap_list, s.saturating_sub(RECOVERY_NS), *e, margin_ns)
-                    })
-                    .count() as u64;
-                (e, windows.len() as u64 - e + dropped)
-            }
-            None => (0, windows.len() as u64 + dropped),
-        }
-    };
-    let (me, mu) = count(&a.miss_windows, a.windows_dropped.0);
-    let (oe, ou) = count(&a.overrun_windows, a.windows_dropped.1);
-    Ok(NoiseAttribution {
-        canary: noise.as_ref().map(serde_json::to_value).transpose()?,
-        recovery_window_ms: RECOVERY_NS as f64 * 1e-6,
-        misses_explained: me,
-        misses_unexplained: mu,
-        overruns_explained: oe,
-        overruns_unexplained: ou,
-        unattributed: a.windows_dropped.0 + a.windows_dropped.1,
-    })
-}
-
 /// The run's timing, from what the assembler measured, the streams' losses and the machine
 /// noise the canary saw.
 fn timing_of(
@@ -649,7 +648,7 @@ fn timing_of(
         stale_samples: c.rx_stale,
         safe_state_entries: f.safe_state_entries,
         max_consecutive_misses: f.max_consecutive_misses,
-        machine_noise: noise_attribution(a, noise)?,
+        machine_noise: noise::attribution(a, noise)?,
         monitor_loss: MonitorLoss {
             samples: matches!(cfg.link, super::LinkSpec::Iceoryx2)
                 .then(|| seen.samples.missing_before(end_k)),

@@ -44,7 +44,7 @@ pub use envelopes::{PlotData, PLOT_BUCKETS};
 use fault_windows::FaultAcc;
 pub use fault_windows::FaultObservation;
 pub use metric_gates::SoakMetrics;
-pub use stall::{Attribution, CpuEvidence, HarnessStall, LAG_S};
+pub use stall::{Attribution, CpuEvidence, HarnessStall, RoundTripsOver, LAG_S};
 use stall::{CtrlMark, Evidence, StallAcc};
 
 const NAMES: [&str; AXES] = plant_emulator::Axis::NAMES;
@@ -133,6 +133,11 @@ pub struct Analyzer {
     max_consecutive_outside: u64,
     /// Deadline misses inside the closed windows the machine caused.
     machine_window_misses: u64,
+    /// `timing_gates.max_round_trip_p99_us`, and the round trips counted against it: over
+    /// the run, and inside the closed windows the machine caused.
+    round_trip_bound_us: Option<f64>,
+    round_trips: RoundTripsOver,
+    machine_window_round_trips: RoundTripsOver,
     unexpected_safe_s: Option<f64>,
     unexpected: Vec<UnexpectedSafeState>,
     /// Plant time and overrun counter at the controller's last telemetry.
@@ -218,6 +223,9 @@ impl Analyzer {
             timing: TimingFold::new(),
             max_consecutive_outside: 0,
             machine_window_misses: 0,
+            round_trip_bound_us: s.timing_gates.max_round_trip_p99_us,
+            round_trips: RoundTripsOver::default(),
+            machine_window_round_trips: RoundTripsOver::default(),
             unexpected_safe_s: None,
             unexpected: Vec::new(),
             last_ctrl: (0.0, 0),
@@ -359,6 +367,11 @@ impl Analyzer {
                 && t <= f.entry.end_s() + f.recovery_s
         });
         let stalled = self.stall_step(&r, bad, err_max, in_stopping_fault);
+        if let (Some(rt_ns), Some(bound_us)) = (times.round_trip_ns, self.round_trip_bound_us) {
+            let over = rt_ns as f64 * 1e-3 > bound_us;
+            self.round_trips.add(over);
+            self.stall_round_trip(over);
+        }
         let mut ex = self.observe_fault_windows(&r, &err_rad, bad, stalled);
         if stalled {
             ex = faults::Excuses::ALL;
@@ -728,6 +741,52 @@ mod tests {
         let miss = gate(&g, "deadline misses <= 10").unwrap();
         assert!(!miss.passed);
         assert!(miss.fails_the_run(), "{miss:?}");
+    }
+
+    #[test]
+    fn round_trips_over_the_p99_bound_only_in_the_machines_windows_are_its_evidence() {
+        // 150 round trips of 900 us (1.5 % of the run: its p99 is over a bound of 100 us).
+        let (mut s, p) = setup();
+        s.timing_gates.max_round_trip_p99_us = Some(100.0);
+        let slow_from = |k0: u64| {
+            move |k: u64, r: &mut PeriodRecord| {
+                if (k0..k0 + 150).contains(&k) {
+                    r.command_rx_ns = r.sample_sent_ns + 900_000;
+                }
+            }
+        };
+        let judge = |steal_ms: f64, k0: u64| {
+            let a = run_in(
+                (s.clone(), p.clone()),
+                steal_at_5s(steal_ms),
+                0,
+                0.0,
+                0.0,
+                slow_from(k0),
+            );
+            let g = a.gates(&s, "x", 0, &[]);
+            let rt = gate(&g, "round trip p99 <= 100 us").unwrap().clone();
+            assert!(!rt.passed, "{rt:?}");
+            (a.machine_window_round_trips(), rt)
+        };
+        // Inside the window the 30 ms of steal opened (from 4.91 s to its recovery, 2 s
+        // after 5.051 s): the machine's, so the failure is its evidence.
+        let (m, rt) = judge(30.0, 5_100);
+        assert_eq!(m.over, 150, "{m:?}");
+        assert_eq!(rt.kind, crate::report::GateKind::MachineEvidence, "{rt:?}");
+        assert!(!rt.fails_the_run(), "{rt:?}");
+        assert!(
+            rt.note.as_deref().unwrap().contains("150 of the 150"),
+            "{rt:?}"
+        );
+        // The same round trips with no evidence (one tick of steal): a failure.
+        let (m, rt) = judge(10.0, 5_100);
+        assert_eq!(m.over, 0, "{m:?}");
+        assert!(rt.fails_the_run(), "{rt:?}");
+        // With the steal, but the slow round trips after the window closed: a failure.
+        let (m, rt) = judge(30.0, 8_000);
+        assert_eq!(m.over, 0, "{m:?}");
+        assert!(rt.fails_the_run(), "{rt:?}");
     }
 
     #[test]

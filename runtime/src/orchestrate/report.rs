@@ -392,6 +392,25 @@ impl MachineShare {
     fn within(self, max: u64) -> bool {
         self.measured && self.not_machine <= max
     }
+
+    /// A round-trip p99 over `max_us` that the canary explains: the round trips over the
+    /// bound in stalls it measured (explained, over), when without them at most 1 % of the
+    /// `count` round trips are over (the rest's p99 is within the bound). `None` when it
+    /// does not, or nothing was measured (no canary, a process died, a bridge report without
+    /// the counts, or counted against another bound).
+    fn round_trips(
+        self,
+        n: &run_folder::NoiseAttribution,
+        max_us: f64,
+        count: u64,
+    ) -> Option<(u64, u64)> {
+        let over = n.round_trips_over_bound?;
+        let explained = n.round_trips_over_explained?.min(over);
+        let rest = (over - explained, count.saturating_sub(explained));
+        let same_bound = n.round_trip_bound_us == Some(max_us);
+        (self.measured && same_bound && explained > 0 && rest.1 > 0 && rest.0 * 100 <= rest.1)
+            .then_some((explained, over))
+    }
 }
 
 fn timing_gates(
@@ -435,6 +454,19 @@ fn timing_gates(
     }
     if let Some(m) = g.max_round_trip_p99_us {
         b.round_trip_p99(m, t.round_trip_us.p99);
+        let count = t.round_trip_us.count;
+        if let Some((explained, over)) = t
+            .round_trip_us
+            .p99
+            .filter(|p| *p > m)
+            .and_then(|_| share.round_trips(noise, m, count))
+        {
+            b.machine_evidence(format!(
+                "machine evidence: {explained} of the {over} round trips over {m} us fell in \
+                 stalls the noise canary measured; without them at most 1 % of the {count} are \
+                 over: the rest's p99 is within the bound"
+            ));
+        }
     }
     out.extend(b.finish());
 }
@@ -458,7 +490,39 @@ mod tests {
             overruns_explained: 0,
             overruns_unexplained: 0,
             unattributed,
+            round_trip_bound_us: None,
+            round_trips_over_bound: None,
+            round_trips_over_explained: None,
         }
+    }
+
+    #[test]
+    fn round_trips_over_the_p99_bound_the_canary_explained_are_the_machines() {
+        let with = |over, explained| NoiseAttribution {
+            round_trip_bound_us: Some(450.0),
+            round_trips_over_bound: Some(over),
+            round_trips_over_explained: Some(explained),
+            ..noise(true, 0, 0, 0)
+        };
+        let share = MachineShare::of(&noise(true, 0, 0, 0), false);
+        // 200 of 10,000 over (p99 over the bound): 150 explained leave 50, 0.5 %: the machine's.
+        assert_eq!(
+            share.round_trips(&with(200, 150), 450.0, 10_000),
+            Some((150, 200))
+        );
+        // 80 explained leave 120, 1.2 %: not explained away.
+        assert_eq!(share.round_trips(&with(200, 80), 450.0, 10_000), None);
+        // Counted against another bound, or without the canary, or a process died: nothing.
+        assert_eq!(share.round_trips(&with(200, 150), 300.0, 10_000), None);
+        let unmeasured = MachineShare::of(&noise(false, 0, 0, 0), false);
+        assert_eq!(unmeasured.round_trips(&with(200, 150), 450.0, 10_000), None);
+        let died = MachineShare::of(&noise(true, 0, 0, 0), true);
+        assert_eq!(died.round_trips(&with(200, 150), 450.0, 10_000), None);
+        // A bridge report without the counts: nothing.
+        assert_eq!(
+            share.round_trips(&noise(true, 0, 0, 0), 450.0, 10_000),
+            None
+        );
     }
 
     #[test]

@@ -147,6 +147,13 @@ impl Analyzer {
         }
         if let Some(m) = g.max_round_trip_p99_us {
             b.round_trip_p99(m, t.round_trip_us.p99);
+            // Round trips over the bound that fell in windows the machine caused (measured),
+            // with the rest's p99 within it, say nothing of the controller.
+            if t.round_trip_us.p99.is_some_and(|p| p > m) {
+                if let Some(note) = self.round_trip_machine_evidence(m) {
+                    b.machine_evidence(note);
+                }
+            }
         }
         if let Some(m) = g.max_deadline_misses {
             b.deadline_misses(m, t.deadline_misses);

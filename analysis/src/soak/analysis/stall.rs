@@ -237,6 +237,23 @@ pub(super) struct StallAcc {
     last_bad_s: Option<f64>,
     last_was_bad: bool,
     touched: bool,
+    /// The round trips inside the window, against `timing_gates.max_round_trip_p99_us`.
+    round_trips: RoundTripsOver,
+}
+
+/// Round trips counted against a bound (`timing_gates.max_round_trip_p99_us`): how many, and
+/// how many over it. The p99 is within the bound when at most 1 % are over.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RoundTripsOver {
+    pub n: u64,
+    pub over: u64,
+}
+
+impl RoundTripsOver {
+    pub(super) fn add(&mut self, over: bool) {
+        self.n += 1;
+        self.over += u64::from(over);
+    }
 }
 
 /// Adds evidence `ev` (counted once) to the window `s`: its numbers, and who is blamed. The
@@ -364,6 +381,7 @@ impl Analyzer {
                 last_bad_s: None,
                 last_was_bad: false,
                 touched: false,
+                round_trips: RoundTripsOver::default(),
             });
         }
         let Some(st) = self.stall.as_ref() else {
@@ -566,13 +584,24 @@ impl Analyzer {
             .collect()
     }
 
-    /// Closes the open stall: judged, listed when it touched the loop.
+    /// Counts a round trip (over the bound or not) in the open window, if any.
+    pub(super) fn stall_round_trip(&mut self, over: bool) {
+        if let Some(st) = self.stall.as_mut() {
+            st.round_trips.add(over);
+        }
+    }
+
+    /// Closes the open stall: judged, listed when it touched the loop. Its round trips are
+    /// the machine's when it caused the window, listed or not (a window that only slowed the
+    /// round trips touched no other gate).
     fn close_stall(&mut self) {
-        if let Some(h) = self
-            .stall
-            .take()
-            .and_then(|st| judge_stall(st, self.period_s, self.period_ns))
-        {
+        let Some(st) = self.stall.take() else { return };
+        if st.s.attribution == Attribution::Machine {
+            let m = &mut self.machine_window_round_trips;
+            m.n += st.round_trips.n;
+            m.over += st.round_trips.over;
+        }
+        if let Some(h) = judge_stall(st, self.period_s, self.period_ns) {
             match h.attribution {
                 Attribution::Controller => self.controller_windows_total += 1,
                 _ => self.stalls_total += 1,
@@ -597,6 +626,39 @@ impl Analyzer {
             .filter(|h| h.attribution == Attribution::Machine)
             .map_or(0, |h| h.deadline_misses);
         self.machine_window_misses + open
+    }
+
+    /// The round trips inside every window the machine caused, the open one as of the last
+    /// period, counted against `timing_gates.max_round_trip_p99_us`.
+    pub fn machine_window_round_trips(&self) -> RoundTripsOver {
+        let mut m = self.machine_window_round_trips;
+        if let Some(st) = self
+            .stall
+            .as_ref()
+            .filter(|st| st.s.attribution == Attribution::Machine)
+        {
+            m.n += st.round_trips.n;
+            m.over += st.round_trips.over;
+        }
+        m
+    }
+
+    /// The machine's evidence for a round-trip p99 over `max_us`: the round trips over it
+    /// inside the windows the machine caused, when outside them at most 1 % are over (their
+    /// p99 is within the bound). `None` when the windows do not explain it.
+    pub fn round_trip_machine_evidence(&self, max_us: f64) -> Option<String> {
+        let (all, m) = (self.round_trips, self.machine_window_round_trips());
+        let (n, over) = (all.n - m.n, all.over - m.over);
+        (m.over > 0 && n > 0 && over * 100 <= n).then(|| {
+            format!(
+                "machine evidence: {} of the {} round trips over {max_us} us fell in windows the \
+                 machine caused (steal or run-queue wait measured); outside them {over} of {n} \
+                 ({:.2} %) are over: their p99 is within the bound",
+                m.over,
+                all.over,
+                100.0 * over as f64 / n as f64
+            )
+        })
     }
 
     /// The windows the machine caused (measured: steal, or a thread's run-queue wait), of
