@@ -8,6 +8,7 @@ pub mod can;
 pub mod check;
 pub mod doctor;
 pub mod drive;
+pub mod loop_args;
 pub mod process;
 pub mod report;
 pub mod run;

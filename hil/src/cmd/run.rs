@@ -13,27 +13,18 @@ use analysis::table::print_tables;
 use analysis::verdict::{Attempt, Failure, Verdict};
 use run_folder::RunFolder;
 use runtime::orchestrate::{RtReport, RtRunReport, RunOptions};
-use runtime::{stop_flag, LinkSpec};
+use runtime::stop_flag;
 
-use super::{check_run_values, default_deadline_us, no_brs, parse_duration, parse_law};
+use super::loop_args::{LoopArgs, VerdictArgs};
+use super::{check_run_values, parse_duration, parse_law};
 use super::{write_file, write_json};
 
 #[derive(Debug, Parser)]
 pub struct Args {
     /// The scenario file (scenarios/*.json).
     pub scenario: PathBuf,
-    /// The link that closes the loop: `iceoryx2` (shared memory) or `can:IFACE`
-    /// (SocketCAN, e.g. can:vcan0 or can:can0).
-    #[arg(long, default_value = "iceoryx2", value_name = "LINK")]
-    pub link: String,
-    /// With `--link can:IFACE`: the CAN FD frame set instead of classic CAN.
-    #[arg(long)]
-    pub can_fd: bool,
-    /// With `--can-fd`: send the FD frames without bit-rate switching (BRS), the data
-    /// phase at the nominal bit rate, for a bus or adapter with no data bit rate set
-    /// (the same as `HIL_CAN_FD_NO_BRS=1`).
-    #[arg(long, requires = "can_fd")]
-    pub can_fd_no_brs: bool,
+    #[command(flatten)]
+    pub lp: LoopArgs,
     /// Only the runs of this law; repeatable.
     #[arg(long = "controller", value_name = "NAME", value_parser = parse_law)]
     pub controllers: Vec<LawKind>,
@@ -48,14 +39,6 @@ pub struct Args {
     /// fast as possible (the trace then equals `hil sim`'s).
     #[arg(long)]
     pub lockstep: bool,
-    /// Command deadline after the start of each period, us [default: 500; 800 on classic
-    /// CAN, whose five frames alone take up to 635 us of bus time at 1 Mbit/s].
-    #[arg(long, value_name = "US")]
-    pub deadline_us: Option<u64>,
-    /// Consecutive deadline misses after which the plant goes to its safe state (default:
-    /// 20 ms worth).
-    #[arg(long, default_value_t = 20, value_name = "N")]
-    pub safe_after_misses: u64,
     /// The controller spins on its subscriber instead of sleeping on the event.
     #[arg(long)]
     pub busy_poll: bool,
@@ -64,9 +47,6 @@ pub struct Args {
     /// reported: `timing.plant_wake_spin`); 0: it sleeps to the start.
     #[arg(long, value_name = "US", default_value_t = super::DEFAULT_WAKE_LEAD_US)]
     pub wake_lead_us: u64,
-    /// Do not ask for SCHED_FIFO, CPU pinning, mlockall or cpu_dma_latency.
-    #[arg(long)]
-    pub no_rt: bool,
     /// SCHED_FIFO priority of the plant and the controller.
     #[arg(long, default_value_t = 80, value_name = "1-99")]
     pub priority: u8,
@@ -95,22 +75,9 @@ pub struct Args {
     /// without this flag). `hil doctor` says what a normal user needs.
     #[arg(long)]
     pub allow_root: bool,
-    /// The controller under test is this build: a shared library implementing
-    /// include/hil_controller.h, loaded into the controller process in place of the
-    /// built-in laws (each run of the scenario runs it; its parameters per axis are the
-    /// scenario's `gains.build`, else the PID gains of a `pid` run).
-    #[arg(long, value_name = "LIB.so", conflicts_with = "controller_cmd")]
-    pub controller_lib: Option<PathBuf>,
-    /// The controller under test is this executable (run with `sh -c`), which speaks the
-    /// link protocol itself; it finds the run's configuration in $HIL_RUN_CONFIG.
-    #[arg(long, value_name = "CMD")]
-    pub controller_cmd: Option<String>,
     /// Where to write the JSON report [default: out/<scenario name>/run-report.json].
     #[arg(long, value_name = "OUT")]
     pub json: Option<PathBuf>,
-    /// Write a JUnit report (one test case per gate and per other failure) to this file.
-    #[arg(long, value_name = "OUT.xml")]
-    pub junit: Option<PathBuf>,
     /// Write the trace (the same columns as `hil sim --trace`) to this file.
     #[arg(long, value_name = "OUT.csv")]
     pub trace: Option<PathBuf>,
@@ -118,21 +85,12 @@ pub struct Args {
     /// [default: out/<scenario name>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// A run that no gate of the scenario judged fails (exit 1) instead of ending
-    /// `NOT JUDGED (no gates)` (exit 0).
-    #[arg(long)]
-    pub require_gates: bool,
-    /// Run again, up to N more times, while the verdict is INCONCLUSIVE (exit 3: a gate
-    /// failed only over a window the machine caused); the report lists every attempt.
-    #[arg(long, value_name = "N", default_value_t = 0)]
-    pub retry_inconclusive: u32,
-    /// Print only the verdict line.
-    #[arg(long, short)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub verdict: VerdictArgs,
 }
 
 pub fn run(args: Args) -> Result<Verdict> {
-    let (require_gates, retries) = (args.require_gates, args.retry_inconclusive);
+    let (require_gates, retries) = (args.verdict.require_gates, args.verdict.retry_inconclusive);
     let (opts, outputs) = validate(args)?;
     let stop = stop_flag()?;
     let (mut report, attempts) = super::retry_inconclusive(
@@ -183,9 +141,7 @@ struct Outputs {
 fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
     super::doctor::check_user(a.no_plant, a.allow_root)?;
     scenarios::limits::check_priority(a.priority).map_err(anyhow::Error::msg)?;
-    let link = LinkSpec::parse(&a.link, a.can_fd)?;
-    no_brs(a.can_fd_no_brs);
-    let deadline_us = a.deadline_us.unwrap_or(default_deadline_us(&link));
+    let lp = a.lp.validate()?;
     if let Some(u) = a.max_demand {
         scenarios::limits::check_max_demand(u).map_err(anyhow::Error::msg)?;
     }
@@ -193,8 +149,8 @@ fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
     check_run_values(
         &loaded,
         a.duration,
-        Some(deadline_us),
-        Some(a.safe_after_misses),
+        Some(lp.deadline_us),
+        Some(lp.safe_after_misses),
     )?;
     let period_us = loaded.scenario.period_ns / 1_000;
     if a.wake_lead_us * 4 > period_us {
@@ -205,24 +161,22 @@ fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
             a.wake_lead_us
         );
     }
-    let build =
-        super::controller_build_arg(a.controller_lib.as_deref(), a.controller_cmd.as_deref())?;
     // Before any work: the trace is the bridge's record.
     if a.trace.is_some() && a.no_bridge {
         bail!("--trace needs the bridge (it records the trace): drop --no-bridge");
     }
     let opts = RunOptions {
-        link,
+        link: lp.link,
         scenario: a.scenario,
         controllers: a.controllers,
         seeds: a.seeds,
         duration_s: a.duration,
         lockstep: a.lockstep,
-        deadline_us,
-        safe_after_misses: a.safe_after_misses,
+        deadline_us: lp.deadline_us,
+        safe_after_misses: lp.safe_after_misses,
         busy_poll: a.busy_poll,
         wake_lead_us: a.wake_lead_us,
-        realtime: !a.no_rt,
+        realtime: lp.realtime,
         priority: a.priority,
         noise_canary: !a.no_noise_canary,
         with_bridge: !a.no_bridge,
@@ -232,15 +186,15 @@ fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
         confirm_torque: a.confirm_torque,
         out_dir: a.out,
         rearm_after_commands: None,
-        controller_build: build.as_ref().map(|b| b.build.clone()),
-        controller_build_id: build.map(|b| b.id),
+        controller_build: lp.build.as_ref().map(|b| b.build.clone()),
+        controller_build_id: lp.build.map(|b| b.id),
         soak: false,
     };
     let outputs = Outputs {
         json: a.json,
-        junit: a.junit,
+        junit: a.verdict.junit,
         trace: a.trace,
-        quiet: a.quiet,
+        quiet: a.verdict.quiet,
     };
     Ok((opts, outputs))
 }

@@ -12,10 +12,11 @@ use analysis::soak::report::SoakReport;
 use analysis::verdict::{Attempt, Failure, Verdict};
 use run_folder::names;
 use runtime::orchestrate::RunOptions;
-use runtime::{stop_flag, LinkSpec};
+use runtime::stop_flag;
 
+use super::loop_args::{LoopArgs, VerdictArgs};
 use super::write_json;
-use super::{check_run_values, default_deadline_us, no_brs, parse_duration, parse_law};
+use super::{check_run_values, parse_duration, parse_law};
 
 #[derive(Debug, Parser)]
 pub struct Args {
@@ -25,63 +26,27 @@ pub struct Args {
     /// soak.duration_s, else its duration_s] (at least one period, at most 1e7 s).
     #[arg(long, value_name = "D", value_parser = parse_duration)]
     pub duration: Option<f64>,
-    /// The link: `iceoryx2` or `can:IFACE`.
-    #[arg(long, default_value = "iceoryx2", value_name = "LINK")]
-    pub link: String,
-    /// With `--link can:IFACE`: CAN FD.
-    #[arg(long)]
-    pub can_fd: bool,
-    /// With `--can-fd`: FD frames without bit-rate switching (see `hil run --help`).
-    #[arg(long, requires = "can_fd")]
-    pub can_fd_no_brs: bool,
+    #[command(flatten)]
+    pub lp: LoopArgs,
     /// Only the run of this law (the scenario's first run by default).
     #[arg(long = "controller", value_name = "NAME", value_parser = parse_law)]
     pub controller: Option<LawKind>,
     /// The seed [default: the scenario's first].
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
-    /// The controller build under test: a shared library implementing
-    /// include/hil_controller.h, loaded into the controller process.
-    #[arg(long, value_name = "LIB.so", conflicts_with = "controller_cmd")]
-    pub controller_lib: Option<PathBuf>,
-    /// The controller build under test: an executable (run with `sh -c`) that speaks the
-    /// link protocol itself; it finds the run's configuration in $HIL_RUN_CONFIG.
-    #[arg(long, value_name = "CMD")]
-    pub controller_cmd: Option<String>,
-    /// Command deadline after the start of each period, us [default: 500; 800 on CAN].
-    #[arg(long, value_name = "US")]
-    pub deadline_us: Option<u64>,
-    /// Consecutive deadline misses after which the plant goes to its safe state.
-    #[arg(long, default_value_t = 20, value_name = "N")]
-    pub safe_after_misses: u64,
-    /// Do not ask for SCHED_FIFO, CPU pinning, mlockall or cpu_dma_latency.
-    #[arg(long)]
-    pub no_rt: bool,
     /// Write the JSON report here too (it is always in the run folder as report.json).
     #[arg(long, value_name = "OUT.json")]
     pub json: Option<PathBuf>,
-    /// Write a JUnit report (one test case per gate and per other failure).
-    #[arg(long, value_name = "OUT.xml")]
-    pub junit: Option<PathBuf>,
     /// The folder of the run folders [default: out/<scenario name>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// A soak that no gate of the scenario judged fails (exit 1) instead of ending
-    /// `NOT JUDGED (no gates)` (exit 0).
-    #[arg(long)]
-    pub require_gates: bool,
-    /// Soak again, up to N more times, while the verdict is INCONCLUSIVE (exit 3: only a
-    /// harness stall's gate failed); the report lists every attempt.
-    #[arg(long, value_name = "N", default_value_t = 0)]
-    pub retry_inconclusive: u32,
-    /// Print only the verdict line.
-    #[arg(long, short)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub verdict: VerdictArgs,
 }
 
 pub fn run(a: Args) -> Result<Verdict> {
-    let (json, junit, quiet) = (a.json.clone(), a.junit.clone(), a.quiet);
-    let (require_gates, retries) = (a.require_gates, a.retry_inconclusive);
+    let (json, junit, quiet) = (a.json.clone(), a.verdict.junit.clone(), a.verdict.quiet);
+    let (require_gates, retries) = (a.verdict.require_gates, a.verdict.retry_inconclusive);
     let opts = validate(a)?;
     let stop = stop_flag()?;
     let (mut r, attempts) = super::retry_inconclusive(
@@ -136,37 +101,33 @@ fn soak_once(
 /// before any process starts.
 fn validate(a: Args) -> Result<RunOptions> {
     super::doctor::check_user(false, false)?;
-    let link = LinkSpec::parse(&a.link, a.can_fd)?;
-    no_brs(a.can_fd_no_brs);
+    let lp = a.lp.validate()?;
     let loaded = scenarios::load(&a.scenario)?;
     let s = &loaded.scenario;
     let duration_s = a
         .duration
         .or(s.soak.as_ref().and_then(|k| k.duration_s))
         .unwrap_or(s.duration_s);
-    let deadline_us = a.deadline_us.unwrap_or(default_deadline_us(&link));
     check_run_values(
         &loaded,
         Some(duration_s),
-        Some(deadline_us),
-        Some(a.safe_after_misses),
+        Some(lp.deadline_us),
+        Some(lp.safe_after_misses),
     )?;
     let controller = a.controller.unwrap_or_else(|| s.runs[0].controller);
     let seed = a.seed.unwrap_or(s.seeds[0]);
-    let build =
-        super::controller_build_arg(a.controller_lib.as_deref(), a.controller_cmd.as_deref())?;
     Ok(RunOptions {
-        link,
+        link: lp.link,
         scenario: a.scenario,
         controllers: vec![controller],
         seeds: vec![seed],
         duration_s: Some(duration_s),
         lockstep: false,
-        deadline_us,
-        safe_after_misses: a.safe_after_misses,
+        deadline_us: lp.deadline_us,
+        safe_after_misses: lp.safe_after_misses,
         busy_poll: false,
         wake_lead_us: super::DEFAULT_WAKE_LEAD_US,
-        realtime: !a.no_rt,
+        realtime: lp.realtime,
         priority: 80,
         noise_canary: false,
         with_bridge: true,
@@ -176,8 +137,8 @@ fn validate(a: Args) -> Result<RunOptions> {
         confirm_torque: false,
         out_dir: a.out,
         rearm_after_commands: None,
-        controller_build: build.as_ref().map(|b| b.build.clone()),
-        controller_build_id: build.map(|b| b.id),
+        controller_build: lp.build.as_ref().map(|b| b.build.clone()),
+        controller_build_id: lp.build.map(|b| b.id),
         soak: true,
     })
 }
