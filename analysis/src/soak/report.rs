@@ -16,6 +16,10 @@ use super::trace::TraceStatus;
 use crate::report::{gate_failures, judge, GateBuilder, GateResult};
 use crate::verdict::{Failure, Verdict};
 use run_folder::{RunFolder, LOOP_PROCESSES, PROCESSES};
+use scenarios::plan::RunPlan;
+
+mod summary;
+use summary::write_summary;
 
 /// The JSON report of a soak (`report.json`).
 #[derive(Debug, Clone, Serialize)]
@@ -123,14 +127,6 @@ pub fn build_unwritten(cfg: &run_folder::RunConfig, reason: &str) -> Result<Soak
 
 fn build_of(dir: &Path, folder: &RunFolder, cfg: &run_folder::RunConfig) -> Result<SoakReport> {
     let (s, plan) = cfg.plan()?;
-    let scenario_source = match cfg.scenario()?.1 {
-        true => format!("{} (the run's own resolved copy)", run_folder::names::SCENARIO),
-        false => format!(
-            "{} as it is now: the folder predates its own {} copy, so the report follows later edits of the file",
-            cfg.scenario.display(),
-            run_folder::names::SCENARIO
-        ),
-    };
     let steal_path = folder.host_steal();
     let steal = run_folder::steal::read(&steal_path)?;
     let host_steal_ms = steal_path
@@ -140,10 +136,106 @@ fn build_of(dir: &Path, folder: &RunFolder, cfg: &run_folder::RunConfig) -> Resu
         .with_steal(steal)
         .with_deadline_us(cfg.deadline_us);
     let trace_path = folder.trace_mcap();
-    // A run stopped before its first period has no trace: nothing read, said below.
+    let (status, last_k) = read_trace(&trace_path, &mut a)?;
+    let (mut gates, metrics) = metric_gates(&mut a, &trace_path, &s, &plan)?;
+    let injections = folder.process_faults().get().unwrap_or_default();
+    let faults = a.faults(&injections, cfg.safe_after_misses, cfg.deadline_us);
+    gates.extend(a.gates(&s, &plan.label, plan.seed, &faults));
+    let timing = a.timing();
+    // A period the bridge never received (it fell behind by more than its subscriber buffer)
+    // is a hole in the evidence: the run cannot pass on what was not seen.
+    let missing_periods = timing.periods.saturating_sub(status.records);
+    gates.extend(record_gates(&plan, timing.periods, missing_periods));
+    let mut failures = gate_failures(&gates);
+    let found = FolderRecords::read(folder, &status, last_k)?;
+    failures.extend(found.failures);
+    let build_contract = folder.controller_build().get();
+    if let Some(b) = &build_contract {
+        failures.extend(crate::verdict::build_failures(b));
+    }
+    let (harness_stalls, harness_stall_count) = a.harness_stalls();
+    let count_of = |who| {
+        harness_stalls
+            .iter()
+            .filter(|h| h.attribution == who)
+            .count() as u64
+    };
+    let (machine_window_count, controller_window_count) = (
+        count_of(super::analysis::Attribution::Machine),
+        count_of(super::analysis::Attribution::Controller),
+    );
+    // A folder that cannot be written (a full disk) still gives the report (to `--json`
+    // elsewhere, and on stdout): each failed write is said in it.
+    let mut io_errors = Vec::new();
+    a.finish_plots();
+    let plots = write_plots(dir, &a, &s.faults, &harness_stalls, &gates).unwrap_or_else(|e| {
+        io_errors.push(format!("{e:#}"));
+        Vec::new()
+    });
+    let report = SoakReport {
+        mode: "soak",
+        scenario: s.name.clone(),
+        file: cfg.scenario.display().to_string(),
+        link: cfg.link.name(),
+        controller: controller_name(cfg, &plan),
+        controller_build: cfg.controller_build_id.clone(),
+        build_contract,
+        verdict: judge(&gates, &failures),
+        failures,
+        attempts: Vec::new(),
+        metrics,
+        duration_s: plan.duration_s,
+        recorded_s: timing.periods as f64 * plan.plant.period_ns as f64 * 1e-9,
+        seed: plan.seed,
+        timing,
+        axes: a.axes(),
+        faults,
+        unexpected_safe_states: a.unexpected_safe_states().to_vec(),
+        harness_stall_count,
+        machine_window_count,
+        controller_window_count,
+        harness_stalls,
+        host_steal_ms,
+        cpu_evidence: a.cpu_evidence(),
+        judged_fraction: a.judged_fraction(),
+        gates,
+        memory: found.memory,
+        processes: found.processes,
+        loop_allocations: found.loop_allocations,
+        rt: found.rt,
+        trace: status,
+        missing_periods,
+        interval_log: folder
+            .round_trip_hlog()
+            .exists()
+            .then(|| run_folder::names::ROUND_TRIP_HLOG.to_string()),
+        plots,
+        run_dir: dir.display().to_string(),
+        scenario_source: scenario_source(cfg)?,
+        io_errors,
+    };
+    Ok(write_report_files(dir, folder, report))
+}
+
+/// Where the report's scenario came from: the run's own copy, or (a folder older than the
+/// copy) the file as it is now.
+fn scenario_source(cfg: &run_folder::RunConfig) -> Result<String> {
+    Ok(match cfg.scenario()?.1 {
+        true => format!("{} (the run's own resolved copy)", run_folder::names::SCENARIO),
+        false => format!(
+            "{} as it is now: the folder predates its own {} copy, so the report follows later edits of the file",
+            cfg.scenario.display(),
+            run_folder::names::SCENARIO
+        ),
+    })
+}
+
+/// Feeds the trace to the analysis (then finished); its status and the last period read. A
+/// run stopped before its first period has no trace: nothing read, and the status says so.
+fn read_trace(trace_path: &Path, a: &mut Analyzer) -> Result<(TraceStatus, Option<u64>)> {
     let mut last_k: Option<u64> = None;
     let status = if trace_path.exists() {
-        super::trace::read(&trace_path, |r| {
+        super::trace::read(trace_path, |r| {
             last_k = Some(r.k);
             a.push(r);
             Ok(())
@@ -160,164 +252,125 @@ fn build_of(dir: &Path, folder: &RunFolder, cfg: &run_folder::RunConfig) -> Resu
         }
     };
     a.finish();
-    let (metric_gates, metrics) = metric_gates(&mut a, &trace_path, &s, &plan)?;
-    let injections = folder.process_faults().get().unwrap_or_default();
-    let faults = a.faults(&injections, cfg.safe_after_misses, cfg.deadline_us);
-    let mut gates = metric_gates;
-    gates.extend(a.gates(&s, &plan.label, plan.seed, &faults));
-    let timing = a.timing();
-    let mut failures = Vec::new();
-    let recorded_s = timing.periods as f64 * plan.plant.period_ns as f64 * 1e-9;
-    let complete = timing.periods >= plan.sample_count();
-    let mut run_gates = GateBuilder::new(&plan.label, plan.seed);
-    run_gates
-        .check(
-            "the run went to its end (every period recorded)",
-            Some(timing.periods as f64),
-            Some(plan.sample_count() as f64),
-            None,
-            complete,
-        )
-        .builtin();
-    // A period the bridge never received (it fell behind by more than its subscriber buffer)
-    // is a hole in the evidence: the run cannot pass on what was not seen.
-    let missing_periods = timing.periods.saturating_sub(status.records);
-    run_gates
-        .check(
-            format!("every period is in the trace ({missing_periods} missing)"),
-            Some(missing_periods as f64),
-            None,
-            Some(0.0),
-            missing_periods == 0,
-        )
-        .builtin();
-    gates.extend(run_gates.finish());
-    if status.truncated {
-        failures.push(Failure::TraceEndsEarly {
-            last_k,
-            records: status.records,
-            error: status.error.clone().unwrap_or_default(),
-        });
-    }
-    // Messages not from the run's processes (their MAC failed), as the bridge counted them.
-    if let Some(b) = folder.bridge_report().get() {
-        let t = &b.timing;
-        if let Some((commands, samples)) = t.forged() {
+    Ok((status, last_k))
+}
+
+/// The gates of the record itself: the run went to its end, and every period is in the trace.
+fn record_gates(plan: &RunPlan, periods: u64, missing_periods: u64) -> Vec<GateResult> {
+    let mut b = GateBuilder::new(&plan.label, plan.seed);
+    b.check(
+        "the run went to its end (every period recorded)",
+        Some(periods as f64),
+        Some(plan.sample_count() as f64),
+        None,
+        periods >= plan.sample_count(),
+    )
+    .builtin();
+    b.check(
+        format!("every period is in the trace ({missing_periods} missing)"),
+        Some(missing_periods as f64),
+        None,
+        Some(0.0),
+        missing_periods == 0,
+    )
+    .builtin();
+    b.finish()
+}
+
+/// What the run folder's other files say: the failures they record (in this order: the
+/// trace ending early, forged messages, the orchestrator's stop, a process that died, the
+/// loop's allocations) and the records the report shows as the files' JSON (null when
+/// missing).
+struct FolderRecords {
+    failures: Vec<Failure>,
+    memory: serde_json::Value,
+    processes: serde_json::Value,
+    loop_allocations: serde_json::Map<String, serde_json::Value>,
+    rt: serde_json::Map<String, serde_json::Value>,
+}
+
+impl FolderRecords {
+    fn read(folder: &RunFolder, status: &TraceStatus, last_k: Option<u64>) -> Result<Self> {
+        let mut failures = Vec::new();
+        if status.truncated {
+            failures.push(Failure::TraceEndsEarly {
+                last_k,
+                records: status.records,
+                error: status.error.clone().unwrap_or_default(),
+            });
+        }
+        // Messages not from the run's processes (their MAC failed), as the bridge counted.
+        if let Some((commands, samples)) =
+            folder.bridge_report().get().and_then(|b| b.timing.forged())
+        {
             failures.push(Failure::Forged { commands, samples });
         }
-    }
-    // Why the orchestrator stopped the run, when it wrote it (Ctrl-C during start-up).
-    if let Some(stop) = folder.stop().get() {
-        failures.push(Failure::Stopped {
-            reason: stop.reason,
-        });
-    }
-    let processes = folder.processes().get();
-    for p in processes.iter().flatten() {
-        if !p.success && !p.stopped {
+        // Why the orchestrator stopped the run, when it wrote it (Ctrl-C during start-up).
+        if let Some(stop) = folder.stop().get() {
+            failures.push(Failure::Stopped {
+                reason: stop.reason,
+            });
+        }
+        let processes = folder.processes().get();
+        for p in processes
+            .iter()
+            .flatten()
+            .filter(|p| !p.success && !p.stopped)
+        {
             failures.push(Failure::ProcessDied {
                 process: p.name.clone(),
                 status: p.status.clone(),
             });
         }
-    }
-    let mut loop_allocations = serde_json::Map::new();
-    for name in LOOP_PROCESSES {
-        if let Some(c) = folder.loop_allocations(name).get() {
-            let n = c.allocations;
-            if n > 0 {
-                failures.push(Failure::LoopAllocated {
-                    process: name.into(),
-                    allocations: n,
-                });
+        let mut loop_allocations = serde_json::Map::new();
+        for name in LOOP_PROCESSES {
+            if let Some(c) = folder.loop_allocations(name).get() {
+                if c.allocations > 0 {
+                    failures.push(Failure::LoopAllocated {
+                        process: name.into(),
+                        allocations: c.allocations,
+                    });
+                }
+                loop_allocations.insert(name.into(), serde_json::to_value(c)?);
             }
-            loop_allocations.insert(name.into(), serde_json::to_value(c)?);
         }
-    }
-    let mut rt = serde_json::Map::new();
-    for name in PROCESSES {
-        if let Some(g) = folder.rt(name).get() {
-            rt.insert(name.into(), serde_json::to_value(g)?);
+        let mut rt = serde_json::Map::new();
+        for name in PROCESSES {
+            if let Some(g) = folder.rt(name).get() {
+                rt.insert(name.into(), serde_json::to_value(g)?);
+            }
         }
+        Ok(Self {
+            failures,
+            memory: folder
+                .memory()
+                .get()
+                .map_or(Ok(serde_json::Value::Null), serde_json::to_value)?,
+            processes: processes.map_or(Ok(serde_json::Value::Null), serde_json::to_value)?,
+            loop_allocations,
+            rt,
+        })
     }
-    failures.splice(0..0, gate_failures(&gates));
-    let build_contract = folder.controller_build().get();
-    if let Some(b) = &build_contract {
-        failures.extend(crate::verdict::build_failures(b));
-    }
-    let (harness_stalls, harness_stall_count) = a.harness_stalls();
-    // A folder that cannot be written (a full disk) still gives the report (to `--json`
-    // elsewhere, and on stdout): each failed write is said in it.
-    let mut io_errors = Vec::new();
-    a.finish_plots();
-    let plots = write_plots(dir, &a, &s.faults, &harness_stalls, &gates).unwrap_or_else(|e| {
-        io_errors.push(format!("{e:#}"));
-        Vec::new()
-    });
-    let controller = match &cfg.controller_build {
+}
+
+/// `builtin:LAW`, `library:PATH` or `command:CMD`.
+fn controller_name(cfg: &run_folder::RunConfig, plan: &RunPlan) -> String {
+    match &cfg.controller_build {
         None => format!("builtin:{}", plan.controller.name()),
         Some(run_folder::ControllerBuild::Library { path }) => {
             format!("library:{}", path.display())
         }
         Some(run_folder::ControllerBuild::Command { command }) => format!("command:{command}"),
-    };
-    let hlog = folder.round_trip_hlog();
-    let mut report = SoakReport {
-        mode: "soak",
-        scenario: s.name.clone(),
-        file: cfg.scenario.display().to_string(),
-        link: cfg.link.name(),
-        controller,
-        controller_build: cfg.controller_build_id.clone(),
-        build_contract,
-        verdict: judge(&gates, &failures),
-        failures,
-        attempts: Vec::new(),
-        metrics,
-        duration_s: plan.duration_s,
-        recorded_s,
-        seed: plan.seed,
-        timing,
-        axes: a.axes(),
-        faults,
-        unexpected_safe_states: a.unexpected_safe_states().to_vec(),
-        harness_stall_count,
-        machine_window_count: harness_stalls
-            .iter()
-            .filter(|h| h.attribution == super::analysis::Attribution::Machine)
-            .count() as u64,
-        controller_window_count: harness_stalls
-            .iter()
-            .filter(|h| h.attribution == super::analysis::Attribution::Controller)
-            .count() as u64,
-        harness_stalls,
-        host_steal_ms,
-        cpu_evidence: a.cpu_evidence(),
-        judged_fraction: a.judged_fraction(),
-        gates,
-        // As the report has always shown them: the files' JSON (null when missing).
-        memory: folder
-            .memory()
-            .get()
-            .map_or(Ok(serde_json::Value::Null), serde_json::to_value)?,
-        processes: processes.map_or(Ok(serde_json::Value::Null), serde_json::to_value)?,
-        loop_allocations,
-        rt,
-        trace: status,
-        missing_periods,
-        interval_log: hlog
-            .exists()
-            .then(|| run_folder::names::ROUND_TRIP_HLOG.to_string()),
-        plots,
-        run_dir: dir.display().to_string(),
-        scenario_source,
-        io_errors,
-    };
-    let written = run_folder::write_atomic(
-        &folder.soak_report(),
-        serde_json::to_string_pretty(&report)?.as_bytes(),
-    )
-    .and_then(|()| write_summary(dir, &report));
+    }
+}
+
+/// Writes `report.json` and the summary page; a write that failed (a full disk) is said in
+/// the report, which then fails: the folder lacks what the verdict rests on.
+fn write_report_files(dir: &Path, folder: &RunFolder, mut report: SoakReport) -> SoakReport {
+    let written = serde_json::to_string_pretty(&report)
+        .map_err(anyhow::Error::from)
+        .and_then(|json| run_folder::write_atomic(&folder.soak_report(), json.as_bytes()))
+        .and_then(|()| write_summary(dir, &report));
     if let Err(e) = written {
         report.io_errors.push(format!("{e:#}"));
     }
@@ -327,7 +380,7 @@ fn build_of(dir: &Path, folder: &RunFolder, cfg: &run_folder::RunConfig) -> Resu
             errors: report.io_errors.clone(),
         });
     }
-    Ok(report)
+    report
 }
 
 /// The scenario's metric gates judged over the soak's judged periods: the second pass over
@@ -529,249 +582,4 @@ fn slug(s: &str) -> String {
         }
     }
     o.trim_matches('-').to_string()
-}
-
-fn fmt_opt(v: Option<f64>) -> String {
-    v.map_or("-".into(), |x| format!("{x:.3}"))
-}
-
-fn write_summary(dir: &Path, r: &SoakReport) -> Result<()> {
-    use plots::Block;
-    let t = &r.timing;
-    let lat = |name: &str, l: &rt::stats::LatencySummary| {
-        vec![
-            name.to_string(),
-            fmt_opt(l.p50),
-            fmt_opt(l.p99),
-            fmt_opt(l.p999),
-            fmt_opt(l.max),
-            l.count.to_string(),
-        ]
-    };
-    let mut blocks = vec![Block::Text(format!(
-        "Scenario `{}` ({}), controller {}, link {}, seed {}: {:.1} s of {:.1} s recorded.",
-        r.scenario, r.file, r.controller, r.link, r.seed, r.recorded_s, r.duration_s
-    ))];
-    if !r.failures.is_empty() {
-        blocks.push(Block::Heading("Why it failed".into()));
-        let failures: Vec<String> = r.failures.iter().map(|f| f.to_string()).collect();
-        blocks.push(Block::Pre(failures.join("\n")));
-    }
-    blocks.push(Block::Heading("Gates".into()));
-    blocks.push(Block::Table {
-        header: vec![
-            "gate".into(),
-            "value".into(),
-            "bound".into(),
-            "result".into(),
-        ],
-        rows: r
-            .gates
-            .iter()
-            .map(|g| {
-                let bound = match (g.min, g.max) {
-                    (Some(a), Some(b)) => format!("[{a}, {b}]"),
-                    (Some(a), None) => format!(">= {a}"),
-                    (None, Some(b)) => format!("<= {b}"),
-                    (None, None) => "-".into(),
-                };
-                vec![
-                    g.name.clone(),
-                    fmt_opt(g.value),
-                    bound,
-                    if g.passed { "pass" } else { "FAIL" }.into(),
-                ]
-            })
-            .collect(),
-    });
-    blocks.push(Block::Heading("Timing".into()));
-    blocks.push(Block::Table {
-        header: ["", "p50 us", "p99 us", "p99.9 us", "max us", "count"]
-            .map(String::from)
-            .to_vec(),
-        rows: vec![
-            lat("round trip", &t.round_trip_us),
-            lat("plant wake lateness", &t.plant_wake_lateness_us),
-            lat("controller compute", &t.controller_compute_us),
-        ],
-    });
-    blocks.push(Block::Text(format!(
-        "{} periods; {} deadline misses (longest run {}), {} overruns, {} samples lost, {} duplicated, {} stale, {} corrupt messages dropped; safe state entered {} times, left {} times.",
-        t.periods, t.deadline_misses, t.max_consecutive_misses, t.overruns, t.lost_samples,
-        t.duplicate_samples, t.stale_samples, t.corrupt_dropped, t.safe_state_entries,
-        t.safe_state_exits
-    )));
-    blocks.push(Block::Heading("Tracking".into()));
-    blocks.push(Block::Text(format!(
-        "Judged (outside every fault's and stall's window, after settle_s): {} of the periods.",
-        r.judged_fraction
-            .map_or("-".into(), |f| format!("{:.1} %", f * 100.0))
-    )));
-    blocks.push(Block::Table {
-        header: [
-            "axis",
-            "max deg (outside faults)",
-            "rms deg",
-            "max deg (all)",
-            "saturated %",
-        ]
-        .map(String::from)
-        .to_vec(),
-        rows: r
-            .axes
-            .iter()
-            .map(|(n, a)| {
-                vec![
-                    n.clone(),
-                    fmt_opt(a.max_tracking_error_deg),
-                    fmt_opt(a.rms_tracking_error_deg),
-                    fmt_opt(a.max_tracking_error_all_deg),
-                    format!("{:.2}", a.saturated_pct),
-                ]
-            })
-            .collect(),
-    });
-    blocks.push(Block::Heading("Faults".into()));
-    blocks.push(Block::Table {
-        header: [
-            "#",
-            "fault",
-            "start s",
-            "duration s",
-            "detected",
-            "observed",
-            "recovered",
-        ]
-        .map(String::from)
-        .to_vec(),
-        rows: r
-            .faults
-            .iter()
-            .map(|f| {
-                vec![
-                    f.index.to_string(),
-                    format!(
-                        "{}{}",
-                        f.label,
-                        f.axis.as_ref().map_or(String::new(), |a| format!(" ({a})"))
-                    ),
-                    format!("{}", f.start_s),
-                    format!("{}", f.duration_s),
-                    f.detected.to_string(),
-                    f.observed.clone(),
-                    match (f.recovered, f.recovery_time_s) {
-                        (true, Some(t)) => format!("yes, {t:.3} s"),
-                        (false, Some(t)) => format!("NO ({t:.3} s)"),
-                        _ => "NO (run ended)".into(),
-                    },
-                ]
-            })
-            .collect(),
-    });
-    if !r.unexpected_safe_states.is_empty() {
-        blocks.push(Block::Heading(
-            "Safe-state entries no fault explains".into(),
-        ));
-        blocks.push(Block::Table {
-            header: ["t s", "controller silent ms", "plant overruns meanwhile"]
-                .map(String::from)
-                .to_vec(),
-            rows: r
-                .unexpected_safe_states
-                .iter()
-                .map(|u| {
-                    vec![
-                        format!("{:.3}", u.t_s),
-                        format!("{:.1}", u.controller_silent_ms),
-                        u.plant_overruns_meanwhile.to_string(),
-                    ]
-                })
-                .collect(),
-        });
-    }
-    if !r.harness_stalls.is_empty() || r.host_steal_ms.is_some_and(|m| m > 0.0) {
-        blocks.push(Block::Heading(
-            "Harness stalls (the machine stopped the loop)".into(),
-        ));
-        blocks.push(Block::Text(format!(
-            "{} stalls did what a gate judges (an error out of bounds, the safe state, a run of misses too long), {} of them the machine's on measured evidence; {} windows were the controller's (its steps took the time: they excuse nothing); hypervisor steal over the run: {} ms. Each stall's window is judged like a fault's: excluded from the tracking, safe-state and consecutive-miss gates, the loop back within its bounds by the window's end.",
-            r.harness_stall_count,
-            r.machine_window_count,
-            r.controller_window_count,
-            r.host_steal_ms.map_or("-".into(), |m| format!("{m:.0}"))
-        )));
-        blocks.push(Block::Table {
-            header: [
-                "start s",
-                "end s",
-                "attribution",
-                "evidence",
-                "controller silent ms",
-                "misses",
-                "overruns",
-                "safe state",
-                "recovered",
-            ]
-            .map(String::from)
-            .to_vec(),
-            rows: r
-                .harness_stalls
-                .iter()
-                .map(|h| {
-                    vec![
-                        format!("{:.3}", h.start_s),
-                        h.end_s.map_or("-".into(), |e| format!("{e:.3}")),
-                        format!("{:?}", h.attribution).to_lowercase(),
-                        h.evidence.clone(),
-                        format!("{:.1}", h.controller_silent_ms),
-                        h.deadline_misses.to_string(),
-                        h.overruns.to_string(),
-                        h.safe_state_entered_s
-                            .map_or("no".into(), |t| format!("entered {t:.3} s")),
-                        match (h.recovered, h.recovery_time_s) {
-                            (true, Some(t)) => format!("yes, {t:.3} s"),
-                            (false, Some(t)) => format!("NO ({t:.3} s)"),
-                            _ => "NO (run ended)".into(),
-                        },
-                    ]
-                })
-                .collect(),
-        });
-    }
-    blocks.push(Block::Heading("Memory (resident set size)".into()));
-    let mem_rows: Vec<Vec<String>> = r.memory["processes"]
-        .as_object()
-        .into_iter()
-        .flatten()
-        .map(|(n, m)| {
-            vec![
-                n.clone(),
-                m["start_kib"].to_string(),
-                m["end_kib"].to_string(),
-                m["max_kib"].to_string(),
-            ]
-        })
-        .collect();
-    blocks.push(Block::Table {
-        header: ["process", "start KiB", "end KiB", "max KiB"]
-            .map(String::from)
-            .to_vec(),
-        rows: mem_rows,
-    });
-    blocks.push(Block::Heading("Plots".into()));
-    for p in &r.plots {
-        blocks.push(Block::Image {
-            path: p.clone(),
-            caption: p.clone(),
-        });
-    }
-    let page = plots::Page {
-        title: format!("Soak: {}", r.scenario),
-        verdict: r.verdict.to_string(),
-        blocks,
-    };
-    let folder = RunFolder::new(dir);
-    plots::write_html(&folder.summary_html(), &page)?;
-    plots::write_markdown(&folder.summary_md(), &page)?;
-    Ok(())
 }
