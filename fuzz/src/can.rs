@@ -21,7 +21,7 @@ const IDS: [u32; 7] = [
     FD_COMMAND_ID,
 ];
 
-fn variant(g: &mut Gen) -> Variant {
+pub(crate) fn variant(g: &mut Gen) -> Variant {
     if g.chance(0.5) {
         Variant::Classic
     } else {
@@ -29,7 +29,7 @@ fn variant(g: &mut Gen) -> Variant {
     }
 }
 
-fn sample(g: &mut Gen, k: u64) -> SampleMsg {
+pub(crate) fn sample(g: &mut Gen, k: u64) -> SampleMsg {
     let mut s = SampleMsg {
         seq: k,
         plant_time_ns: g.u64(),
@@ -48,7 +48,7 @@ fn sample(g: &mut Gen, k: u64) -> SampleMsg {
     s
 }
 
-fn command(g: &mut Gen, k: u64) -> CommandMsg {
+pub(crate) fn command(g: &mut Gen, k: u64) -> CommandMsg {
     CommandMsg {
         seq: k,
         axes: [(); AXES].map(|_| AxisCommand { u: g.f64() }),

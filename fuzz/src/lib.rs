@@ -1,6 +1,8 @@
 //! Structured random and mutated inputs for the parts of the harness that read what another
 //! party wrote (issue 14, item 5): the CAN frame decoders and assemblers, the shared-memory
-//! message checks (codec, CRC, keyed MAC) and the scenario loader with the plan of its runs.
+//! message checks (codec, CRC, keyed MAC), the DBC files' round trip (the frames read through
+//! the DBC's signal definitions give what the codec decodes) and the scenario loader with the
+//! plan of its runs.
 //! Each input must come back as a value or an error, never a panic; where a round trip is
 //! defined (an encoded message decoded), it must give back every bit.
 //!
@@ -20,6 +22,7 @@ use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 mod can;
+mod dbc;
 mod scenario;
 mod wire;
 
@@ -40,6 +43,10 @@ pub fn targets() -> Vec<Target> {
         Target {
             name: "can-command-decoder",
             run: can::command_decoder,
+        },
+        Target {
+            name: "dbc-round-trip",
+            run: dbc::round_trip,
         },
         Target {
             name: "wire-messages",

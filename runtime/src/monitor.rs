@@ -609,6 +609,18 @@ fn finish_outputs(cfg: &RunConfig, a: &mut Assembler) -> Result<()> {
     Ok(())
 }
 
+/// The plant's own count of its periods (it writes it when its loop ends, before the
+/// bridge's last 300 ms), else what the truth says.
+fn plant_periods(cfg: &RunConfig, a: &Assembler) -> Option<u64> {
+    cfg.folder()
+        .plant_timing()
+        .get()
+        .map(|t| t.periods)
+        .into_iter()
+        .chain(a.newest_truth.map(|k| k + 1))
+        .max()
+}
+
 /// The run's timing, from what the assembler measured, the streams' losses and the machine
 /// noise the canary saw.
 fn timing_of(
@@ -618,16 +630,7 @@ fn timing_of(
     noise: Option<NoiseReport>,
     n: u64,
 ) -> Result<Timing> {
-    // The plant's own count of its periods (it writes it when its loop ends, before the
-    // bridge's last 300 ms), else what the truth says.
-    let plant_periods = cfg
-        .folder()
-        .plant_timing()
-        .get()
-        .map(|t| t.periods)
-        .into_iter()
-        .chain(a.newest_truth.map(|k| k + 1))
-        .max();
+    let plant_periods = plant_periods(cfg, a);
     let end_k = plant_periods.unwrap_or(0);
     // The receive counters of the newest telemetry received (see `analysis::timing`).
     let c = a.last_telemetry.unwrap_or_default();

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use can_dbc::{AttributeValue, ByteOrder, Dbc, Message, MessageId, ValueType};
-use transport::can::dbc::dbc;
+use transport::can::dbc::{dbc, signal_raw};
 use transport::can::protocol::{
     encode_command, encode_sample, quantize_command, SampleAssembler, TxCounters,
 };
@@ -37,21 +37,6 @@ impl Rng {
     }
 }
 
-/// Raw value of a little-endian (Intel) signal, sign-extended when signed.
-fn extract(data: &[u8], start: u64, size: u64, signed: bool) -> i64 {
-    let mut raw: u64 = 0;
-    for i in 0..size {
-        let b = start + i;
-        let bit = (data[(b / 8) as usize] >> (b % 8)) & 1;
-        raw |= u64::from(bit) << i;
-    }
-    if signed && size < 64 && raw >> (size - 1) & 1 == 1 {
-        (raw | !0u64 << size) as i64
-    } else {
-        raw as i64
-    }
-}
-
 /// Every signal of the frame's message, physical value by name.
 fn decode(msg: &Message, f: &Frame) -> Vec<(String, f64)> {
     assert_eq!(msg.size, u64::from(f.len), "{} size", msg.name);
@@ -60,7 +45,7 @@ fn decode(msg: &Message, f: &Frame) -> Vec<(String, f64)> {
         .map(|s| {
             assert_eq!(s.byte_order, ByteOrder::LittleEndian, "{}", s.name);
             assert_eq!(s.offset, 0.0, "{}", s.name);
-            let raw = extract(
+            let raw = signal_raw(
                 f.payload(),
                 s.start_bit,
                 s.size,

@@ -322,6 +322,23 @@ fn quote(s: &str) -> String {
     s.replace('"', "'")
 }
 
+/// The raw value of a little-endian (Intel) signal of `size` bits from `start_bit`, as a DBC
+/// reader takes it from a payload: `sum(bit(start_bit + i) << i)`, sign-extended when
+/// `signed`. (The tests and the fuzzer read the frames through the DBC with it.)
+pub fn signal_raw(payload: &[u8], start_bit: u64, size: u64, signed: bool) -> i64 {
+    let mut raw: u64 = 0;
+    for i in 0..size.min(64) {
+        let b = start_bit + i;
+        let bit = (payload[(b / 8) as usize] >> (b % 8)) & 1;
+        raw |= u64::from(bit) << i;
+    }
+    if signed && (1..64).contains(&size) && raw >> (size - 1) & 1 == 1 {
+        (raw | !0u64 << size) as i64
+    } else {
+        raw as i64
+    }
+}
+
 /// The DBC file of the variant's frame set.
 pub fn dbc(v: Variant) -> String {
     let msgs = messages(v);
