@@ -17,9 +17,14 @@ use scenarios::plan::{plan, RunFilter};
 use scenarios::Scenario;
 use sim::runner::{run_lockstep_over, TraceRow, Wire};
 
-/// The DBC text of the classic (`fd = false`) or CAN FD frame set.
-pub fn dbc_text(fd: bool) -> String {
-    transport::can::dbc::dbc(if fd { Variant::Fd } else { Variant::Classic })
+/// The DBC text of the classic (`fd = false`) or CAN FD frame set; `mac`: a keyed run's FD
+/// frame set (each feedback and command frame with its MAC).
+pub fn dbc_text(fd: bool, mac: bool) -> String {
+    match (fd, mac) {
+        (true, true) => transport::can::dbc::dbc_fd_mac(),
+        (true, false) => transport::can::dbc::dbc(Variant::Fd),
+        (false, _) => transport::can::dbc::dbc(Variant::Classic),
+    }
 }
 
 /// Both variants' bus load.
@@ -27,6 +32,8 @@ pub fn dbc_text(fd: bool) -> String {
 pub struct BusLoadReport {
     pub classic: BusLoad,
     pub fd: BusLoad,
+    /// A keyed run's FD frame set (each feedback and command frame with its MAC).
+    pub fd_mac: BusLoad,
 }
 
 /// Classic at `bitrate`; FD at `bitrate` (arbitration) and `fd_bitrate` (data).
@@ -34,6 +41,7 @@ pub fn busload(bitrate: u64, fd_bitrate: u64, period_us: u64) -> BusLoadReport {
     BusLoadReport {
         classic: load(Variant::Classic, bitrate, fd_bitrate, period_us),
         fd: load(Variant::Fd, bitrate, fd_bitrate, period_us),
+        fd_mac: transport::can::busload::load_keyed_fd(bitrate, fd_bitrate, period_us),
     }
 }
 
@@ -43,7 +51,7 @@ fn mbit(b: u64) -> String {
 
 /// Prints one table per variant.
 pub fn print_busload(out: &mut impl Write, r: &BusLoadReport) -> io::Result<()> {
-    for l in [&r.classic, &r.fd] {
+    for l in [&r.classic, &r.fd, &r.fd_mac] {
         match l.variant {
             Variant::Classic => writeln!(
                 out,
@@ -53,10 +61,15 @@ pub fn print_busload(out: &mut impl Write, r: &BusLoadReport) -> io::Result<()> 
             )?,
             Variant::Fd => writeln!(
                 out,
-                "CAN FD at {}/{} Mbit/s (arbitration/data), period {} us, worst-case bit stuffing",
+                "CAN FD at {}/{} Mbit/s (arbitration/data), period {} us, worst-case bit stuffing{}",
                 mbit(l.bitrate),
                 mbit(l.fd_bitrate),
-                l.period_us
+                l.period_us,
+                if l.keyed {
+                    ", a keyed run (the feedback and the command with their 16-byte MAC)"
+                } else {
+                    ""
+                }
             )?,
         }
         writeln!(

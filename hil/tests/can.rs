@@ -91,6 +91,14 @@ fn lockstep_equals_sim(fd: bool) {
     for k in ["crc_errors", "counter_errors", "lost_frames"] {
         assert_eq!(t[k], 0, "{k}: {t}");
     }
+    // CAN FD frames carry the run's MAC (checked: none forged); classic frames have no room
+    // for one (not checked: null).
+    for k in ["forged_commands", "forged_samples"] {
+        match fd {
+            true => assert_eq!(t[k], 0, "{k}: {t}"),
+            false => assert!(t[k].is_null(), "{k}: {t}"),
+        }
+    }
 }
 
 #[test]
@@ -588,4 +596,98 @@ fn an_external_c_executable_speaking_the_can_protocol_is_the_controller() {
     } else {
         eprintln!("not judged: the emulator did not keep real time: tracking not judged");
     }
+}
+
+/// Issue 14, item 2 on CAN FD: a node on the bus that knows the frame set but not the run's
+/// key, and answers every SYNC with a command whose ID, alive counter, echo and E2E CRC are
+/// right, has none of them applied: each is refused for its MAC and counted
+/// (`timing.forged_commands`), and the run fails naming the cause.
+#[test]
+#[ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"]
+fn commands_forged_on_the_fd_bus_without_the_key_are_refused_counted_and_fail_the_run() {
+    use transport::can::protocol::{encode_command, TxCounters};
+    use transport::can::{Variant, SYNC_ID};
+    use transport::socketcan_link::{open_socket, read_frame, write_frame};
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("r.json");
+    let link = format!("can:{}", iface());
+    let forger = open_socket(&iface(), true, &[SYNC_ID]).expect("a CAN FD socket");
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_hil"))
+        .current_dir(root())
+        .args([
+            "run",
+            "scenarios/three-axis-scan.json",
+            "--link",
+            &link,
+            "--can-fd",
+        ])
+        .args([
+            "--controller",
+            "pid",
+            "--duration",
+            "3",
+            "--json",
+            s(&report),
+        ])
+        .args(["--out", s(&dir.path().join("runs"))])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("hil run");
+    // Answer SYNCs for 2.5 s of the run with full-scale commands, MAC bytes random.
+    let mut tx = TxCounters::default();
+    let mut sent = 0u64;
+    let until = rt::monotonic_ns() + 8_000_000_000;
+    let mut answering_since = None;
+    while rt::monotonic_ns() < until {
+        let Some(f) = read_frame(&forger, rt::monotonic_ns() + 100_000_000).unwrap() else {
+            if answering_since.is_some() {
+                break; // the run ended
+            }
+            continue;
+        };
+        if f.id != SYNC_ID || f.len != 4 {
+            continue;
+        }
+        let since = *answering_since.get_or_insert_with(rt::monotonic_ns);
+        if rt::monotonic_ns() - since > 2_500_000_000 {
+            break;
+        }
+        let k = u64::from(u32::from_le_bytes(f.data[..4].try_into().unwrap()));
+        let c = transport::CommandMsg {
+            seq: k,
+            axes: [transport::AxisCommand { u: 20.0 }; 3],
+            ..transport::CommandMsg::default()
+        };
+        let mut cmd = encode_command(Variant::Fd, &c, &mut tx);
+        let n = usize::from(cmd.len);
+        let mut junk = [0u8; 16];
+        junk.iter_mut()
+            .enumerate()
+            .for_each(|(i, b)| *b = (k as u8).wrapping_mul(31).wrapping_add(i as u8));
+        cmd.data[n..n + 16].copy_from_slice(&junk);
+        cmd.len += 16;
+        if write_frame(&forger, &cmd).is_ok() {
+            sent += 1;
+        }
+    }
+    let o = child.wait_with_output().unwrap();
+    assert!(sent > 100, "the forger sent {sent} commands");
+    assert_eq!(o.status.code(), Some(1), "{}", describe(&o));
+    let r = json(&report);
+    let t = &r["runs"][0]["timing"];
+    let forged = t["forged_commands"].as_u64().unwrap_or(0);
+    // Every forged frame that reached the plant while it read commands was counted; under
+    // emulation a few may arrive while it does not read (then still refused, later).
+    assert!(
+        forged * 2 > sent,
+        "{forged} of {sent} forged commands counted: {t}"
+    );
+    let failures = r["failures"].to_string();
+    assert!(
+        failures.contains("keyed MAC was not the run's"),
+        "{failures}"
+    );
+    // The controller's side was not attacked: its feedback frames all carried the MAC.
+    assert_eq!(t["forged_samples"], 0, "{t}");
 }

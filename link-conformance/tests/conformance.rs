@@ -59,6 +59,13 @@ fn socketcan_pair(fd: bool) -> (CanPlantEnd, CanControllerEnd) {
     (p, c)
 }
 
+/// A keyed run's CAN FD pair: the feedback and command frames carry the key's MAC.
+fn socketcan_fd_keyed_pair() -> (CanPlantEnd, CanControllerEnd) {
+    let key = transport::wire::LinkKey::random().expect("a key");
+    let (p, c) = socketcan_pair(true);
+    (p.with_key(Some(key.clone())), c.with_key(Some(key)))
+}
+
 conformance_tests!(iceoryx2_real_time, iceoryx2_pair(false, false), &Exact);
 conformance_tests!(iceoryx2_lockstep, iceoryx2_pair(true, false), &Exact);
 conformance_tests!(iceoryx2_busy_poll, iceoryx2_pair(false, true), &Exact);
@@ -100,3 +107,9 @@ fn opening_can_on_a_kernel_without_can_says_so() {
         }
     }
 }
+conformance_tests!(
+    socketcan_fd_keyed,
+    socketcan_fd_keyed_pair(),
+    &CanDelivery(Variant::Fd),
+    ignore = "needs a kernel with vcan: `scripts/vcan-in-vm` runs it (see README, CAN)"
+);

@@ -19,6 +19,19 @@ impl RunConfig {
         IpcConfig::new(self.run_id.clone(), self.lockstep).with_key(key)
     }
 
+    /// The key whose MAC the run's CAN FD frames carry (docs/protocol.md, "The MAC on CAN
+    /// FD"): a keyed run over CAN FD between the harness's own plant emulator and controller
+    /// process. `None` over classic CAN (no room), and with a drive on the bus (`--no-plant`,
+    /// `hil drive-emulator`: a drive knows no key). A key that does not parse is no key, as
+    /// for [`RunConfig::ipc`].
+    pub fn can_fd_key(&self) -> Option<transport::wire::LinkKey> {
+        let fd = matches!(self.link, crate::LinkSpec::Can { fd: true, .. });
+        self.link_key
+            .as_deref()
+            .filter(|_| fd && !self.no_plant && !self.plant_is_drive)
+            .and_then(|h| transport::wire::LinkKey::from_hex(h).ok())
+    }
+
     /// The scenario the run ran: the folder's own resolved copy (`scenario.json`, written by
     /// `hil run`/`hil soak` before the processes start), or, in a folder older than that copy,
     /// the scenario file named in `run.json` as it is now (`from_folder` false).

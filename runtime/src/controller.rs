@@ -120,7 +120,8 @@ fn run_links(
                 *fd,
                 &plan.present_axes(),
                 plan.plant.period_ns,
-            )?;
+            )?
+            .with_key(cfg.can_fd_key());
             if cfg.no_plant {
                 run_cycle_master(cfg, plan, ctrl, stop, &mut link, &mut telemetry)
             } else {

@@ -404,13 +404,16 @@ fn open_outputs(
             let path = cfg.folder().bus_log();
             let log =
                 File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
-            Some(transport::socketcan_link::CanMonitor::open(
-                iface,
-                *fd,
-                &plan.present_axes(),
-                plan.plant.period_ns,
-                Some(log),
-            )?)
+            Some(
+                transport::socketcan_link::CanMonitor::open(
+                    iface,
+                    *fd,
+                    &plan.present_axes(),
+                    plan.plant.period_ns,
+                    Some(log),
+                )?
+                .with_key(cfg.can_fd_key()),
+            )
         }
         super::LinkSpec::Iceoryx2 => None,
     };
@@ -634,7 +637,8 @@ fn timing_of(
     let end_k = plant_periods.unwrap_or(0);
     // The receive counters of the newest telemetry received (see `analysis::timing`).
     let c = a.last_telemetry.unwrap_or_default();
-    let authenticated = matches!(cfg.link, super::LinkSpec::Iceoryx2) && cfg.link_key.is_some();
+    let authenticated = (matches!(cfg.link, super::LinkSpec::Iceoryx2) && cfg.link_key.is_some())
+        || cfg.can_fd_key().is_some();
     let f = a.timing.summary();
     let timing = Timing {
         periods: f.periods,

@@ -63,7 +63,8 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
         }
         LinkSpec::Can { iface, fd } => {
             let end =
-                transport::socketcan_link::CanPlantEnd::open(iface, *fd, &plan.present_axes())?;
+                transport::socketcan_link::CanPlantEnd::open(iface, *fd, &plan.present_axes())?
+                    .with_key(cfg.can_fd_key());
             let mut link = faulty(cfg, end, &plan, true);
             run_loop(cfg, &plan, plant, stop, &mut link, &mut truth)
         }

@@ -5,14 +5,29 @@
 use std::path::Path;
 
 use can_dbc::{AttributeValue, ByteOrder, Dbc, Message, MessageId, ValueType};
-use transport::can::dbc::{dbc, signal_raw};
+use transport::can::dbc::{dbc, dbc_fd_mac, signal_raw};
 use transport::can::protocol::{
-    encode_command, encode_sample, quantize_command, SampleAssembler, TxCounters,
+    encode_command, encode_sample, quantize_command, seal_fd_frame, SampleAssembler, TxCounters,
 };
 use transport::can::{Frame, Variant};
+use transport::wire::LinkKey;
 use transport::{AxisCommand, AxisFeedback, CommandMsg, SampleMsg};
 
-const VARIANTS: [(Variant, &str); 2] = [(Variant::Classic, "hil.dbc"), (Variant::Fd, "hil-fd.dbc")];
+/// The shipped files: the variant, the file, whether it is a keyed run's (the FD frames with
+/// their MAC).
+const VARIANTS: [(Variant, &str, bool); 3] = [
+    (Variant::Classic, "hil.dbc", false),
+    (Variant::Fd, "hil-fd.dbc", false),
+    (Variant::Fd, "hil-fd-mac.dbc", true),
+];
+
+fn text_of(v: Variant, keyed: bool) -> String {
+    if keyed {
+        dbc_fd_mac()
+    } else {
+        dbc(v)
+    }
+}
 const AXES: [&str; 3] = ["A", "R", "P"];
 
 fn shipped(file: &str) -> String {
@@ -56,6 +71,17 @@ fn decode(msg: &Message, f: &Frame) -> Vec<(String, f64)> {
         .collect()
 }
 
+/// Which half of the MAC signal `name` is (`Fb_MAC_0`, `Cmd_MAC_1`).
+fn mac_part(name: &str) -> Option<usize> {
+    name.rsplit_once("_MAC_").and_then(|(_, i)| i.parse().ok())
+}
+
+/// Half `i` of the MAC in the last 16 bytes of payload `p`, as a DBC reader decodes a u64.
+fn mac_value(p: &[u8], i: usize) -> f64 {
+    let at = p.len() - 16 + 8 * i;
+    u64::from_le_bytes(p[at..at + 8].try_into().unwrap()) as i64 as f64
+}
+
 fn message(db: &Dbc, id: u32) -> &Message {
     db.messages
         .iter()
@@ -74,18 +100,19 @@ fn as_u64(v: &AttributeValue) -> u64 {
 
 #[test]
 fn shipped_files_are_current() {
-    for (v, file) in VARIANTS {
+    for (v, file, keyed) in VARIANTS {
         assert!(
-            shipped(file) == dbc(v),
-            "docs/{file} is stale: regenerate it with `hil dbc{} --out docs/{file}`",
-            if v == Variant::Fd { " --fd" } else { "" }
+            shipped(file) == text_of(v, keyed),
+            "docs/{file} is stale: regenerate it with `hil dbc{}{} --out docs/{file}`",
+            if v == Variant::Fd { " --fd" } else { "" },
+            if keyed { " --mac" } else { "" }
         );
     }
 }
 
 #[test]
 fn attributes() {
-    for (v, file) in VARIANTS {
+    for (v, file, _) in VARIANTS {
         let text = shipped(file);
         let db = Dbc::try_from(text.as_str()).unwrap_or_else(|e| panic!("{file}: {e:?}"));
         let ids: Vec<u32> = match v {
@@ -113,12 +140,22 @@ fn attributes() {
 fn signals_decode_to_the_codec_values() {
     let q_deg = 360.0 / 2f64.powi(19);
     let qw_dps = 100.0 / 2f64.powi(22);
-    for (v, file) in VARIANTS {
+    for (v, file, keyed) in VARIANTS {
         let text = shipped(file);
         let db = Dbc::try_from(text.as_str()).unwrap_or_else(|e| panic!("{file}: {e:?}"));
         let mut rng = Rng(0x9e37_79b9_7f4a_7c15 ^ v as u64);
         let mut tx = TxCounters::default();
-        let mut rx = SampleAssembler::new(v, [true; 3], 1_000_000);
+        let key = keyed.then(|| LinkKey::random().unwrap());
+        // A keyed run's FD frames: the feedback and command frames sealed with the cycle's MAC.
+        let seal = |mut f: Frame, k: u64| {
+            if let Some(key) = &key {
+                if f.fd {
+                    seal_fd_frame(key, &mut f, k);
+                }
+            }
+            f
+        };
+        let mut rx = SampleAssembler::new(v, [true; 3], 1_000_000).with_key(key.clone());
         let mut checked = std::collections::BTreeSet::new();
         for k in 0..50u64 {
             let seq = 1000 + k;
@@ -144,7 +181,10 @@ fn signals_decode_to_the_codec_values() {
                     present: 1,
                 };
             }
-            let set = encode_sample(v, &s, &mut tx);
+            let set: Vec<Frame> = encode_sample(v, &s, &mut tx)
+                .iter()
+                .map(|f| seal(*f, seq))
+                .collect();
             let mut decoded = None;
             for f in &set {
                 if let Some(m) = rx.push(f).unwrap() {
@@ -164,6 +204,8 @@ fn signals_decode_to_the_codec_values() {
                         0.0
                     } else if name.ends_with("_CRC") {
                         f64::from(p[0])
+                    } else if let Some(i) = mac_part(&name) {
+                        mac_value(p, i)
                     } else if name.ends_with("_Counter") {
                         f64::from(p[1] & 0xf)
                     } else if let Some(ax) = name.strip_prefix("Fb_Present_") {
@@ -216,11 +258,12 @@ fn signals_decode_to_the_codec_values() {
                 axes: u.map(|u| AxisCommand { u }),
                 ..CommandMsg::default()
             };
-            let f = encode_command(v, &c, &mut tx);
+            let f = seal(encode_command(v, &c, &mut tx), seq);
             let q = quantize_command(v, &c);
             for (name, phys) in decode(message(&db, f.id), &f) {
                 checked.insert((f.id, name.clone()));
                 let expected = match name.as_str() {
+                    n if mac_part(n).is_some() => mac_value(f.payload(), mac_part(n).unwrap()),
                     "Cmd_CRC" => f64::from(f.payload()[0]),
                     "Cmd_Counter" => f64::from(f.payload()[1] & 0xf),
                     "Cmd_Echo" => (seq % 16) as f64,
@@ -245,7 +288,7 @@ fn signals_decode_to_the_codec_values() {
 /// the DBC: every bit of every frame is some signal's (no undescribed bytes), in both files.
 #[test]
 fn every_bit_of_every_frame_is_a_signal() {
-    for (_, file) in VARIANTS {
+    for (_, file, _) in VARIANTS {
         let text = shipped(file);
         let db = Dbc::try_from(text.as_str()).unwrap_or_else(|e| panic!("{file}: {e:?}"));
         for m in &db.messages {

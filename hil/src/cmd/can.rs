@@ -13,6 +13,11 @@ pub struct DbcArgs {
     /// The CAN FD frame set.
     #[arg(long)]
     pub fd: bool,
+    /// With --fd: a keyed run's frame set, as `hil run --can-fd` sends it between the
+    /// harness's own plant emulator and controller (each feedback and command frame carries
+    /// the run's 16-byte MAC: docs/hil-fd-mac.dbc). Without it: the frame set a drive speaks.
+    #[arg(long, requires = "fd")]
+    pub mac: bool,
     /// Write it to this file instead of standard output.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -39,7 +44,7 @@ pub struct BusloadArgs {
 }
 
 pub fn dbc(a: DbcArgs) -> Result<bool> {
-    let text = crate::can_tools::dbc_text(a.fd);
+    let text = crate::can_tools::dbc_text(a.fd, a.mac);
     match a.out {
         Some(p) => write_file(&p, text.as_bytes())?,
         None => print!("{text}"),

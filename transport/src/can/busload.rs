@@ -156,6 +156,8 @@ pub struct FrameLoad {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BusLoad {
     pub variant: Variant,
+    /// A keyed run's FD frame set: the feedback and command frames carry the 16-byte MAC.
+    pub keyed: bool,
     /// Nominal (arbitration) bitrate, bit/s.
     pub bitrate: u64,
     /// Data bitrate of the FD frames, bit/s (= `bitrate` for classic).
@@ -196,10 +198,34 @@ fn bits_ns(bits: u32, bitrate: u64) -> u64 {
 /// Worst-case load of the variant's frame set, every frame periodic with `period_us`, no
 /// jitter, deadline = period. `fd_bitrate` is used by FD frames only.
 pub fn load(v: Variant, bitrate: u64, fd_bitrate: u64, period_us: u64) -> BusLoad {
+    load_of(v, frame_set(v), bitrate, fd_bitrate, period_us)
+}
+
+/// [`load`] of a keyed run's CAN FD frame set: the feedback (48 bytes) and the command (32)
+/// with their MAC.
+pub fn load_keyed_fd(bitrate: u64, fd_bitrate: u64, period_us: u64) -> BusLoad {
+    let mac = u32::from(super::protocol::FD_MAC_LEN);
+    let frames = frame_set(Variant::Fd)
+        .into_iter()
+        .map(|(n, id, bytes, fd)| (n, id, if fd { bytes + mac } else { bytes }, fd))
+        .collect();
+    BusLoad {
+        keyed: true,
+        ..load_of(Variant::Fd, frames, bitrate, fd_bitrate, period_us)
+    }
+}
+
+fn load_of(
+    v: Variant,
+    set: Vec<(&'static str, u32, u32, bool)>,
+    bitrate: u64,
+    fd_bitrate: u64,
+    period_us: u64,
+) -> BusLoad {
     let period_ns = period_us * 1000;
     let mut frames = Vec::new();
     let mut timed = Vec::new();
-    for (name, id, bytes, fd) in frame_set(v) {
+    for (name, id, bytes, fd) in set {
         let (arb, data) = if fd {
             fd_frame_bits(bytes)
         } else {
@@ -232,6 +258,7 @@ pub fn load(v: Variant, bitrate: u64, fd_bitrate: u64, period_us: u64) -> BusLoa
     let total_ns: u64 = timed.iter().map(|t| t.c_ns).sum();
     BusLoad {
         variant: v,
+        keyed: false,
         bitrate,
         fd_bitrate: if v == Variant::Fd {
             fd_bitrate

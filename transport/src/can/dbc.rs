@@ -7,8 +7,8 @@ use std::fmt::Write as _;
 
 use super::protocol::{
     fd_axis_offset, DEMAND_LSB, DEMAND_RAW_MAX, ENCODER_RESOLUTION_DEG, FD_COMMAND_LEN,
-    FD_DEMAND_LSB, FD_DEMAND_RAW_MAX, FD_FEEDBACK_LEN, GYRO_RESOLUTION_DPS, I24_MAX, I24_MIN,
-    SYNC_LEN,
+    FD_DEMAND_LSB, FD_DEMAND_RAW_MAX, FD_FEEDBACK_LEN, FD_MAC_LEN, GYRO_RESOLUTION_DPS, I24_MAX,
+    I24_MIN, SYNC_LEN,
 };
 use super::{Variant, COMMAND_ID, FD_COMMAND_ID, FD_FEEDBACK_ID, FEEDBACK_IDS, SYNC_ID};
 
@@ -318,6 +318,16 @@ fn messages(v: Variant) -> Vec<Message> {
     out
 }
 
+/// A signal's limit as the DBC writes it: a 64-bit signal's largest value exactly
+/// (18446744073709551615, which an f64 rounds up past the range), else the number.
+fn limit(x: f64) -> String {
+    if x == u64::MAX as f64 {
+        u64::MAX.to_string()
+    } else {
+        x.to_string()
+    }
+}
+
 fn quote(s: &str) -> String {
     s.replace('"', "'")
 }
@@ -339,9 +349,59 @@ pub fn signal_raw(payload: &[u8], start_bit: u64, size: u64, signed: bool) -> i6
     }
 }
 
+/// The FD frame set of a keyed run: the feedback and command frames with the 16-byte MAC
+/// after their payload (`{Fb,Cmd}_MAC_0` its bytes 0-7, `_MAC_1` 8-15, each a little-endian
+/// u64 as a DBC reader takes it).
+fn with_mac(mut msgs: Vec<Message>) -> Vec<Message> {
+    for m in msgs.iter_mut().filter(|m| m.fd) {
+        let prefix = if m.id == FD_COMMAND_ID { "Cmd" } else { "Fb" };
+        let start = 8 * u32::from(m.size);
+        for (i, at) in [start, start + 64].into_iter().enumerate() {
+            m.signals.push(Signal {
+                name: format!("{prefix}_MAC_{i}"),
+                start: at,
+                size: 64,
+                signed: false,
+                factor: 1.0,
+                min: 0.0,
+                max: u64::MAX as f64,
+                unit: "",
+                comment: format!(
+                    "bytes {}..{} of the MAC: HMAC-SHA-256(run key, 'hil-can-fd', CAN ID u32 LE, \
+                     cycle k u64 LE, bytes 0..{})[..16]",
+                    8 * i,
+                    8 * i + 7,
+                    m.size - 1
+                ),
+            });
+        }
+        m.comment = format!(
+            "{} A keyed run's frame: bytes {}..{} are its MAC over the cycle k.",
+            m.comment,
+            m.size,
+            m.size + FD_MAC_LEN - 1
+        );
+        m.size += FD_MAC_LEN;
+    }
+    msgs
+}
+
 /// The DBC file of the variant's frame set.
 pub fn dbc(v: Variant) -> String {
-    let msgs = messages(v);
+    render(v, &messages(v), "")
+}
+
+/// The DBC file of a keyed run's CAN FD frame set (docs/hil-fd-mac.dbc): the harness's own
+/// plant emulator and controller over CAN FD (docs/protocol.md, "The MAC on CAN FD").
+pub fn dbc_fd_mac() -> String {
+    render(
+        Variant::Fd,
+        &with_mac(messages(Variant::Fd)),
+        ", a keyed run (each feedback and command frame carries the run's MAC)",
+    )
+}
+
+fn render(v: Variant, msgs: &[Message], keyed: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "VERSION \"gimbal-hil {} 1\"", v.name());
     s.push_str("\n\nNS_ :\n");
@@ -378,7 +438,7 @@ pub fn dbc(v: Variant) -> String {
         let _ = writeln!(s, "\t{ns}");
     }
     s.push_str("\nBS_:\n\nBU_: PLANT CONTROLLER\n\n");
-    for m in &msgs {
+    for m in msgs {
         let _ = writeln!(s, "BO_ {} {}: {} {}", m.id, m.name, m.size, m.sender);
         for g in &m.signals {
             let _ = writeln!(
@@ -390,7 +450,7 @@ pub fn dbc(v: Variant) -> String {
                 if g.signed { '-' } else { '+' },
                 g.factor,
                 g.min,
-                g.max,
+                limit(g.max),
                 g.unit,
                 m.receiver
             );
@@ -399,7 +459,7 @@ pub fn dbc(v: Variant) -> String {
     }
     let _ = writeln!(
         s,
-        "CM_ \"Gimbal HIL frame set, {}: SYNC 0x080, feedback, command; period 1 ms. See \
+        "CM_ \"Gimbal HIL frame set, {}{keyed}: SYNC 0x080, feedback, command; period 1 ms. See \
          docs/protocol.md.\";",
         match v {
             Variant::Classic => "classic CAN 1 Mbit/s",
@@ -414,7 +474,7 @@ pub fn dbc(v: Variant) -> String {
         s,
         "CM_ BU_ CONTROLLER \"The motion controller under test.\";"
     );
-    for m in &msgs {
+    for m in msgs {
         let _ = writeln!(s, "CM_ BO_ {} \"{}\";", m.id, quote(&m.comment));
         for g in &m.signals {
             let _ = writeln!(s, "CM_ SG_ {} {} \"{}\";", m.id, g.name, quote(&g.comment));
@@ -436,11 +496,11 @@ pub fn dbc(v: Variant) -> String {
         s.push_str("BA_DEF_DEF_ \"VFrameFormat\" \"StandardCAN\";\n");
         s.push_str("BA_ \"BusType\" \"CAN FD\";\n");
     }
-    for m in &msgs {
+    for m in msgs {
         let _ = writeln!(s, "BA_ \"GenMsgCycleTime\" BO_ {} 1;", m.id);
     }
     if v == Variant::Fd {
-        for m in &msgs {
+        for m in msgs {
             let _ = writeln!(
                 s,
                 "BA_ \"VFrameFormat\" BO_ {} {};",
@@ -458,8 +518,13 @@ mod tests {
 
     #[test]
     fn signals_fit_their_frames_without_overlap() {
-        for v in [Variant::Classic, Variant::Fd] {
-            for m in messages(v) {
+        let sets = [
+            messages(Variant::Classic),
+            messages(Variant::Fd),
+            with_mac(messages(Variant::Fd)),
+        ];
+        for msgs in sets {
+            for m in msgs {
                 let mut used = vec![false; usize::from(m.size) * 8];
                 for g in &m.signals {
                     for b in g.start..g.start + g.size {

@@ -146,6 +146,10 @@ pub enum CanError {
     /// `expected` and `got` are the echo fields (`k mod 16` classic, `k mod 2^20` FD).
     #[error("frame {id:#05x}: echo mismatch (expected {expected}, got {got})")]
     Echo { id: u32, expected: u32, got: u32 },
+    /// A CAN FD frame whose MAC is not the run's key's for its cycle (keyed ends only): not
+    /// from the run's processes, or replayed from another cycle. Never used.
+    #[error("frame {id:#05x}: MAC not the run's (forged or replayed)")]
+    Forged { id: u32 },
 }
 
 impl CanError {
@@ -157,7 +161,8 @@ impl CanError {
             | CanError::Length { id, .. }
             | CanError::UnknownId { id }
             | CanError::OutOfRange { id, .. }
-            | CanError::Echo { id, .. } => id,
+            | CanError::Echo { id, .. }
+            | CanError::Forged { id } => id,
         }
     }
 }

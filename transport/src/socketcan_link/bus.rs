@@ -129,6 +129,14 @@ impl CanMonitor {
         })
     }
 
+    /// Reads a keyed run's FD frames (their MAC checked with `key`: a forged frame on the
+    /// bus is counted, `forged` in the receivers' statistics); classic CAN: ignored.
+    pub fn with_key(mut self, key: Option<crate::wire::LinkKey>) -> Self {
+        self.asm = self.asm.clone().with_key(key.clone());
+        self.dec = self.dec.clone().with_key(key);
+        self
+    }
+
     /// Keep the decoded samples for [`CanMonitor::take_samples`].
     pub fn keep_samples(&mut self, on: bool) {
         self.keep_samples = on;

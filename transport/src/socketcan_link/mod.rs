@@ -17,14 +17,14 @@ use socketcan::{
 };
 
 use crate::can::protocol::{
-    advance_cycle, encode_command, encode_sample, sync_counter, sync_frame, CommandDecoder,
-    SampleAssembler, TxCounters,
+    advance_cycle, encode_command, encode_sample, seal_fd_frame, sync_counter, sync_frame,
+    CommandDecoder, SampleAssembler, TxCounters,
 };
 use crate::can::{
     Frame, Variant, COMMAND_ID, FD_COMMAND_ID, FD_FEEDBACK_ID, FEEDBACK_IDS, SYNC_ID,
 };
 use crate::link::{ControllerEnd, LinkError, PlantEnd};
-use crate::wire::{CommandMsg, SampleMsg, AXES};
+use crate::wire::{CommandMsg, LinkKey, SampleMsg, AXES};
 use rt::{monotonic_ns, wait_readable};
 
 const T: &str = "socketcan";
@@ -197,6 +197,18 @@ fn next_data_frame(
     Ok(None)
 }
 
+/// One frame of a raw socket opened with [`open_socket`]: the next data frame until
+/// `deadline_ns` (`None` on timeout), and sending one. For tools and tests that speak the
+/// bus directly (a forger without the key in `hil/tests/can.rs`); the link ends use the same.
+pub fn read_frame(sock: &CanFdSocket, deadline_ns: u64) -> Result<Option<Frame>, LinkError> {
+    next_data_frame(sock, deadline_ns, &mut RxErrors::default())
+}
+
+/// See [`read_frame`].
+pub fn write_frame(sock: &CanFdSocket, f: &Frame) -> Result<(), LinkError> {
+    write(sock, f)
+}
+
 /// Frames the receiving end refused, by cause.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RxErrors {
@@ -204,6 +216,8 @@ pub struct RxErrors {
     pub counter_errors: u64,
     pub other_errors: u64,
     pub error_frames: u64,
+    /// Keyed FD frames whose MAC was not the run's (forged or replayed).
+    pub forged: u64,
 }
 
 impl RxErrors {
@@ -211,6 +225,7 @@ impl RxErrors {
         match e {
             crate::can::CanError::Crc { .. } => self.crc_errors += 1,
             crate::can::CanError::Counter { .. } => self.counter_errors += 1,
+            crate::can::CanError::Forged { .. } => self.forged += 1,
             _ => self.other_errors += 1,
         }
     }
@@ -224,11 +239,21 @@ pub struct CanPlantEnd {
     tx: TxCounters,
     dec: CommandDecoder,
     expected: u64,
+    /// A keyed run's key: the FD feedback frames carry its MAC, the commands must.
+    key: Option<LinkKey>,
     /// Refused frames.
     pub errors: RxErrors,
 }
 
 impl CanPlantEnd {
+    /// Seals the FD feedback frames with `key`'s MAC and refuses commands without it (a keyed
+    /// run over CAN FD, docs/protocol.md; classic CAN has no room: ignored there).
+    pub fn with_key(mut self, key: Option<LinkKey>) -> Self {
+        self.key = key.filter(|_| self.v == Variant::Fd);
+        self.dec = CommandDecoder::new(self.v).with_key(self.key.clone());
+        self
+    }
+
     /// Opens the plant's end on `iface`.
     pub fn open(iface: &str, fd: bool, present: &[bool; AXES]) -> Result<Self, LinkError> {
         let _ = present;
@@ -240,12 +265,17 @@ impl CanPlantEnd {
             tx: TxCounters::default(),
             dec: CommandDecoder::new(v),
             expected: 0,
+            key: None,
             errors: RxErrors::default(),
         })
     }
 }
 
 impl PlantEnd for CanPlantEnd {
+    fn forged(&self) -> u64 {
+        self.dec.stats().forged_frames
+    }
+
     fn field_saturations(&self) -> Option<crate::can::protocol::FieldSaturations> {
         Some(self.tx.saturations)
     }
@@ -253,7 +283,14 @@ impl PlantEnd for CanPlantEnd {
     fn send_sample(&mut self, sample: &SampleMsg) -> Result<(), LinkError> {
         self.expected = sample.seq;
         for f in encode_sample(self.v, sample, &mut self.tx).iter() {
-            write(&self.sock, f)?;
+            match &self.key {
+                Some(key) if f.id == FD_FEEDBACK_ID => {
+                    let mut f = *f;
+                    seal_fd_frame(key, &mut f, sample.seq);
+                    write(&self.sock, &f)?;
+                }
+                _ => write(&self.sock, f)?,
+            }
         }
         Ok(())
     }
@@ -376,11 +413,21 @@ pub struct CanControllerEnd {
     v: Variant,
     tx: TxCounters,
     asm: SampleAssembler,
+    /// A keyed run's key: the FD commands carry its MAC, the feedback frames must.
+    key: Option<LinkKey>,
     /// Refused frames.
     pub errors: RxErrors,
 }
 
 impl CanControllerEnd {
+    /// Seals the FD commands with `key`'s MAC and refuses feedback frames without it (a keyed
+    /// run over CAN FD; classic CAN has no room: ignored there).
+    pub fn with_key(mut self, key: Option<LinkKey>) -> Self {
+        self.key = key.filter(|_| self.v == Variant::Fd);
+        self.asm = self.asm.with_key(self.key.clone());
+        self
+    }
+
     /// Opens the controller's end on `iface` for a plant with the `present` axes.
     pub fn open(
         iface: &str,
@@ -400,12 +447,17 @@ impl CanControllerEnd {
             v,
             tx: TxCounters::default(),
             asm: SampleAssembler::new(v, *present, period_ns),
+            key: None,
             errors: RxErrors::default(),
         })
     }
 }
 
 impl ControllerEnd for CanControllerEnd {
+    fn forged(&self) -> u64 {
+        self.asm.stats().forged_frames
+    }
+
     fn field_saturations(&self) -> Option<crate::can::protocol::FieldSaturations> {
         Some(self.tx.saturations)
     }
@@ -422,7 +474,10 @@ impl ControllerEnd for CanControllerEnd {
     }
 
     fn send_command(&mut self, command: &CommandMsg) -> Result<(), LinkError> {
-        let f = encode_command(self.v, command, &mut self.tx);
+        let mut f = encode_command(self.v, command, &mut self.tx);
+        if let Some(key) = &self.key {
+            seal_fd_frame(key, &mut f, command.seq);
+        }
         write(&self.sock, &f)
     }
 }

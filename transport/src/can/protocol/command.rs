@@ -133,6 +133,8 @@ pub struct CommandDecoder {
     /// The earliest cycle a next command can answer.
     floor: Option<u64>,
     stats: RxStats,
+    /// A keyed run's key: its FD command frames carry the MAC ([`seal_fd_frame`]).
+    key: Option<crate::wire::LinkKey>,
 }
 
 impl CommandDecoder {
@@ -142,7 +144,15 @@ impl CommandDecoder {
             alive: None,
             floor: None,
             stats: RxStats::default(),
+            key: None,
         }
+    }
+
+    /// Expects the MAC of `key` on the FD command frames, over the cycle the plant waits for
+    /// (a keyed run's; classic CAN has no room for one: ignored there).
+    pub fn with_key(mut self, key: Option<crate::wire::LinkKey>) -> Self {
+        self.key = key.filter(|_| self.variant == Variant::Fd);
+        self
     }
 
     /// What was counted so far (`echo_mismatches`: stale or early commands).
@@ -182,10 +192,11 @@ impl CommandDecoder {
     /// `Err` when the frame is not used: wrong length, CRC, repeated or out-of-range alive
     /// counter, or a command for another cycle (see the type's documentation).
     pub fn push(&mut self, f: &Frame, expected_seq: u64) -> Result<Option<CommandMsg>, CanError> {
-        let (id, len) = match self.variant {
+        let (id, body_len) = match self.variant {
             Variant::Classic => (COMMAND_ID, 8),
             Variant::Fd => (FD_COMMAND_ID, FD_COMMAND_LEN),
         };
+        let len = body_len + if self.key.is_some() { FD_MAC_LEN } else { 0 };
         if f.id != id {
             if f.id == SYNC_ID || f.id == FD_FEEDBACK_ID || FEEDBACK_IDS.contains(&f.id) {
                 return Ok(None);
@@ -202,7 +213,7 @@ impl CommandDecoder {
             });
         }
         self.floor.get_or_insert(expected_seq);
-        let p = f.payload();
+        let p = &f.payload()[..usize::from(body_len)];
         let echo = read_echo(self.variant, p);
         let expected = echo_of(self.variant, expected_seq);
         let fits_k = echo == expected && command_crc(id, expected_seq, p) == p[0];
@@ -215,6 +226,16 @@ impl CommandDecoder {
                 computed: command_crc(id, expected_seq, p),
                 received: p[0],
             });
+        }
+        // A keyed run's command counts only with the MAC of a cycle it fits (this one, or the
+        // earlier one it is late for): one the key did not make, or made for another cycle,
+        // moves nothing, not even the alive counter or the window.
+        if let Some(key) = &self.key {
+            let of_k = fits_k && fd_mac_ok(key, f, expected_seq);
+            if !of_k && !earlier.is_some_and(|e| fd_mac_ok(key, f, e)) {
+                self.stats.forged_frames += 1;
+                return Err(CanError::Forged { id });
+            }
         }
         check_alive(&mut self.stats, &mut self.alive, id, p[1] & 0xf)?;
         if let Some(e) = earlier {

@@ -49,6 +49,24 @@ pub const ALIVE_MODULUS: u8 = 15;
 pub const FD_FEEDBACK_LEN: u8 = 32;
 /// Payload length of the CAN FD command frame.
 pub const FD_COMMAND_LEN: u8 = 16;
+/// Bytes of the MAC a keyed run's CAN FD frames carry after their payload
+/// ([`crate::wire::LinkKey::frame_mac`]): the feedback frame is then 48 bytes, the command 32.
+pub const FD_MAC_LEN: u8 = crate::wire::MAC_LEN as u8;
+
+/// Appends the MAC of cycle `k` to CAN FD frame `f` (a keyed run's FD feedback and command
+/// frames): bytes `len..len + 16` = `key.frame_mac(id, k, payload)`, the length 16 more.
+pub fn seal_fd_frame(key: &crate::wire::LinkKey, f: &mut Frame, k: u64) {
+    let n = usize::from(f.len);
+    let tag = key.frame_mac(f.id, k, &f.data[..n]);
+    f.data[n..n + tag.len()].copy_from_slice(&tag);
+    f.len += FD_MAC_LEN;
+}
+
+/// Whether the last 16 bytes of `f` are the MAC of cycle `k` over the bytes before them.
+fn fd_mac_ok(key: &crate::wire::LinkKey, f: &Frame, k: u64) -> bool {
+    let n = usize::from(f.len.saturating_sub(FD_MAC_LEN));
+    key.verify_frame_mac(f.id, k, &f.data[..n], &f.data[n..usize::from(f.len)])
+}
 /// Payload length of the SYNC frame: the cycle counter `k mod 2^32`, u32 little-endian.
 pub const SYNC_LEN: u8 = 4;
 /// Bits of the cycle index a classic command echoes (byte 1, bits 4-7).
@@ -331,6 +349,86 @@ mod tests {
             }
         }
         out.expect("a sample")
+    }
+
+    /// A keyed run's FD frames: the feedback and command frames carry the MAC of their cycle
+    /// (48 and 32 bytes); the keyed receivers take them, and refuse, counting each, a frame
+    /// of another key, one sealed for another cycle (a replay), and an unsealed one.
+    #[test]
+    fn keyed_fd_frames_carry_the_cycles_mac_and_forged_or_replayed_ones_are_refused() {
+        let key = crate::wire::LinkKey::random().unwrap();
+        let other = crate::wire::LinkKey::random().unwrap();
+        let v = Variant::Fd;
+        let s = sample(41, [5, -6, 7], [1, 2, -3], [0, 1, 4], 0);
+        let mut tx = TxCounters::default();
+        let sealed = |key: &crate::wire::LinkKey, k: u64, tx: &mut TxCounters| {
+            let mut set = encode_sample(v, &sample(k, [5, -6, 7], [1, 2, -3], [0, 1, 4], 0), tx);
+            let fb = set.iter().position(|f| f.id == FD_FEEDBACK_ID).unwrap();
+            let mut f = set.iter().nth(fb).copied().unwrap();
+            seal_fd_frame(key, &mut f, k);
+            set = {
+                let mut out = FrameSet::new();
+                out.push(set.iter().next().copied().unwrap()); // the SYNC
+                out.push(f);
+                out
+            };
+            set
+        };
+        let mut rx = SampleAssembler::new(v, [true; 3], 1_000_000).with_key(Some(key.clone()));
+        let set = sealed(&key, 41, &mut tx);
+        assert_eq!(set.iter().nth(1).unwrap().len, FD_FEEDBACK_LEN + FD_MAC_LEN);
+        let got: Vec<_> = set.iter().filter_map(|f| rx.push(f).unwrap()).collect();
+        assert_eq!(got.len(), 1);
+        assert_eq!(
+            got[0].axes.map(|a| a.encoder_counts),
+            s.axes.map(|a| a.encoder_counts)
+        );
+        // Another key's frame at cycle 42, then at cycle 43 one sealed as 42's (a replay).
+        for (key_used, k, k_sealed) in [(&other, 42, 42), (&key, 43, 42)] {
+            let mut set = sealed(key_used, k, &mut tx);
+            if k_sealed != k {
+                let mut f = set.iter().nth(1).copied().unwrap();
+                f.len -= FD_MAC_LEN;
+                seal_fd_frame(key_used, &mut f, k_sealed);
+                let sync = set.iter().next().copied().unwrap();
+                set = FrameSet::new();
+                set.push(sync);
+                set.push(f);
+            }
+            let mut it = set.iter();
+            assert_eq!(rx.push(it.next().unwrap()), Ok(None));
+            let r = rx.push(it.next().unwrap());
+            assert_eq!(r, Err(CanError::Forged { id: FD_FEEDBACK_ID }));
+        }
+        assert_eq!(rx.stats().forged_frames, 2);
+        assert_eq!(rx.stats().delivered, 1);
+        // The command: sealed for cycle 7, taken at 7; another key's, or an unsealed one, not.
+        let mut dec = CommandDecoder::new(v).with_key(Some(key.clone()));
+        let c = command(7, [0.5, -0.25, 1.0]);
+        let mut f = encode_command(v, &c, &mut tx);
+        seal_fd_frame(&key, &mut f, 7);
+        assert_eq!(f.len, FD_COMMAND_LEN + FD_MAC_LEN);
+        assert_eq!(
+            dec.push(&f, 7).unwrap().unwrap().axes,
+            quantize_command(v, &c).axes
+        );
+        let mut f = encode_command(v, &command(8, [0.5, 0.0, 0.0]), &mut tx);
+        let unsealed = f;
+        seal_fd_frame(&other, &mut f, 8);
+        assert_eq!(dec.push(&f, 8), Err(CanError::Forged { id: FD_COMMAND_ID }));
+        assert!(matches!(
+            dec.push(&unsealed, 8),
+            Err(CanError::Length { .. })
+        ));
+        assert_eq!(dec.stats().forged_frames, 1);
+        // The forged one moved nothing: the genuine command of cycle 8 is taken after it.
+        let mut g = unsealed;
+        seal_fd_frame(&key, &mut g, 8);
+        assert!(dec.push(&g, 8).unwrap().is_some());
+        // Classic CAN has no room for a MAC: the key is ignored there.
+        let mut dec = CommandDecoder::new(Variant::Classic).with_key(Some(key));
+        let f = encode_command(Variant::Classic, &command(3, [0.1, 0.2, 0.3]), &mut tx);
+        assert!(dec.push(&f, 3).unwrap().is_some());
     }
 
     #[test]

@@ -119,6 +119,9 @@ pub struct RxStats {
     /// Of the `echo_mismatches`: commands that fit the expected cycle but also an earlier
     /// one of the window (after an outage of 16 or more cycles in classic CAN): not used.
     pub ambiguous_commands: u64,
+    /// CAN FD frames of a keyed run whose MAC was not the run's for their cycle (forged or
+    /// replayed): not used.
+    pub forged_frames: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -149,9 +152,18 @@ pub struct SampleAssembler {
     fd_alive: Option<u8>,
     cycle: Option<Cycle>,
     stats: RxStats,
+    /// A keyed run's key: its FD feedback frames carry the MAC ([`seal_fd_frame`]).
+    key: Option<crate::wire::LinkKey>,
 }
 
 impl SampleAssembler {
+    /// Expects the MAC of `key` on the FD feedback frames (a keyed run's; classic CAN has no
+    /// room for one: ignored there).
+    pub fn with_key(mut self, key: Option<crate::wire::LinkKey>) -> Self {
+        self.key = key.filter(|_| self.variant == Variant::Fd);
+        self
+    }
+
     /// `present`: which axes exist (A, R, P); `period_ns`: the cycle period, for
     /// `plant_time_ns = k * period_ns`.
     pub fn new(v: Variant, present: [bool; AXES], period_ns: u64) -> Self {
@@ -164,6 +176,7 @@ impl SampleAssembler {
             fd_alive: None,
             cycle: None,
             stats: RxStats::default(),
+            key: None,
         }
     }
 
@@ -258,8 +271,11 @@ impl SampleAssembler {
         Ok(None)
     }
 
-    /// Length, CRC; on failure the open cycle is dropped.
-    fn check_frame(&mut self, f: &Frame, expected_len: u8) -> Result<(), CanError> {
+    /// Length, CRC (over the payload before a MAC), and with a key the MAC of the open cycle;
+    /// on failure the open cycle is dropped.
+    fn check_frame(&mut self, f: &Frame, body_len: u8) -> Result<(), CanError> {
+        let mac_len = if self.key.is_some() { FD_MAC_LEN } else { 0 };
+        let expected_len = body_len + mac_len;
         if f.len != expected_len {
             self.stats.format_errors += 1;
             self.poison();
@@ -269,7 +285,7 @@ impl SampleAssembler {
                 expected: expected_len,
             });
         }
-        let p = f.payload();
+        let p = &f.payload()[..usize::from(body_len)];
         let computed = e2e_crc(f.id, p);
         if computed != p[0] {
             self.stats.crc_errors += 1;
@@ -279,6 +295,16 @@ impl SampleAssembler {
                 computed,
                 received: p[0],
             });
+        }
+        if let Some(key) = &self.key {
+            // Without an open cycle there is no k to check it against: an orphan, unused.
+            if let Some(k) = self.cycle.map(|c| c.k) {
+                if !fd_mac_ok(key, f, k) {
+                    self.stats.forged_frames += 1;
+                    self.poison();
+                    return Err(CanError::Forged { id: f.id });
+                }
+            }
         }
         Ok(())
     }
