@@ -2,11 +2,13 @@
 //! plant's), fed streams mixing valid cycles, mutated frames and garbage.
 
 use transport::can::protocol::{
-    encode_command, encode_sample, sync_frame, CommandDecoder, SampleAssembler, TxCounters,
+    encode_command, encode_sample, seal_fd_frame, sync_frame, CommandDecoder, SampleAssembler,
+    TxCounters,
 };
 use transport::can::{
     Frame, Variant, COMMAND_ID, FD_COMMAND_ID, FD_FEEDBACK_ID, FEEDBACK_IDS, SYNC_ID,
 };
+use transport::wire::LinkKey;
 use transport::{AxisCommand, AxisFeedback, CommandMsg, SampleMsg, AXES};
 
 use crate::Gen;
@@ -98,12 +100,35 @@ fn next_k(g: &mut Gen, k: u64) -> u64 {
     }
 }
 
-/// A stream of up to 64 frames into a `SampleAssembler` of a random variant, axes and period.
+/// Half the time a keyed run's key (the receivers then expect the MAC on the FD frames).
+fn key(g: &mut Gen) -> Option<LinkKey> {
+    if g.chance(0.5) {
+        return None;
+    }
+    let mut k = [0u8; 32];
+    g.bytes(&mut k);
+    let hex: String = k.iter().map(|b| format!("{b:02x}")).collect();
+    LinkKey::from_hex(&hex).ok()
+}
+
+/// `f` sealed with `key`'s MAC of cycle `k` when it is an FD frame of a keyed run; now and then
+/// sealed for a neighbouring cycle (a replay).
+fn sealed(g: &mut Gen, key: Option<&LinkKey>, mut f: Frame, k: u64) -> Frame {
+    if let Some(key) = key.filter(|_| f.fd && usize::from(f.len) + 16 <= 64) {
+        let at = if g.chance(0.9) { k } else { next_k(g, k) };
+        seal_fd_frame(key, &mut f, at);
+    }
+    f
+}
+
+/// A stream of up to 64 frames into a `SampleAssembler` of a random variant, axes, period
+/// and key.
 pub fn sample_assembler(g: &mut Gen) {
     let v = variant(g);
     let present = [g.chance(0.8), g.chance(0.8), g.chance(0.8)];
     let period_ns = [0, 1, 1_000_000, 2_000_000, u64::MAX][g.below(5)];
-    let mut rx = SampleAssembler::new(v, present, period_ns);
+    let key = key(g);
+    let mut rx = SampleAssembler::new(v, present, period_ns).with_key(key.clone());
     let mut tx = TxCounters::default();
     let mut k = g.u64() >> g.below(64);
     for _ in 0..g.below(64) {
@@ -112,7 +137,8 @@ pub fn sample_assembler(g: &mut Gen) {
             let _ = rx.push(&damaged(g, sync_frame(k)));
             let s = sample(g, k);
             for f in encode_sample(v, &s, &mut tx).iter() {
-                let _ = rx.push(&damaged(g, *f));
+                let f = sealed(g, key.as_ref(), *f, k);
+                let _ = rx.push(&damaged(g, f));
             }
         } else {
             let _ = rx.push(&garbage(g));
@@ -121,11 +147,12 @@ pub fn sample_assembler(g: &mut Gen) {
     let _ = rx.stats();
 }
 
-/// A stream of up to 64 frames into a `CommandDecoder` of a random variant, each pushed
-/// while the plant waits for a cycle near the one it answers (or anywhere).
+/// A stream of up to 64 frames into a `CommandDecoder` of a random variant and key, each
+/// pushed while the plant waits for a cycle near the one it answers (or anywhere).
 pub fn command_decoder(g: &mut Gen) {
     let v = variant(g);
-    let mut rx = CommandDecoder::new(v);
+    let key = key(g);
+    let mut rx = CommandDecoder::new(v).with_key(key.clone());
     let mut tx = TxCounters::default();
     let mut k = g.u64() >> g.below(64);
     for _ in 0..g.below(64) {
@@ -133,6 +160,7 @@ pub fn command_decoder(g: &mut Gen) {
         let f = if g.chance(0.7) {
             let c = command(g, k);
             let f = encode_command(v, &c, &mut tx);
+            let f = sealed(g, key.as_ref(), f, k);
             damaged(g, f)
         } else {
             garbage(g)

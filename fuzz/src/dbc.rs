@@ -6,26 +6,32 @@
 use std::sync::OnceLock;
 
 use can_dbc::{ByteOrder, Dbc, MessageId, ValueType};
-use transport::can::dbc::{dbc, signal_raw};
+use transport::can::dbc::{dbc, dbc_fd_mac, signal_raw};
 use transport::can::protocol::{
-    demand_raw, encode_command, encode_sample, fd_demand_raw, CommandDecoder, SampleAssembler,
-    TxCounters, DEMAND_LSB, FD_DEMAND_LSB,
+    demand_raw, encode_command, encode_sample, fd_demand_raw, seal_fd_frame, CommandDecoder,
+    SampleAssembler, TxCounters, DEMAND_LSB, FD_DEMAND_LSB,
 };
 use transport::can::{Frame, Variant};
+use transport::wire::LinkKey;
 use transport::{CommandMsg, SampleMsg};
 
 use crate::can::{command, sample, variant};
 use crate::Gen;
 
-/// The two DBCs (classic, FD), parsed once.
-fn dbcs() -> &'static [Dbc; 2] {
-    static DBCS: OnceLock<[Dbc; 2]> = OnceLock::new();
+/// The three DBCs (classic, FD, a keyed run's FD), parsed once.
+fn dbcs() -> &'static [Dbc; 3] {
+    static DBCS: OnceLock<[Dbc; 3]> = OnceLock::new();
     DBCS.get_or_init(|| {
-        [Variant::Classic, Variant::Fd].map(|v| {
-            let text = dbc(v);
-            Dbc::try_from(text.as_str()).unwrap_or_else(|e| panic!("the {v:?} DBC: {e:?}"))
+        [dbc(Variant::Classic), dbc(Variant::Fd), dbc_fd_mac()].map(|text| {
+            Dbc::try_from(text.as_str()).unwrap_or_else(|e| panic!("a shipped DBC: {e:?}"))
         })
     })
+}
+
+/// Half `i` of the MAC in the last 16 bytes of `p`, as a DBC reader takes a u64 (raw i64).
+fn mac_half(p: &[u8], i: usize) -> i64 {
+    let at = p.len() - 16 + 8 * i;
+    i64::from_le_bytes(p[at..at + 8].try_into().expect("8 bytes"))
 }
 
 /// Every signal of `f`'s message in `db`, raw, by name.
@@ -60,6 +66,9 @@ fn expected_sample(name: &str, f: &Frame, d: &SampleMsg) -> i64 {
     if name == "Sync_Counter" {
         return (d.seq % (1 << 32)) as i64;
     }
+    if let Some(i) = name.strip_prefix("Fb_MAC_") {
+        return mac_half(p, usize::from(i == "1"));
+    }
     if name.ends_with("_CRC") {
         return i64::from(p[0]);
     }
@@ -90,6 +99,8 @@ fn expected_sample(name: &str, f: &Frame, d: &SampleMsg) -> i64 {
 fn expected_command(v: Variant, name: &str, f: &Frame, sent: &CommandMsg, got: &CommandMsg) -> i64 {
     let p = f.payload();
     match name {
+        "Cmd_MAC_0" => mac_half(p, 0),
+        "Cmd_MAC_1" => mac_half(p, 1),
         "Cmd_CRC" => i64::from(p[0]),
         "Cmd_Counter" => i64::from(p[1] & 0xf),
         "Cmd_Echo" => (got.seq % 16) as i64,
@@ -108,15 +119,31 @@ fn expected_command(v: Variant, name: &str, f: &Frame, sent: &CommandMsg, got: &
 
 pub fn round_trip(g: &mut Gen) {
     let v = variant(g);
-    let db = &dbcs()[usize::from(v == Variant::Fd)];
+    let keyed = v == Variant::Fd && g.chance(0.5);
+    let db = &dbcs()[usize::from(v == Variant::Fd) + usize::from(keyed)];
+    let key = keyed.then(|| {
+        let mut k = [0u8; 32];
+        g.bytes(&mut k);
+        let hex: String = k.iter().map(|b| format!("{b:02x}")).collect();
+        LinkKey::from_hex(&hex).expect("64 hex digits")
+    });
+    let seal = |mut f: Frame, k: u64| {
+        if let Some(key) = key.as_ref().filter(|_| f.fd) {
+            seal_fd_frame(key, &mut f, k);
+        }
+        f
+    };
     let k = g.u64() >> g.below(64);
     let mut s = sample(g, k);
     for a in &mut s.axes {
         a.present = 1;
     }
     let mut tx = TxCounters::default();
-    let frames = encode_sample(v, &s, &mut tx);
-    let mut rx = SampleAssembler::new(v, [true; 3], 1_000_000);
+    let frames: Vec<Frame> = encode_sample(v, &s, &mut tx)
+        .iter()
+        .map(|f| seal(*f, k))
+        .collect();
+    let mut rx = SampleAssembler::new(v, [true; 3], 1_000_000).with_key(key.clone());
     let mut decoded = None;
     for f in &frames {
         if let Some(m) = rx.push(f).expect("the codec's own frame decodes") {
@@ -134,8 +161,9 @@ pub fn round_trip(g: &mut Gen) {
         }
     }
     let c = command(g, k);
-    let f = encode_command(v, &c, &mut tx);
+    let f = seal(encode_command(v, &c, &mut tx), k);
     let got = CommandDecoder::new(v)
+        .with_key(key.clone())
         .push(&f, k)
         .expect("the codec's own command decodes")
         .expect("a command frame");

@@ -677,11 +677,15 @@ fn commands_forged_on_the_fd_bus_without_the_key_are_refused_counted_and_fail_th
     let r = json(&report);
     let t = &r["runs"][0]["timing"];
     let forged = t["forged_commands"].as_u64().unwrap_or(0);
-    // Every forged frame that reached the plant while it read commands was counted; under
-    // emulation a few may arrive while it does not read (then still refused, later).
+    let crc = t["crc_errors"].as_u64().unwrap_or(0);
+    // Each forged frame is refused: for its MAC when it fits a cycle the plant could take it
+    // for (`forged_commands`), else for its CRC (under emulation the forger is scheduled late
+    // and answers cycles already closed). A few may still sit unread when the run ends.
+    eprintln!("forger on the FD bus: {sent} sent, {forged} refused for the MAC, {crc} for the CRC");
+    assert!(forged > 0, "no forged command counted: {t}");
     assert!(
-        forged * 2 > sent,
-        "{forged} of {sent} forged commands counted: {t}"
+        (forged + crc) * 10 >= sent * 9,
+        "{forged} forged and {crc} CRC errors of {sent} sent: {t}"
     );
     let failures = r["failures"].to_string();
     assert!(

@@ -216,21 +216,22 @@ impl LinkKey {
     }
 
     /// The MAC of a CAN FD frame (docs/protocol.md, "The MAC on CAN FD"): HMAC-SHA-256(key,
-    /// `"hil-can-fd"` || the CAN ID as u32 LE || the cycle k as u64 LE || `body`)[..16],
-    /// `body` the frame's payload before the MAC (its CRC included). The cycle is not on the
-    /// bus in full; both ends know it, so a frame of another cycle (a replay) fails.
-    pub fn frame_mac(&self, id: u32, k: u64, body: &[u8]) -> [u8; MAC_LEN] {
+    /// `"hil-can-fd"` || the CAN ID as u32 LE || the cycle counter `k mod 2^32` as u32 LE ||
+    /// `body`)[..16], `body` the frame's payload before the MAC (its CRC included). The
+    /// cycle counter is the SYNC's, which both ends know exactly (a receiver that joins late
+    /// too), so a frame of another cycle (a replay) fails, up to 2^32 cycles apart.
+    pub fn frame_mac(&self, id: u32, cycle: u32, body: &[u8]) -> [u8; MAC_LEN] {
         self.mac(|h| {
             hmac::Mac::update(h, b"hil-can-fd");
             hmac::Mac::update(h, &id.to_le_bytes());
-            hmac::Mac::update(h, &k.to_le_bytes());
+            hmac::Mac::update(h, &cycle.to_le_bytes());
             hmac::Mac::update(h, body);
         })
     }
 
     /// `tag` is [`frame_mac`](Self::frame_mac)'s for the frame (compared in constant time).
-    pub fn verify_frame_mac(&self, id: u32, k: u64, body: &[u8], tag: &[u8]) -> bool {
-        <&[u8; MAC_LEN]>::try_from(tag).is_ok_and(|t| ct_eq(&self.frame_mac(id, k, body), t))
+    pub fn verify_frame_mac(&self, id: u32, cycle: u32, body: &[u8], tag: &[u8]) -> bool {
+        <&[u8; MAC_LEN]>::try_from(tag).is_ok_and(|t| ct_eq(&self.frame_mac(id, cycle, body), t))
     }
 
     /// The command's MAC is the key's (compared in constant time).

@@ -368,7 +368,7 @@ fn with_mac(mut msgs: Vec<Message>) -> Vec<Message> {
                 unit: "",
                 comment: format!(
                     "bytes {}..{} of the MAC: HMAC-SHA-256(run key, 'hil-can-fd', CAN ID u32 LE, \
-                     cycle k u64 LE, bytes 0..{})[..16]",
+                     SYNC counter k mod 2^32 u32 LE, bytes 0..{})[..16]",
                     8 * i,
                     8 * i + 7,
                     m.size - 1

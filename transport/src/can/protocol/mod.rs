@@ -54,10 +54,11 @@ pub const FD_COMMAND_LEN: u8 = 16;
 pub const FD_MAC_LEN: u8 = crate::wire::MAC_LEN as u8;
 
 /// Appends the MAC of cycle `k` to CAN FD frame `f` (a keyed run's FD feedback and command
-/// frames): bytes `len..len + 16` = `key.frame_mac(id, k, payload)`, the length 16 more.
+/// frames): bytes `len..len + 16` = `key.frame_mac(id, k mod 2^32, payload)`, the length 16
+/// more.
 pub fn seal_fd_frame(key: &crate::wire::LinkKey, f: &mut Frame, k: u64) {
     let n = usize::from(f.len);
-    let tag = key.frame_mac(f.id, k, &f.data[..n]);
+    let tag = key.frame_mac(f.id, k as u32, &f.data[..n]);
     f.data[n..n + tag.len()].copy_from_slice(&tag);
     f.len += FD_MAC_LEN;
 }
@@ -65,7 +66,7 @@ pub fn seal_fd_frame(key: &crate::wire::LinkKey, f: &mut Frame, k: u64) {
 /// Whether the last 16 bytes of `f` are the MAC of cycle `k` over the bytes before them.
 fn fd_mac_ok(key: &crate::wire::LinkKey, f: &Frame, k: u64) -> bool {
     let n = usize::from(f.len.saturating_sub(FD_MAC_LEN));
-    key.verify_frame_mac(f.id, k, &f.data[..n], &f.data[n..usize::from(f.len)])
+    key.verify_frame_mac(f.id, k as u32, &f.data[..n], &f.data[n..usize::from(f.len)])
 }
 /// Payload length of the SYNC frame: the cycle counter `k mod 2^32`, u32 little-endian.
 pub const SYNC_LEN: u8 = 4;
