@@ -649,6 +649,14 @@ fn commands_forged_on_the_fd_bus_without_the_key_are_refused_counted_and_fail_th
         if f.id != SYNC_ID || f.len != 4 {
             continue;
         }
+        // The newest SYNC queued: answer the cycle that is open now, as an attacker on the
+        // bus would (answering a backlog would only make CRC errors of closed cycles).
+        let mut f = f;
+        while let Some(g) = read_frame(&forger, 0).unwrap() {
+            if g.id == SYNC_ID && g.len == 4 {
+                f = g;
+            }
+        }
         let since = *answering_since.get_or_insert_with(rt::monotonic_ns);
         if rt::monotonic_ns() - since > 2_500_000_000 {
             break;

@@ -81,6 +81,13 @@ impl LatencyHistogram {
     }
 
     /// The underlying HdrHistogram (values in nanoseconds).
+    /// The value `ns` reads as in this histogram's quantiles, us: the top of its bucket
+    /// (`value_at_quantile` reports bucket tops). A value is over a bound on a p99 exactly
+    /// when this is, so counting "over" with it agrees with the reported p99.
+    pub fn reported_us(&self, ns: u64) -> f64 {
+        self.hist.highest_equivalent(ns) as f64 / 1000.0
+    }
+
     pub fn histogram(&self) -> &Histogram<u64> {
         &self.hist
     }

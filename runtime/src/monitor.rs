@@ -254,12 +254,15 @@ impl Assembler {
         }
         if let Some(rt) = times.round_trip_ns {
             self.h_interval.record(rt);
-            if self
-                .round_trip_bound_us
-                .is_some_and(|b| rt as f64 * 1e-3 > b)
-            {
+            // Over the bound as the p99 reads it (the top of its histogram bucket).
+            let read_us = self.h_interval.reported_us(rt);
+            if self.round_trip_bound_us.is_some_and(|b| read_us > b) {
                 self.round_trips_over += 1;
-                if !self.lockstep {
+                // The machine may explain it only when the controller's own step did not take
+                // the time: a step of half the round trip or more is the controller's, whatever
+                // else the canary saw (its stall may be the controller's own doing).
+                let own = tel.is_none_or(|c| c.compute_ns.saturating_mul(2) >= rt);
+                if !self.lockstep && !own {
                     let w = (t.sample_sent_ns, t.command_rx_ns);
                     push_bounded(&mut self.slow_round_trips, &mut self.slow_dropped, w);
                 }

@@ -368,7 +368,8 @@ impl Analyzer {
         });
         let stalled = self.stall_step(&r, bad, err_max, in_stopping_fault);
         if let (Some(rt_ns), Some(bound_us)) = (times.round_trip_ns, self.round_trip_bound_us) {
-            let over = rt_ns as f64 * 1e-3 > bound_us;
+            // Over the bound as the p99 reads it (the top of its histogram bucket).
+            let over = self.timing.round_trip_histogram().reported_us(rt_ns) > bound_us;
             self.round_trips.add(over);
             self.stall_round_trip(over);
         }

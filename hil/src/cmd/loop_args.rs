@@ -46,34 +46,36 @@ pub struct LoopArgs {
     pub controller_cmd: Option<String>,
 }
 
-/// [`LoopArgs`] checked: the link, its deadline, the build (loaded, so a bad one fails
-/// naming its file before any work).
+/// [`LoopArgs`] checked: the link and its deadline.
 #[derive(Debug)]
 pub struct Loop {
     pub link: LinkSpec,
     pub deadline_us: u64,
     pub safe_after_misses: u64,
     pub realtime: bool,
-    pub build: Option<BuildArg>,
 }
 
 impl LoopArgs {
-    /// Checks the options (the scenario's own checks are `check_run_values`').
+    /// Checks the link options (the scenario's own checks are `check_run_values`').
     pub fn validate(&self) -> Result<Loop> {
         let link = LinkSpec::parse(&self.link, self.can_fd)?;
         no_brs(self.can_fd_no_brs);
         let deadline_us = self.deadline_us.unwrap_or(default_deadline_us(&link));
-        let build = controller_build_arg(
-            self.controller_lib.as_deref(),
-            self.controller_cmd.as_deref(),
-        )?;
         Ok(Loop {
             link,
             deadline_us,
             safe_after_misses: self.safe_after_misses,
             realtime: !self.no_rt,
-            build,
         })
+    }
+
+    /// The build under test, loaded (a bad one fails naming its file before any work); after
+    /// the scenario's checks, so a bad scenario is said first.
+    pub fn build(&self) -> Result<Option<BuildArg>> {
+        controller_build_arg(
+            self.controller_lib.as_deref(),
+            self.controller_cmd.as_deref(),
+        )
     }
 }
 

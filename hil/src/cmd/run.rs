@@ -161,6 +161,7 @@ fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
             a.wake_lead_us
         );
     }
+    let build = a.lp.build()?;
     // Before any work: the trace is the bridge's record.
     if a.trace.is_some() && a.no_bridge {
         bail!("--trace needs the bridge (it records the trace): drop --no-bridge");
@@ -186,8 +187,8 @@ fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
         confirm_torque: a.confirm_torque,
         out_dir: a.out,
         rearm_after_commands: None,
-        controller_build: lp.build.as_ref().map(|b| b.build.clone()),
-        controller_build_id: lp.build.map(|b| b.id),
+        controller_build: build.as_ref().map(|b| b.build.clone()),
+        controller_build_id: build.map(|b| b.id),
         soak: false,
     };
     let outputs = Outputs {

@@ -116,6 +116,7 @@ fn validate(a: Args) -> Result<RunOptions> {
     )?;
     let controller = a.controller.unwrap_or_else(|| s.runs[0].controller);
     let seed = a.seed.unwrap_or(s.seeds[0]);
+    let build = a.lp.build()?;
     Ok(RunOptions {
         link: lp.link,
         scenario: a.scenario,
@@ -137,8 +138,8 @@ fn validate(a: Args) -> Result<RunOptions> {
         confirm_torque: false,
         out_dir: a.out,
         rearm_after_commands: None,
-        controller_build: lp.build.as_ref().map(|b| b.build.clone()),
-        controller_build_id: lp.build.map(|b| b.id),
+        controller_build: build.as_ref().map(|b| b.build.clone()),
+        controller_build_id: build.map(|b| b.id),
         soak: true,
     })
 }

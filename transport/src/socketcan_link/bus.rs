@@ -32,6 +32,12 @@ pub struct BusReport {
     // Default: bridge reports written before the key existed lack it.
     #[serde(default)]
     pub hw_timestamps: bool,
+    /// A keyed run's CAN FD frames on the bus whose MAC was not the run's for their cycle
+    /// (forged or replayed), as the listener checked them; `null` where the frames carry no
+    /// MAC (classic CAN, a real drive).
+    // Default: bridge reports written before the key existed lack it.
+    #[serde(default)]
+    pub forged_frames: Option<u64>,
 }
 
 /// The bridge's passive listener on the bus: every frame, with the kernel's receive time
@@ -63,6 +69,9 @@ pub struct CanMonitor {
     /// with no plant emulator, where the bus is the only record of the feedback).
     decoded: Vec<SampleMsg>,
     keep_samples: bool,
+    /// The FD frame set, and whether its frames carry a keyed run's MAC.
+    fd: bool,
+    keyed: bool,
 }
 
 impl CanMonitor {
@@ -126,12 +135,15 @@ impl CanMonitor {
             bus_round_trip: rt::stats::LatencyHistogram::new(),
             decoded: Vec::with_capacity(4096),
             keep_samples: false,
+            fd,
+            keyed: false,
         })
     }
 
     /// Reads a keyed run's FD frames (their MAC checked with `key`: a forged frame on the
     /// bus is counted, `forged` in the receivers' statistics); classic CAN: ignored.
     pub fn with_key(mut self, key: Option<crate::wire::LinkKey>) -> Self {
+        self.keyed = key.is_some() && self.fd;
         self.asm = self.asm.clone().with_key(key.clone());
         self.dec = self.dec.clone().with_key(key);
         self
@@ -258,6 +270,7 @@ impl CanMonitor {
             },
             span_s: span_ns as f64 * 1e-9,
             hw_timestamps: self.hw_timestamps,
+            forged_frames: self.keyed.then_some(a.forged_frames + d.forged_frames),
             ..self.report
         }
     }

@@ -584,16 +584,18 @@ impl Analyzer {
             .collect()
     }
 
-    /// Counts a round trip (over the bound or not) in the open window, if any.
+    /// Counts a round trip (over the bound or not) in the open window, if any. One over the
+    /// bound is what the round-trip gate judges: the window is then listed (judged, shown in
+    /// the report) like one that did what any other gate judges.
     pub(super) fn stall_round_trip(&mut self, over: bool) {
         if let Some(st) = self.stall.as_mut() {
             st.round_trips.add(over);
+            st.touched |= over;
         }
     }
 
-    /// Closes the open stall: judged, listed when it touched the loop. Its round trips are
-    /// the machine's when it caused the window, listed or not (a window that only slowed the
-    /// round trips touched no other gate).
+    /// Closes the open stall: judged, listed when it touched the loop (a round trip over the
+    /// bound included). Its round trips are the machine's when it caused the window.
     fn close_stall(&mut self) {
         let Some(st) = self.stall.take() else { return };
         if st.s.attribution == Attribution::Machine {

@@ -56,8 +56,16 @@ pub const FD_MAC_LEN: u8 = crate::wire::MAC_LEN as u8;
 /// Appends the MAC of cycle `k` to CAN FD frame `f` (a keyed run's FD feedback and command
 /// frames): bytes `len..len + 16` = `key.frame_mac(id, k mod 2^32, payload)`, the length 16
 /// more.
+///
+/// # Panics
+/// When `f` holds more than 48 bytes (the MAC would not fit a 64-byte frame): the frame set's
+/// frames are 32 and 16.
 pub fn seal_fd_frame(key: &crate::wire::LinkKey, f: &mut Frame, k: u64) {
     let n = usize::from(f.len);
+    assert!(
+        n + crate::wire::MAC_LEN <= f.data.len(),
+        "a {n}-byte frame has no room for a MAC"
+    );
     let tag = key.frame_mac(f.id, k as u32, &f.data[..n]);
     f.data[n..n + tag.len()].copy_from_slice(&tag);
     f.len += FD_MAC_LEN;
@@ -430,6 +438,47 @@ mod tests {
         let mut dec = CommandDecoder::new(Variant::Classic).with_key(Some(key));
         let f = encode_command(Variant::Classic, &command(3, [0.1, 0.2, 0.3]), &mut tx);
         assert!(dec.push(&f, 3).unwrap().is_some());
+    }
+
+    /// A forged feedback frame moves nothing: the genuine frame of the same cycle after it is
+    /// delivered; a frame before the first SYNC, or of a cycle whose SYNC was lost, is an
+    /// orphan (unused), never counted as forged.
+    #[test]
+    fn a_forged_feedback_frame_moves_nothing_and_a_lost_sync_is_no_forgery() {
+        let (key, other) = (
+            crate::wire::LinkKey::random().unwrap(),
+            crate::wire::LinkKey::random().unwrap(),
+        );
+        let v = Variant::Fd;
+        let mut tx = TxCounters::default();
+        // (SYNC, feedback sealed with `key` for cycle `as_k`) of cycle k.
+        let mut frames = |key: &crate::wire::LinkKey, k: u64, as_k: u64| {
+            let s = sample(k, [1, 2, 3], [4, 5, 6], [0; 3], 0);
+            let set = encode_sample(v, &s, &mut tx);
+            let mut it = set.iter().copied();
+            let (sync, mut fb) = (it.next().unwrap(), it.next().unwrap());
+            seal_fd_frame(key, &mut fb, as_k);
+            (sync, fb)
+        };
+        let mut rx = SampleAssembler::new(v, [true; 3], 1_000_000).with_key(Some(key.clone()));
+        // Before any SYNC: an orphan.
+        let (_, early) = frames(&key, 9, 9);
+        assert_eq!(rx.push(&early), Ok(None));
+        assert_eq!((rx.stats().orphan_frames, rx.stats().forged_frames), (1, 0));
+        // Cycle 10: a forged frame, then the genuine one, delivered.
+        let (sync, forged) = frames(&other, 10, 10);
+        let (_, genuine) = frames(&key, 10, 10);
+        assert_eq!(rx.push(&sync), Ok(None));
+        assert_eq!(
+            rx.push(&forged),
+            Err(CanError::Forged { id: FD_FEEDBACK_ID })
+        );
+        assert!(rx.push(&genuine).unwrap().is_some_and(|s| s.seq == 10));
+        // SYNC 11 lost: cycle 11's genuine feedback arrives with cycle 10 open: an orphan.
+        let (_, late) = frames(&key, 11, 11);
+        assert_eq!(rx.push(&late), Ok(None));
+        assert_eq!(rx.stats().forged_frames, 1, "{:?}", rx.stats());
+        assert_eq!(rx.stats().orphan_frames, 2, "{:?}", rx.stats());
     }
 
     #[test]

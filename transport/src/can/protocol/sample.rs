@@ -124,6 +124,21 @@ pub struct RxStats {
     pub forged_frames: u64,
 }
 
+/// Cycles past the open one a keyed feedback frame's MAC is also tried against: a frame of a
+/// cycle whose SYNC was lost is then an orphan (unused), not a forgery.
+const LOST_SYNC_LOOKAHEAD: u64 = 16;
+
+/// What the MAC of a keyed FD feedback frame says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum MacCheck {
+    /// The open cycle's (or no key).
+    Ok,
+    /// Of no open cycle, or of a later cycle whose SYNC was lost: not used.
+    Orphan,
+    /// Of no cycle near: not from the run's plant.
+    Forged,
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Cycle {
     k: u64,
@@ -271,8 +286,7 @@ impl SampleAssembler {
         Ok(None)
     }
 
-    /// Length, CRC (over the payload before a MAC), and with a key the MAC of the open cycle;
-    /// on failure the open cycle is dropped.
+    /// Length and CRC (over the payload before a MAC); on failure the open cycle is dropped.
     fn check_frame(&mut self, f: &Frame, body_len: u8) -> Result<(), CanError> {
         let mac_len = if self.key.is_some() { FD_MAC_LEN } else { 0 };
         let expected_len = body_len + mac_len;
@@ -296,17 +310,32 @@ impl SampleAssembler {
                 received: p[0],
             });
         }
-        if let Some(key) = &self.key {
-            // Without an open cycle there is no k to check it against: an orphan, unused.
-            if let Some(k) = self.cycle.map(|c| c.k) {
-                if !fd_mac_ok(key, f, k) {
-                    self.stats.forged_frames += 1;
-                    self.poison();
-                    return Err(CanError::Forged { id: f.id });
-                }
-            }
-        }
         Ok(())
+    }
+
+    /// A keyed run's FD feedback frame against the open cycle's MAC. A frame that fails it
+    /// moves nothing (not the alive counter, not the open cycle: the genuine frame can still
+    /// come).
+    fn check_mac(&mut self, f: &Frame) -> MacCheck {
+        let Some(key) = &self.key else {
+            return MacCheck::Ok;
+        };
+        let verdict = match self.cycle.map(|c| c.k) {
+            // Before the first SYNC there is no cycle to check it against.
+            None => MacCheck::Orphan,
+            Some(k) if fd_mac_ok(key, f, k) => MacCheck::Ok,
+            // A genuine frame of a later cycle whose SYNC was lost: unused, as without a key.
+            Some(k) if (1..=LOST_SYNC_LOOKAHEAD).any(|j| fd_mac_ok(key, f, k + j)) => {
+                MacCheck::Orphan
+            }
+            Some(_) => MacCheck::Forged,
+        };
+        match verdict {
+            MacCheck::Orphan => self.stats.orphan_frames += 1,
+            MacCheck::Forged => self.stats.forged_frames += 1,
+            MacCheck::Ok => {}
+        }
+        verdict
     }
 
     fn on_classic(&mut self, i: usize, f: &Frame) -> Result<Option<SampleMsg>, CanError> {
@@ -349,6 +378,11 @@ impl SampleAssembler {
     fn on_fd(&mut self, f: &Frame) -> Result<Option<SampleMsg>, CanError> {
         let id = FD_FEEDBACK_ID;
         self.check_frame(f, FD_FEEDBACK_LEN)?;
+        match self.check_mac(f) {
+            MacCheck::Ok => {}
+            MacCheck::Orphan => return Ok(None),
+            MacCheck::Forged => return Err(CanError::Forged { id }),
+        }
         let p = f.payload();
         if let Err(e) = check_alive(&mut self.stats, &mut self.fd_alive, id, p[1] & 0xf) {
             if matches!(e, CanError::OutOfRange { .. }) {
