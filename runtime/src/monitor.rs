@@ -47,6 +47,7 @@ const POLL_NS: u64 = 2_000_000;
 pub use run_folder::{BridgeReport, MonitorLoss, NoiseAttribution, Timing, WakeMode};
 
 mod noise;
+use noise::push_bounded;
 
 /// What the bridge saw of each stream of the plant's periods (gaps are records it lost).
 #[derive(Debug, Clone, Copy)]
@@ -114,19 +115,6 @@ struct Assembler {
     slow_dropped: u64,
     complete: bool,
     aborted: bool,
-}
-
-/// Appends to a bounded list, dropping (and counting) the oldest when it is full.
-fn push_bounded(
-    list: &mut std::collections::VecDeque<(u64, u64)>,
-    dropped: &mut u64,
-    w: (u64, u64),
-) {
-    if list.len() == MAX_WINDOWS {
-        list.pop_front();
-        *dropped += 1;
-    }
-    list.push_back(w);
 }
 
 impl Assembler {
@@ -254,19 +242,7 @@ impl Assembler {
         }
         if let Some(rt) = times.round_trip_ns {
             self.h_interval.record(rt);
-            // Over the bound as the p99 reads it (the top of its histogram bucket).
-            let read_us = self.h_interval.reported_us(rt);
-            if self.round_trip_bound_us.is_some_and(|b| read_us > b) {
-                self.round_trips_over += 1;
-                // The machine may explain it only when the controller's own step did not take
-                // the time: a step of half the round trip or more is the controller's, whatever
-                // else the canary saw (its stall may be the controller's own doing).
-                let own = tel.is_none_or(|c| c.compute_ns.saturating_mul(2) >= rt);
-                if !self.lockstep && !own {
-                    let w = (t.sample_sent_ns, t.command_rx_ns);
-                    push_bounded(&mut self.slow_round_trips, &mut self.slow_dropped, w);
-                }
-            }
+            self.count_round_trip(t, tel, rt);
         }
         // One interval of the HdrHistogram log per second of plant time.
         if let Some((log, start_k)) = self.hlog.as_mut() {
