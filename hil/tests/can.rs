@@ -612,7 +612,7 @@ fn commands_forged_on_the_fd_bus_without_the_key_are_refused_counted_and_fail_th
     let report = dir.path().join("r.json");
     let link = format!("can:{}", iface());
     let forger = open_socket(&iface(), true, &[SYNC_ID]).expect("a CAN FD socket");
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_hil"))
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_hil"))
         .current_dir(root())
         .args([
             "run",
@@ -641,8 +641,10 @@ fn commands_forged_on_the_fd_bus_without_the_key_are_refused_counted_and_fail_th
     let mut answering_since = None;
     while rt::monotonic_ns() < until {
         let Some(f) = read_frame(&forger, rt::monotonic_ns() + 100_000_000).unwrap() else {
-            if answering_since.is_some() {
-                break; // the run ended
+            // A quiet bus: the run has not started, is stalled (an emulated guest stops for
+            // tens of ms), or has ended.
+            if child.try_wait().unwrap().is_some() {
+                break;
             }
             continue;
         };
