@@ -41,6 +41,7 @@ use rt::{self, monotonic_ns, RtGranted, RtRequest};
 use serde::Serialize;
 use transport::datagram_link;
 use transport::ipc::{IpcConfig, IpcNode};
+use transport::link::early_wake::EarlyWake;
 use transport::link::{ControllerEnd, LinkError, PlantEnd};
 use transport::wire::{CommandMsg, SampleMsg};
 
@@ -77,6 +78,11 @@ pub struct BenchOptions {
     pub period_us: u64,
     /// Ask for SCHED_FIFO, pinning, mlockall and cpu_dma_latency.
     pub realtime: bool,
+    /// With a period: both ends wake this long before their message is due and spin, as the
+    /// harness's `--wake-lead-us` (the initiator on the clock to the period's start,
+    /// [`rt::sleep_then_spin_until_ns`]; the echo polling for the sample,
+    /// [`EarlyWake`]). 0: event-driven, as before.
+    pub wake_lead_us: u64,
 }
 
 impl Default for BenchOptions {
@@ -86,6 +92,7 @@ impl Default for BenchOptions {
             warmup: 1_000,
             period_us: 0,
             realtime: true,
+            wake_lead_us: 0,
         }
     }
 }
@@ -190,6 +197,11 @@ struct InitiatorOutcome {
     p2c: LatencyHistogram,
     c2p: LatencyHistogram,
     allocations: u64,
+    /// Over the measured round trips: the wall time, and the time each end spun in its early
+    /// wake (the echo's filled in after its thread ended), ns.
+    measured_ns: u64,
+    spun_ns: u64,
+    echo_spun_ns: u64,
 }
 
 /// The initiator's loop: `warmup + count` round trips, the last `count` recorded.
@@ -201,14 +213,20 @@ fn initiate(
 ) -> Result<(), LinkError> {
     let total = opts.warmup + opts.count;
     let period_ns = opts.period_us * 1000;
+    let lead_ns = opts.wake_lead_us * 1000;
     let mut sample = SampleMsg::default();
     let mut allocs_at_start = allocations();
+    let mut measured_from = monotonic_ns();
     for i in 0..total {
         if i == opts.warmup {
             allocs_at_start = allocations();
+            measured_from = monotonic_ns();
+            out.spun_ns = 0;
         }
         if let Some(periods) = monotonic_ns().checked_div(period_ns) {
-            rt::sleep_until_ns((periods + 1) * period_ns);
+            // The period's start on the shared clock: what the echo's early wake expects.
+            sample.plant_time_ns = (periods + 1) * period_ns;
+            out.spun_ns += rt::sleep_then_spin_until_ns(sample.plant_time_ns, lead_ns);
         }
         sample.seq = i;
         sample.flags = if i + 1 == total {
@@ -239,25 +257,45 @@ fn initiate(
         }
     }
     out.allocations = allocations() - allocs_at_start;
+    out.measured_ns = monotonic_ns() - measured_from;
     Ok(())
 }
 
-/// The echo's loop: answers every sample until the one flagged last.
-fn echo(end: &mut impl ControllerEnd, transport: &'static str) -> Result<(), LinkError> {
+/// The echo's loop: answers every sample until the one flagged last; the ns it spun in its
+/// early wake over the measured round trips.
+fn echo(
+    end: &mut impl ControllerEnd,
+    transport: &'static str,
+    opts: &BenchOptions,
+) -> Result<u64, LinkError> {
     let mut cmd = CommandMsg::default();
+    let lead_ns = match opts.period_us {
+        0 => 0,
+        _ => opts.wake_lead_us * 1000,
+    };
+    let mut early = EarlyWake::new(lead_ns, opts.period_us * 1000);
+    let mut spun_before_measuring = 0;
     loop {
-        let Some(s) = end.recv_sample(timeout_deadline())? else {
+        let got = match early.poll(end)? {
+            Some(s) => Some(s),
+            None => end.recv_sample(timeout_deadline())?,
+        };
+        let Some(s) = got else {
             return Err(LinkError::Receive {
                 transport,
                 detail: format!("no sample within {} s", TIMEOUT.as_secs()),
             });
         };
         cmd.received_ns = monotonic_ns();
+        early.seen(&s);
+        if s.seq + 1 == opts.warmup {
+            spun_before_measuring = early.spun_ns;
+        }
         cmd.seq = s.seq;
         cmd.sent_ns = monotonic_ns();
         end.send_command(&cmd)?;
         if s.flags & SampleMsg::FLAG_LAST != 0 {
-            return Ok(());
+            return Ok(early.spun_ns - spun_before_measuring);
         }
     }
 }
@@ -293,6 +331,9 @@ where
                     p2c: LatencyHistogram::new(),
                     c2p: LatencyHistogram::new(),
                     allocations: 0,
+                    measured_ns: 0,
+                    spun_ns: 0,
+                    echo_spun_ns: 0,
                 };
                 let made = make_initiator();
                 // Both ends exist before the first sample (iceoryx2 keeps no history).
@@ -306,18 +347,21 @@ where
             .context("cannot start the initiator thread")?;
         let echo_thread = thread::Builder::new()
             .name(format!("bench-{transport}-echo"))
-            .spawn_scoped(s, move || -> Result<(RtGranted, Vec<u8>), LinkError> {
-                let mut notes = Vec::new();
-                let (granted, _guard) =
-                    rt::apply_with_notes(&rt_request(opts.realtime, ECHO_CPU), &mut notes);
-                let made = make_echo();
-                barrier.wait();
-                let (mut end, keep) = made?;
-                echo(&mut end, transport)?;
-                drop(end);
-                drop(keep);
-                Ok((granted, notes))
-            })
+            .spawn_scoped(
+                s,
+                move || -> Result<(RtGranted, Vec<u8>, u64), LinkError> {
+                    let mut notes = Vec::new();
+                    let (granted, _guard) =
+                        rt::apply_with_notes(&rt_request(opts.realtime, ECHO_CPU), &mut notes);
+                    let made = make_echo();
+                    barrier.wait();
+                    let (mut end, keep) = made?;
+                    let spun_ns = echo(&mut end, transport, opts)?;
+                    drop(end);
+                    drop(keep);
+                    Ok((granted, notes, spun_ns))
+                },
+            )
             .context("cannot start the echo thread")?;
         let init = init
             .join()
@@ -328,8 +372,10 @@ where
         Ok((init, echo_result))
     })?;
     // The initiator's error says more (the echo then only timed out).
-    let init = init.with_context(|| format!("{transport}: initiator"))?;
-    let (echo_granted, echo_notes) = echo_result.with_context(|| format!("{transport}: echo"))?;
+    let mut init = init.with_context(|| format!("{transport}: initiator"))?;
+    let (echo_granted, echo_notes, echo_spun_ns) =
+        echo_result.with_context(|| format!("{transport}: echo"))?;
+    init.echo_spun_ns = echo_spun_ns;
     let result = TransportResult {
         round_trip_us: init.round_trip.summary(),
         plant_to_controller_us: init.p2c.summary(),
@@ -405,8 +451,18 @@ fn bench_iceoryx2(opts: &BenchOptions) -> Result<TransportRun> {
     )
 }
 
-/// The round trips of the iceoryx2 link alone (`hil bench loop`'s bare loop), as a histogram.
-pub fn iceoryx2_round_trips(opts: &BenchOptions) -> Result<LatencyHistogram> {
+/// What the bare iceoryx2 loop of `hil bench loop` measured.
+#[derive(Debug, Clone)]
+pub struct BareRun {
+    pub round_trip: LatencyHistogram,
+    /// Over the measured round trips: the wall time and each end's early-wake spin, ns.
+    pub measured_ns: u64,
+    pub initiator_spun_ns: u64,
+    pub echo_spun_ns: u64,
+}
+
+/// The round trips of the iceoryx2 link alone (`hil bench loop`'s bare loop).
+pub fn iceoryx2_round_trips(opts: &BenchOptions) -> Result<BareRun> {
     let (_, init, _, notes) = bench_iceoryx2(opts)?;
     for line in String::from_utf8_lossy(&init.notes)
         .lines()
@@ -414,7 +470,12 @@ pub fn iceoryx2_round_trips(opts: &BenchOptions) -> Result<LatencyHistogram> {
     {
         eprintln!("{line}");
     }
-    Ok(init.round_trip)
+    Ok(BareRun {
+        round_trip: init.round_trip,
+        measured_ns: init.measured_ns,
+        initiator_spun_ns: init.spun_ns,
+        echo_spun_ns: init.echo_spun_ns,
+    })
 }
 
 /// Runs the three transports one after the other. `note:` lines of refused real-time settings

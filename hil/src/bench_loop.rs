@@ -3,10 +3,15 @@
 //! Absolute latencies drift 2-3x between days on these shared VMs, so the figure of merit is
 //! a ratio measured in one run: the harness's 1 kHz round trip (a real `hil run` of the
 //! scenario: three processes, the physics, the laws, the bridge) over the round trip of a bare
-//! 1 kHz ping-pong (`hil bench link`'s iceoryx2 loop: the same services, the same
-//! event-driven wake-up, no physics, no law), the two alternating in slices so that a drift of
-//! the machine weighs on both alike; and beside them the bare link back to back (no idle
-//! between messages: the cost of the cold wake-up is the difference).
+//! 1 kHz ping-pong (`hil bench link`'s iceoryx2 loop: the same services, the same wake mode,
+//! no physics, no law), the two alternating in slices so that a drift of the machine weighs on
+//! both alike; and beside them the bare link back to back (no idle between messages: the cost
+//! of the cold wake-up is the difference).
+//!
+//! Both loops wake alike: with `--wake-lead-us L > 0` (the harness's default) the plant end
+//! wakes L us before each period and spins to its start, and the controller end polls the
+//! shared memory from L us before its sample is due ([`transport::link::early_wake`]); with 0
+//! both are event-driven. Each end's spin is reported as a share of one CPU.
 //!
 //! Both round trips are measured the same way: from the plant's `sent_ns` of a sample to the
 //! plant's receipt of its command. The harness slices' values come from each run's
@@ -23,6 +28,8 @@ use hdrhistogram::serialization::Deserializer;
 use rt::stats::{LatencyHistogram, LatencySummary};
 use serde::Serialize;
 
+use run_folder::WakeMode;
+
 use crate::bench_link::{iceoryx2_round_trips, BenchOptions};
 
 /// What to measure.
@@ -35,8 +42,18 @@ pub struct LoopOptions {
     /// Each slice's length, s (the bare slice: as many 1 ms round trips).
     pub slice_s: f64,
     pub realtime: bool,
+    /// Both loops' early wake, us (0: event-driven).
+    pub wake_lead_us: u64,
     /// Where the harness runs' folders go.
     pub out: PathBuf,
+}
+
+/// What each end's wake cost, in one loop: `mode`, `lead_us`, `spin_cpu_pct` per end
+/// (`null` where the loop did not report it).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LoopWake {
+    pub plant: Option<WakeMode>,
+    pub controller: Option<WakeMode>,
 }
 
 /// One side of the comparison.
@@ -59,9 +76,13 @@ pub struct LoopReport {
     pub controller: Option<String>,
     pub slices: u32,
     pub slice_s: f64,
-    /// How both loops' ends wake: `event-driven` (an iceoryx2 event; the harness slices run
-    /// with `--wake-lead-us 0`, not the default early wake, which the bare loop lacks).
+    /// How both loops' ends wake: `early_wake_spin` (`--wake-lead-us` > 0, the harness's
+    /// default) or `event-driven` (an iceoryx2 event only, `--wake-lead-us 0`).
     pub wake_mode: &'static str,
+    pub wake_lead_us: u64,
+    /// What the wake cost each end of each loop (the harness's: the mean over its slices).
+    pub bare_wake: LoopWake,
+    pub harness_wake: LoopWake,
     /// The bare 1 kHz ping-pong over iceoryx2, its slices added.
     pub bare: Side,
     /// The harness loop (`hil run` of the scenario), its slices added.
@@ -96,18 +117,23 @@ fn add_hlog(path: &Path, into: &mut LatencyHistogram) -> Result<u64> {
     Ok(n)
 }
 
-/// One harness slice: `hil run SCENARIO --duration S --hlog`, its round trips added to `into`;
-/// the run's exit code.
-fn harness_slice(o: &LoopOptions, i: u32, into: &mut LatencyHistogram) -> Result<i32> {
+/// One harness slice: `hil run SCENARIO --duration S --hlog`, its round trips added to `into`,
+/// its runs' `timing.plant_wake` and `timing.controller_wake` pushed to `wakes`; the run's
+/// exit code.
+fn harness_slice(
+    o: &LoopOptions,
+    i: u32,
+    into: &mut LatencyHistogram,
+    wakes: &mut Vec<LoopWake>,
+) -> Result<i32> {
     let json = o.out.join(format!("slice-{i}.json"));
     let exe = std::env::current_exe().context("the hil executable")?;
     let mut cmd = Command::new(exe);
     cmd.arg("run")
         .arg(&o.scenario)
         .args(["--duration", &format!("{}", o.slice_s), "--hlog", "--quiet"])
-        // The bare loop's ends are event-driven: so are the harness's here (no early wake),
-        // or the ratio would compare two wake modes.
-        .args(["--wake-lead-us", "0"])
+        // The bare loop's ends wake the same way, or the ratio would compare two wake modes.
+        .args(["--wake-lead-us", &o.wake_lead_us.to_string()])
         .arg("--json")
         .arg(&json)
         .arg("--out")
@@ -136,12 +162,50 @@ fn harness_slice(o: &LoopOptions, i: u32, into: &mut LatencyHistogram) -> Result
             &Path::new(dir).join(run_folder::names::ROUND_TRIP_HLOG),
             into,
         )?;
+        let wake = |key: &str| serde_json::from_value(run["timing"][key].clone()).ok();
+        wakes.push(LoopWake {
+            plant: wake("plant_wake"),
+            controller: wake("controller_wake"),
+        });
     }
     Ok(code)
 }
 
 fn ratio(a: Option<f64>, b: Option<f64>) -> Option<f64> {
     a.zip(b).map(|(a, b)| a / b).filter(|r| r.is_finite())
+}
+
+/// The mean of one end's wake over the harness slices: `None` unless every slice reported it.
+fn mean_wake(wakes: &[Option<WakeMode>]) -> Option<WakeMode> {
+    let all: Vec<&WakeMode> = wakes.iter().map(Option::as_ref).collect::<Option<_>>()?;
+    let first = all.first()?;
+    Some(WakeMode {
+        spin_cpu_pct: all.iter().map(|w| w.spin_cpu_pct).sum::<f64>() / all.len() as f64,
+        ..(*first).clone()
+    })
+}
+
+/// The bare loop's wake: both ends spun `*_spun_ns` of `measured_ns`.
+fn bare_wake(lead_us: u64, b: &BareTotals) -> LoopWake {
+    let end = |spun_ns: u64| WakeMode {
+        spin_cpu_pct: match b.measured_ns {
+            0 => 0.0,
+            m => 100.0 * spun_ns as f64 / m as f64,
+        },
+        ..WakeMode::of(lead_us, 0, 0, 0)
+    };
+    LoopWake {
+        plant: Some(end(b.initiator_spun_ns)),
+        controller: Some(end(b.echo_spun_ns)),
+    }
+}
+
+/// The bare slices' spin and wall times, added.
+#[derive(Debug, Default)]
+struct BareTotals {
+    measured_ns: u64,
+    initiator_spun_ns: u64,
+    echo_spun_ns: u64,
 }
 
 /// Alternates `slices` bare and harness slices, then measures the bare link back to back.
@@ -152,29 +216,50 @@ pub fn run(o: &LoopOptions) -> Result<LoopReport> {
     std::fs::create_dir_all(&o.out)
         .with_context(|| format!("cannot create {}", o.out.display()))?;
     let (mut bare, mut harness) = (LatencyHistogram::new(), LatencyHistogram::new());
-    let mut codes = Vec::new();
+    let (mut codes, mut wakes, mut totals) = (Vec::new(), Vec::new(), BareTotals::default());
     let bare_opts = BenchOptions {
         count: (o.slice_s * 1000.0).round().max(1.0) as u64,
         warmup: 100,
         period_us: 1000,
         realtime: o.realtime,
+        wake_lead_us: o.wake_lead_us,
     };
     for i in 0..o.slices {
-        bare.add(&iceoryx2_round_trips(&bare_opts)?);
-        codes.push(harness_slice(o, i, &mut harness)?);
+        let b = iceoryx2_round_trips(&bare_opts)?;
+        bare.add(&b.round_trip);
+        totals.measured_ns += b.measured_ns;
+        totals.initiator_spun_ns += b.initiator_spun_ns;
+        totals.echo_spun_ns += b.echo_spun_ns;
+        codes.push(harness_slice(o, i, &mut harness, &mut wakes)?);
     }
     let b2b = iceoryx2_round_trips(&BenchOptions {
         count: 20_000,
         period_us: 0,
         ..bare_opts
-    })?;
+    })?
+    .round_trip;
+    let harness_wake = LoopWake {
+        plant: mean_wake(&wakes.iter().map(|w| w.plant.clone()).collect::<Vec<_>>()),
+        controller: mean_wake(
+            &wakes
+                .iter()
+                .map(|w| w.controller.clone())
+                .collect::<Vec<_>>(),
+        ),
+    };
     let (bs, hs) = (bare.summary(), harness.summary());
     Ok(LoopReport {
         scenario: o.scenario.display().to_string(),
         controller: o.controller.clone(),
         slices: o.slices,
         slice_s: o.slice_s,
-        wake_mode: "event-driven",
+        wake_mode: match o.wake_lead_us {
+            0 => "event-driven",
+            _ => "early_wake_spin",
+        },
+        wake_lead_us: o.wake_lead_us,
+        bare_wake: bare_wake(o.wake_lead_us, &totals),
+        harness_wake,
         ratio: LoopRatio {
             p50: ratio(hs.p50, bs.p50),
             p99: ratio(hs.p99, bs.p99),
@@ -204,6 +289,25 @@ pub fn print_report(out: &mut dyn std::io::Write, r: &LoopReport) -> std::io::Re
             out,
             "{}",
             rt::stats::cyclictest_line(name, &s.round_trip_us)
+        )?;
+    }
+    let spin = |w: &LoopWake| {
+        let pct = |e: &Option<WakeMode>| {
+            e.as_ref()
+                .map_or("-".into(), |e| format!("{:.1}", e.spin_cpu_pct))
+        };
+        format!(
+            "plant {} %, controller {} %",
+            pct(&w.plant),
+            pct(&w.controller)
+        )
+    };
+    if r.wake_lead_us > 0 {
+        writeln!(
+            out,
+            "early-wake spin, share of one CPU: bare {}; harness {}",
+            spin(&r.bare_wake),
+            spin(&r.harness_wake)
         )?;
     }
     let f = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));

@@ -89,14 +89,16 @@ fn bench_link_reports_three_transports() {
 }
 
 /// `hil bench loop`: the bare and the harness loop, alternating, and the ratio; the report's
-/// structure and counts only (no latency bound: this is a shared VM).
+/// structure and counts only (no latency bound: this is a shared VM). Both loops wake the
+/// same way: early by default (the harness's `--wake-lead-us`), event-driven with 0.
 #[test]
 fn bench_loop_reports_the_bare_and_the_harness_loop_and_their_ratio() {
     let _g = common::serial();
     let dir = tempfile::tempdir().unwrap();
-    let json_path = dir.path().join("loop.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_hil"))
-        .args([
+    for (lead, mode) in [(None, "early_wake_spin"), (Some("0"), "event-driven")] {
+        let json_path = dir.path().join(format!("loop-{mode}.json"));
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_hil"));
+        cmd.args([
             "bench",
             "loop",
             "--slices",
@@ -106,26 +108,43 @@ fn bench_loop_reports_the_bare_and_the_harness_loop_and_their_ratio() {
             "--json",
         ])
         .arg(&json_path)
-        .current_dir(root())
-        .output()
-        .expect("spawn hil");
-    assert!(out.status.success(), "{}", describe(&out));
-    let r: Value = serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
-    assert_eq!(r["wake_mode"], "event-driven");
-    assert_eq!(r["slices"], 2);
-    // Two bare slices of 500 round trips; the harness's two runs of 501 periods each (a
-    // period whose command the machine made miss has no round trip: fewer, never more).
-    assert_eq!(r["bare"]["round_trip_us"]["count"], 1000, "{r}");
-    let harness = r["harness"]["round_trip_us"]["count"].as_u64().unwrap();
-    assert!((1..=1002).contains(&harness), "{r}");
-    assert_eq!(r["back_to_back"]["round_trip_us"]["count"], 20000, "{r}");
-    for side in ["bare", "harness", "back_to_back"] {
-        let s = &r[side]["round_trip_us"];
-        assert!(num(&s["p50"], side) > 0.0 && num(&s["p99"], side) >= num(&s["p50"], side));
+        .current_dir(root());
+        if let Some(l) = lead {
+            cmd.args(["--wake-lead-us", l]);
+        }
+        let out = cmd.output().expect("spawn hil");
+        assert!(out.status.success(), "{}", describe(&out));
+        let r: Value = serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
+        assert_eq!(r["wake_mode"], mode, "{r}");
+        assert_eq!(r["slices"], 2);
+        // Two bare slices of 500 round trips; the harness's two runs of 501 periods each (a
+        // period whose command the machine made miss has no round trip: fewer, never more).
+        assert_eq!(r["bare"]["round_trip_us"]["count"], 1000, "{r}");
+        let harness = r["harness"]["round_trip_us"]["count"].as_u64().unwrap();
+        assert!((1..=1002).contains(&harness), "{r}");
+        assert_eq!(r["back_to_back"]["round_trip_us"]["count"], 20000, "{r}");
+        for side in ["bare", "harness", "back_to_back"] {
+            let s = &r[side]["round_trip_us"];
+            assert!(num(&s["p50"], side) > 0.0 && num(&s["p99"], side) >= num(&s["p50"], side));
+        }
+        let p50 = num(&r["ratio"]["p50"], "ratio.p50");
+        let want = num(&r["harness"]["round_trip_us"]["p50"], "h")
+            / num(&r["bare"]["round_trip_us"]["p50"], "b");
+        assert!((p50 - want).abs() < 1e-9, "{p50} vs {want}");
+        assert_eq!(r["harness_exit_codes"].as_array().unwrap().len(), 2);
+        // Each end of each loop says how it woke and what its spin cost.
+        let lead_us = if lead.is_some() { 0 } else { 60 };
+        assert_eq!(r["wake_lead_us"], lead_us, "{r}");
+        for side in ["bare_wake", "harness_wake"] {
+            for end in ["plant", "controller"] {
+                let w = &r[side][end];
+                assert_eq!(w["lead_us"], lead_us, "{side}.{end}: {r}");
+                let pct = num(&w["spin_cpu_pct"], "spin_cpu_pct");
+                assert!((0.0..=100.0).contains(&pct), "{side}.{end}: {r}");
+                if lead.is_some() {
+                    assert_eq!(pct, 0.0, "{side}.{end} spun with the early wake off: {r}");
+                }
+            }
+        }
     }
-    let p50 = num(&r["ratio"]["p50"], "ratio.p50");
-    let want = num(&r["harness"]["round_trip_us"]["p50"], "h")
-        / num(&r["bare"]["round_trip_us"]["p50"], "b");
-    assert!((p50 - want).abs() < 1e-9, "{p50} vs {want}");
-    assert_eq!(r["harness_exit_codes"].as_array().unwrap().len(), 2);
 }

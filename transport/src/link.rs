@@ -8,6 +8,7 @@
 //! [`crate::datagram_link`] (Unix datagram, UDP) and [`inproc`] (in memory, one process).
 //! Every one passes the one conformance suite, the `link-conformance` crate.
 
+pub mod early_wake;
 pub mod inproc;
 
 use crate::wire::{CommandMsg, SampleMsg};

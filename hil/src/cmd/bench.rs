@@ -21,6 +21,10 @@ pub enum BenchCommand {
         /// 0: back to back; P > 0: one sample at each multiple of P us.
         #[arg(long, default_value_t = 0, value_name = "P")]
         period_us: u64,
+        /// With --period-us: both ends wake this many us before their message is due and
+        /// spin (as `hil run --wake-lead-us`); 0: event-driven.
+        #[arg(long, default_value_t = 0, value_name = "US")]
+        wake_lead_us: u64,
         /// Do not ask for SCHED_FIFO, CPU pinning, mlockall or cpu_dma_latency.
         #[arg(long)]
         no_rt: bool,
@@ -45,6 +49,10 @@ pub enum BenchCommand {
         /// Each slice's length, s.
         #[arg(long, default_value_t = 2.0, value_name = "S")]
         slice_s: f64,
+        /// Both loops' early wake, us, as `hil run --wake-lead-us` (its default); 0: both
+        /// event-driven.
+        #[arg(long, value_name = "US", default_value_t = super::DEFAULT_WAKE_LEAD_US)]
+        wake_lead_us: u64,
         /// Do not ask for SCHED_FIFO, CPU pinning, mlockall or cpu_dma_latency.
         #[arg(long)]
         no_rt: bool,
@@ -55,31 +63,54 @@ pub enum BenchCommand {
 }
 
 pub fn run(what: BenchCommand) -> Result<bool> {
-    let (count, warmup, period_us, no_rt, json) = match what {
+    let (count, warmup, period_us, wake_lead_us, no_rt, json) = match what {
         BenchCommand::Link {
             count,
             warmup,
             period_us,
+            wake_lead_us,
             no_rt,
             json,
-        } => (count, warmup, period_us, no_rt, json),
+        } => (count, warmup, period_us, wake_lead_us, no_rt, json),
         BenchCommand::Loop {
             scenario,
             controller,
             slices,
             slice_s,
+            wake_lead_us,
             no_rt,
             json,
-        } => return run_loop(scenario, controller, slices, slice_s, no_rt, json),
+        } => {
+            let opts = crate::bench_loop::LoopOptions {
+                scenario,
+                controller: Some(controller),
+                slices,
+                slice_s,
+                realtime: !no_rt,
+                wake_lead_us,
+                out: json
+                    .parent()
+                    .map(|d| d.join("loop-runs"))
+                    .unwrap_or_else(|| PathBuf::from("loop-runs")),
+            };
+            return run_loop(opts, json);
+        }
     };
     if count == 0 {
         bail!("--count must be at least 1");
+    }
+    if wake_lead_us > 0 && (period_us == 0 || wake_lead_us * 4 > period_us) {
+        bail!(
+            "--wake-lead-us: expected at most a quarter of --period-us ({} us), got {wake_lead_us}",
+            period_us / 4
+        );
     }
     let opts = crate::bench_link::BenchOptions {
         count,
         warmup,
         period_us,
         realtime: !no_rt,
+        wake_lead_us,
     };
     let report = crate::bench_link::run(&opts)?;
     super::write_json(&json, &report)?;
@@ -89,27 +120,14 @@ pub fn run(what: BenchCommand) -> Result<bool> {
     Ok(true)
 }
 
-fn run_loop(
-    scenario: PathBuf,
-    controller: String,
-    slices: u32,
-    slice_s: f64,
-    no_rt: bool,
-    json: PathBuf,
-) -> Result<bool> {
-    scenarios::load(&scenario)?;
-    let out = json
-        .parent()
-        .map(|d| d.join("loop-runs"))
-        .unwrap_or_else(|| PathBuf::from("loop-runs"));
-    let opts = crate::bench_loop::LoopOptions {
-        scenario,
-        controller: Some(controller),
-        slices,
-        slice_s,
-        realtime: !no_rt,
-        out,
-    };
+fn run_loop(opts: crate::bench_loop::LoopOptions, json: PathBuf) -> Result<bool> {
+    scenarios::load(&opts.scenario)?;
+    if opts.wake_lead_us * 4 > 1000 {
+        bail!(
+            "--wake-lead-us: expected at most a quarter of the 1000 us period (250 us), got {}",
+            opts.wake_lead_us
+        );
+    }
     let report = crate::bench_loop::run(&opts)?;
     super::write_json(&json, &report)?;
     let mut out = std::io::stdout().lock();
