@@ -293,87 +293,112 @@ pub fn validate(entries: &[FaultEntry], duration_s: f64) -> Result<(), FaultErro
         });
     }
     for (index, e) in entries.iter().enumerate() {
-        let err = |field: &str, expected: &'static str, value: f64| FaultError {
-            index,
-            field: field.to_string(),
-            expected,
-            value: value.to_string(),
-        };
-        if !(e.start_s.is_finite() && e.start_s >= 0.0 && e.start_s < duration_s) {
-            return Err(err("start_s", "a time >= 0 within the run", e.start_s));
+        validate_times(index, e, duration_s)?;
+        validate_params(index, e)?;
+    }
+    Ok(())
+}
+
+/// The error of entry `index`: its `field` is not `expected`, it is `value`.
+fn entry_error(index: usize, field: &str, expected: &'static str, value: f64) -> FaultError {
+    FaultError {
+        index,
+        field: field.to_string(),
+        expected,
+        value: value.to_string(),
+    }
+}
+
+/// Entry `index`'s times: it starts within the run, lasts > 0 s, and its recovery time, when
+/// given, is >= 0 s.
+fn validate_times(index: usize, e: &FaultEntry, duration_s: f64) -> Result<(), FaultError> {
+    let err = |field: &str, expected: &'static str, value: f64| {
+        entry_error(index, field, expected, value)
+    };
+    if !(e.start_s.is_finite() && e.start_s >= 0.0 && e.start_s < duration_s) {
+        return Err(err("start_s", "a time >= 0 within the run", e.start_s));
+    }
+    if !(e.duration_s.is_finite() && e.duration_s > 0.0) {
+        return Err(err("duration_s", "a duration > 0 s", e.duration_s));
+    }
+    if let Some(r) = e.recovery_s {
+        if !(r.is_finite() && r >= 0.0) {
+            return Err(err("recovery_s", "a time >= 0 s", r));
         }
-        if !(e.duration_s.is_finite() && e.duration_s > 0.0) {
-            return Err(err("duration_s", "a duration > 0 s", e.duration_s));
+    }
+    Ok(())
+}
+
+/// Entry `index`'s fault parameters, each in its range (`fault.<kind>.<name>`):
+/// probabilities in [0, 1], delays, factors and rates finite and positive or non-negative,
+/// biases and torques finite.
+fn validate_params(index: usize, e: &FaultEntry) -> Result<(), FaultError> {
+    let kind = e.fault.kind();
+    let f = |name: &str| format!("fault.{kind}.{name}");
+    let err = |name: &str, expected: &'static str, value: f64| {
+        entry_error(index, &f(name), expected, value)
+    };
+    let prob = |name: &str, p: f64| {
+        if (0.0..=1.0).contains(&p) {
+            Ok(())
+        } else {
+            Err(err(name, "a probability in [0, 1]", p))
         }
-        if let Some(r) = e.recovery_s {
-            if !(r.is_finite() && r >= 0.0) {
-                return Err(err("recovery_s", "a time >= 0 s", r));
+    };
+    let positive = |name: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(err(name, "a finite number > 0", v))
+        }
+    };
+    let non_negative = |name: &str, v: f64| {
+        if v.is_finite() && v >= 0.0 {
+            Ok(())
+        } else {
+            Err(err(name, "a finite number >= 0", v))
+        }
+    };
+    match &e.fault {
+        Fault::LinkDrop { probability, .. }
+        | Fault::LinkDuplicate { probability }
+        | Fault::LinkReorder { probability }
+        | Fault::LinkCorrupt { probability, .. } => prob("probability", *probability)?,
+        Fault::LinkDelay { delay_us } => positive("delay_us", *delay_us)?,
+        Fault::GyroBiasStep { bias_dps, .. } => {
+            if !bias_dps.is_finite() {
+                return Err(err("bias_dps", "a finite number", *bias_dps));
             }
         }
-        let kind = e.fault.kind();
-        let f = |name: &str| format!("fault.{kind}.{name}");
-        let prob = |name: &str, p: f64| {
-            if (0.0..=1.0).contains(&p) {
-                Ok(())
-            } else {
-                Err(err(&f(name), "a probability in [0, 1]", p))
-            }
-        };
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(err(&f(name), "a finite number > 0", v))
-            }
-        };
-        let non_negative = |name: &str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(err(&f(name), "a finite number >= 0", v))
-            }
-        };
-        match &e.fault {
-            Fault::LinkDrop { probability, .. }
-            | Fault::LinkDuplicate { probability }
-            | Fault::LinkReorder { probability }
-            | Fault::LinkCorrupt { probability, .. } => prob("probability", *probability)?,
-            Fault::LinkDelay { delay_us } => positive("delay_us", *delay_us)?,
-            Fault::GyroBiasStep { bias_dps, .. } => {
-                if !bias_dps.is_finite() {
-                    return Err(err(&f("bias_dps"), "a finite number", *bias_dps));
-                }
-            }
-            Fault::NoiseBurst {
-                gyro_noise_dps,
-                encoder_noise_counts,
-                ..
-            } => {
-                non_negative("gyro_noise_dps", *gyro_noise_dps)?;
-                non_negative("encoder_noise_counts", *encoder_noise_counts)?;
-            }
-            Fault::TorqueLoss { fraction, .. } => {
-                if !(0.0..=1.0).contains(fraction) {
-                    return Err(err(&f("fraction"), "a fraction in [0, 1]", *fraction));
-                }
-            }
-            Fault::SaturationDrop { u_max, .. } => non_negative("u_max", *u_max)?,
-            Fault::InertiaStep { factor, .. } => positive("factor", *factor)?,
-            Fault::FrictionIncrease { factor, .. } => non_negative("factor", *factor)?,
-            Fault::TorquePulse { torque_nm, .. } => {
-                if !torque_nm.is_finite() {
-                    return Err(err(&f("torque_nm"), "a finite torque", *torque_nm));
-                }
-            }
-            Fault::CanErrorFrames { per_second } => positive("per_second", *per_second)?,
-            Fault::EncoderStuck { .. }
-            | Fault::EncoderJump { .. }
-            | Fault::GyroDropout { .. }
-            | Fault::LinkBurstLoss {}
-            | Fault::ControllerHang {}
-            | Fault::ControllerCrash { .. }
-            | Fault::CanBusOff {} => {}
+        Fault::NoiseBurst {
+            gyro_noise_dps,
+            encoder_noise_counts,
+            ..
+        } => {
+            non_negative("gyro_noise_dps", *gyro_noise_dps)?;
+            non_negative("encoder_noise_counts", *encoder_noise_counts)?;
         }
+        Fault::TorqueLoss { fraction, .. } => {
+            if !(0.0..=1.0).contains(fraction) {
+                return Err(err("fraction", "a fraction in [0, 1]", *fraction));
+            }
+        }
+        Fault::SaturationDrop { u_max, .. } => non_negative("u_max", *u_max)?,
+        Fault::InertiaStep { factor, .. } => positive("factor", *factor)?,
+        Fault::FrictionIncrease { factor, .. } => non_negative("factor", *factor)?,
+        Fault::TorquePulse { torque_nm, .. } => {
+            if !torque_nm.is_finite() {
+                return Err(err("torque_nm", "a finite torque", *torque_nm));
+            }
+        }
+        Fault::CanErrorFrames { per_second } => positive("per_second", *per_second)?,
+        Fault::EncoderStuck { .. }
+        | Fault::EncoderJump { .. }
+        | Fault::GyroDropout { .. }
+        | Fault::LinkBurstLoss {}
+        | Fault::ControllerHang {}
+        | Fault::ControllerCrash { .. }
+        | Fault::CanBusOff {} => {}
     }
     Ok(())
 }

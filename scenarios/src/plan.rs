@@ -6,7 +6,7 @@ use controller::{LawKind, LawParams, NominalModel, Reference};
 use plant_emulator::{AxisPlantParams, PlantConfig, PlantModel};
 use transport::AXES;
 
-use crate::doc::{AxisScenario, Scenario};
+use crate::doc::{AxisScenario, RunSpec, Scenario};
 
 /// Which runs of a scenario to execute.
 #[derive(Debug, Clone, Default)]
@@ -121,34 +121,7 @@ pub fn plan(s: &Scenario, filter: &RunFilter) -> Result<Vec<RunPlan>, PlanError>
         if !filter.controllers.is_empty() && !filter.controllers.contains(&run.controller) {
             continue;
         }
-        let mut axes: [Option<AxisPlantParams>; AXES] = [None, None, None];
-        let mut laws: [Option<(LawParams, NominalModel, Reference)>; AXES] = [None, None, None];
-        let mut build_params: [Vec<f64>; AXES] = Default::default();
-        for (name, ax) in &s.axes {
-            let i = name.index();
-            let mut p = ax.plant.clone();
-            // A torque pulse fault is the physical plant's own pulse disturbance.
-            for (axis, start_s, duration_s, torque_nm) in
-                faults::PlantFaults::torque_pulses(&s.faults)
-            {
-                if let (true, plant_emulator::PlantModel::Physical(ph)) =
-                    (axis.index() == i, &mut p.dynamics)
-                {
-                    ph.disturbances
-                        .push(plant_emulator::TorqueDisturbance::Pulse {
-                            start_s,
-                            duration_s,
-                            torque_nm,
-                        });
-                }
-            }
-            axes[i] = Some(p);
-            let reference = run.reference.get(name).unwrap_or(&ax.reference).clone();
-            if let Some(nominal) = nominal_of(ax) {
-                laws[i] = Some((law_params_of(ax, run.controller), nominal, reference));
-            }
-            build_params[i] = build_params_of(ax, run.controller);
-        }
+        let axes = RunAxes::of(s, run);
         // Validated at load: a scenario built in code with a bad delay models none.
         let command_delay_periods = s
             .command_delay
@@ -169,10 +142,10 @@ pub fn plan(s: &Scenario, filter: &RunFilter) -> Result<Vec<RunPlan>, PlanError>
                     period_ns: s.period_ns,
                     rk4_step_ns: s.rk4_step_ns,
                     dj: run.dj,
-                    axes: axes.clone(),
+                    axes: axes.plant.clone(),
                 },
-                laws: laws.clone(),
-                build_params: build_params.clone(),
+                laws: axes.laws.clone(),
+                build_params: axes.build_params.clone(),
                 faults: s.faults.clone(),
                 command_delay_periods,
                 safe_after_misses: DEFAULT_SAFE_AFTER_MISSES,
@@ -181,17 +154,74 @@ pub fn plan(s: &Scenario, filter: &RunFilter) -> Result<Vec<RunPlan>, PlanError>
         }
     }
     if plans.is_empty() {
-        let mut available: Vec<&str> = s.runs.iter().map(|r| r.controller.name()).collect();
-        available.dedup();
-        return Err(PlanError::NoRun {
-            wanted: filter
-                .controllers
-                .iter()
-                .map(|k| k.name())
-                .collect::<Vec<_>>()
-                .join(", "),
-            available: available.join(", "),
-        });
+        return Err(no_run(s, filter));
     }
     Ok(plans)
+}
+
+/// One run's axes, resolved (wire order; `None` and empty for an absent axis).
+struct RunAxes {
+    /// The plant's parameters, with the faults' torque pulses.
+    plant: [Option<AxisPlantParams>; AXES],
+    /// The law's parameters, its nominal model and the run's reference.
+    laws: [Option<(LawParams, NominalModel, Reference)>; AXES],
+    /// The parameters a controller build gets.
+    build_params: [Vec<f64>; AXES],
+}
+
+impl RunAxes {
+    /// Resolves every axis of the scenario for `run`.
+    fn of(s: &Scenario, run: &RunSpec) -> Self {
+        let mut axes: [Option<AxisPlantParams>; AXES] = [None, None, None];
+        let mut laws: [Option<(LawParams, NominalModel, Reference)>; AXES] = [None, None, None];
+        let mut build_params: [Vec<f64>; AXES] = Default::default();
+        for (name, ax) in &s.axes {
+            let i = name.index();
+            axes[i] = Some(plant_with_pulses(s, ax, i));
+            let reference = run.reference.get(name).unwrap_or(&ax.reference).clone();
+            if let Some(nominal) = nominal_of(ax) {
+                laws[i] = Some((law_params_of(ax, run.controller), nominal, reference));
+            }
+            build_params[i] = build_params_of(ax, run.controller);
+        }
+        Self {
+            plant: axes,
+            laws,
+            build_params,
+        }
+    }
+}
+
+/// The plant of axis `i` with the scenario's torque pulse faults on it: a torque pulse fault
+/// is the physical plant's own pulse disturbance (the reference model has none).
+fn plant_with_pulses(s: &Scenario, ax: &AxisScenario, i: usize) -> AxisPlantParams {
+    let mut p = ax.plant.clone();
+    for (axis, start_s, duration_s, torque_nm) in faults::PlantFaults::torque_pulses(&s.faults) {
+        if let (true, plant_emulator::PlantModel::Physical(ph)) =
+            (axis.index() == i, &mut p.dynamics)
+        {
+            ph.disturbances
+                .push(plant_emulator::TorqueDisturbance::Pulse {
+                    start_s,
+                    duration_s,
+                    torque_nm,
+                });
+        }
+    }
+    p
+}
+
+/// The error of a filter that no run matches: the laws asked for and those the runs use.
+fn no_run(s: &Scenario, filter: &RunFilter) -> PlanError {
+    let mut available: Vec<&str> = s.runs.iter().map(|r| r.controller.name()).collect();
+    available.dedup();
+    PlanError::NoRun {
+        wanted: filter
+            .controllers
+            .iter()
+            .map(|k| k.name())
+            .collect::<Vec<_>>()
+            .join(", "),
+        available: available.join(", "),
+    }
 }

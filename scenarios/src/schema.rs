@@ -54,6 +54,18 @@ fn duration() -> Value {
 
 /// Adds the constraints of `validate` that JSON Schema can express.
 pub fn constrain(s: &mut Value) {
+    constrain_top_level(s);
+    let d = "/definitions";
+    constrain_metrics_and_runs(s, d);
+    constrain_gates(s, d);
+    constrain_soak(s, d);
+    constrain_faults(s, d);
+    constrain_plants_and_references(s, d);
+}
+
+/// The document's own fields: `name`, `duration_s`, `period_ns`, `rk4_step_ns`, `seeds`,
+/// `axes`, `runs` and `faults`.
+fn constrain_top_level(s: &mut Value) {
     let root = "/properties";
     add(
         s,
@@ -71,8 +83,11 @@ pub fn constrain(s: &mut Value) {
     );
     add(s, &format!("{root}/runs"), json!({"minItems": 1}));
     add(s, &format!("{root}/faults"), json!({"maxItems": 32}));
+}
 
-    let d = "/definitions";
+/// The metric windows (`MetricWindows`) and each run (`RunSpec`: `dj`, `reference`), under
+/// the definitions at `d`.
+fn constrain_metrics_and_runs(s: &mut Value, d: &str) {
     add(
         s,
         &format!("{d}/MetricWindows/properties/window_start_s"),
@@ -98,6 +113,10 @@ pub fn constrain(s: &mut Value) {
         &format!("{d}/RunSpec/properties/reference"),
         json!({"propertyNames": axis_keys()}),
     );
+}
+
+/// The metric gates (`Gate`: a `max` or a `min`) and the timing gates (`TimingGates`).
+fn constrain_gates(s: &mut Value, d: &str) {
     // A gate bounds its metric from above, below or both.
     add(
         s,
@@ -112,6 +131,10 @@ pub fn constrain(s: &mut Value) {
         &format!("{d}/TimingGates/properties/max_round_trip_p99_us"),
         positive(),
     );
+}
+
+/// The soak settings (`SoakSpec`): duration, settle and recovery times, tracking bounds.
+fn constrain_soak(s: &mut Value, d: &str) {
     add(
         s,
         &format!("{d}/SoakSpec/properties/duration_s"),
@@ -137,6 +160,10 @@ pub fn constrain(s: &mut Value) {
         &format!("{d}/SoakSpec/properties/max_tracking_error_deg/additionalProperties"),
         positive(),
     );
+}
+
+/// Each fault entry's times (`FaultEntry`: `start_s`, `duration_s`, `recovery_s`).
+fn constrain_faults(s: &mut Value, d: &str) {
     add(
         s,
         &format!("{d}/FaultEntry/properties/start_s"),
@@ -152,6 +179,10 @@ pub fn constrain(s: &mut Value) {
         &format!("{d}/FaultEntry/properties/recovery_s"),
         at_least_zero(),
     );
+}
+
+/// The plants' inertias (reference and physical models) and the sine reference's frequency.
+fn constrain_plants_and_references(s: &mut Value, d: &str) {
     add(
         s,
         &format!("{d}/ReferencePlantParams/properties/j0_kg_m2"),

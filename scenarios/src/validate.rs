@@ -4,7 +4,7 @@
 use controller::{LawKind, ParamError, Reference};
 use plant_emulator::{Plant, PlantConfig, PlantError, PlantModel};
 
-use crate::doc::{Axis, Scenario};
+use crate::doc::{Axis, AxisScenario, Gate, Scenario};
 use crate::locate::FieldPath;
 use crate::plan::{law_params_of, nominal_of};
 
@@ -44,6 +44,20 @@ fn finite_positive(path: FieldPath, v: f64) -> Result<(), Invalid> {
 /// Checks every range the types cannot express.
 pub fn validate(s: &Scenario) -> Result<(), Invalid> {
     let root = FieldPath::root();
+    check_timing(s, &root)?;
+    check_metrics(s, &root)?;
+    check_axes(s, &root)?;
+    check_runs(s, &root)?;
+    check_gates(s, &root)?;
+    check_timing_gates(s, &root)?;
+    check_command_delay(s, &root)?;
+    check_faults(s, &root)?;
+    check_soak(s, &root)
+}
+
+/// The top-level fields: `name` (a plain file name), `duration_s`, `period_ns`,
+/// `rk4_step_ns` (dividing the period) and `seeds` (at least one).
+fn check_timing(s: &Scenario, root: &FieldPath) -> Result<(), Invalid> {
     if !crate::limits::is_plain_name(&s.name) {
         return Err(Invalid::new(
             root.key("name"),
@@ -68,6 +82,12 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
     if s.seeds.is_empty() {
         return Err(Invalid::new(root.key("seeds"), "at least one seed", "[]"));
     }
+    Ok(())
+}
+
+/// `metrics`: the window starts within the run, the pre-disturbance window ends after its
+/// start, the convergence band is positive.
+fn check_metrics(s: &Scenario, root: &FieldPath) -> Result<(), Invalid> {
     let m = &s.metrics;
     let mp = root.key("metrics");
     if !(m.window_start_s.is_finite() && m.window_start_s >= 0.0 && m.window_start_s < s.duration_s)
@@ -85,7 +105,11 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
             m.pre_disturbance_end_s,
         ));
     }
-    finite_positive(mp.key("convergence_band_deg"), m.convergence_band_deg)?;
+    finite_positive(mp.key("convergence_band_deg"), m.convergence_band_deg)
+}
+
+/// `axes`: at least one, and each axis valid ([`check_axis`]).
+fn check_axes(s: &Scenario, root: &FieldPath) -> Result<(), Invalid> {
     if s.axes.is_empty() {
         return Err(Invalid::new(
             root.key("axes"),
@@ -94,57 +118,74 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
         ));
     }
     for (name, ax) in &s.axes {
-        let ap = root.key("axes").key(name.as_str());
-        // The plant checks its own parameters: build a one-axis plant.
-        let mut axes = [None, None, None];
-        axes[name.index()] = Some(ax.plant.clone());
-        let cfg = PlantConfig {
-            period_ns: s.period_ns,
-            rk4_step_ns: s.rk4_step_ns,
-            dj: 0.0,
-            axes,
-        };
-        if let Err(e) = Plant::new(&cfg, 0) {
-            return Err(match e {
-                PlantError::Param {
-                    field,
-                    expected,
-                    value,
-                    ..
-                } => Invalid::new(ap.key("plant").dotted(&field), expected, value),
-                other => Invalid::new(ap.key("plant"), "a valid plant", other),
-            });
-        }
-        match (&ax.nominal, &ax.plant.dynamics) {
-            (Some(n), _) => n.validate().map_err(|e| param(&ap.key("nominal"), e))?,
-            (None, PlantModel::Physical(_)) => {
-                return Err(Invalid::new(
-                    ap.key("nominal"),
-                    "a nominal model {a0_per_s, b0_rad_s2_per_u} for a physical plant (spec 10.5)",
-                    "nothing",
-                ))
-            }
-            (None, PlantModel::Reference(_)) => {}
-        }
-        for kind in LawKind::ALL {
-            law_params_of(ax, kind)
-                .validate()
-                .map_err(|e| param(&ap.key("gains").key(kind.name()), e))?;
-        }
-        if let Some(b) = &ax.gains.build {
-            if b.len() > MAX_BUILD_PARAMS {
-                return Err(Invalid::new(
-                    ap.key("gains").key("build"),
-                    "at most 256 numbers (the parameters of a controller build)",
-                    format!("{} numbers", b.len()),
-                ));
-            }
-        }
-        ax.reference
-            .validate()
-            .map_err(|e| param(&ap.key("reference"), e))?;
-        debug_assert!(nominal_of(ax).is_some());
+        check_axis(s, &root.key("axes").key(name.as_str()), *name, ax)?;
     }
+    Ok(())
+}
+
+/// One axis at `ap`: its plant, its nominal model (required for a physical plant), every
+/// law's parameters, its build parameters (at most [`MAX_BUILD_PARAMS`]) and its reference.
+fn check_axis(s: &Scenario, ap: &FieldPath, name: Axis, ax: &AxisScenario) -> Result<(), Invalid> {
+    check_plant(s, ap, name, ax)?;
+    match (&ax.nominal, &ax.plant.dynamics) {
+        (Some(n), _) => n.validate().map_err(|e| param(&ap.key("nominal"), e))?,
+        (None, PlantModel::Physical(_)) => {
+            return Err(Invalid::new(
+                ap.key("nominal"),
+                "a nominal model {a0_per_s, b0_rad_s2_per_u} for a physical plant (spec 10.5)",
+                "nothing",
+            ))
+        }
+        (None, PlantModel::Reference(_)) => {}
+    }
+    for kind in LawKind::ALL {
+        law_params_of(ax, kind)
+            .validate()
+            .map_err(|e| param(&ap.key("gains").key(kind.name()), e))?;
+    }
+    if let Some(b) = &ax.gains.build {
+        if b.len() > MAX_BUILD_PARAMS {
+            return Err(Invalid::new(
+                ap.key("gains").key("build"),
+                "at most 256 numbers (the parameters of a controller build)",
+                format!("{} numbers", b.len()),
+            ));
+        }
+    }
+    ax.reference
+        .validate()
+        .map_err(|e| param(&ap.key("reference"), e))?;
+    debug_assert!(nominal_of(ax).is_some());
+    Ok(())
+}
+
+/// An axis's `plant`: the plant checks its own parameters, so this builds a one-axis plant.
+fn check_plant(s: &Scenario, ap: &FieldPath, name: Axis, ax: &AxisScenario) -> Result<(), Invalid> {
+    let mut axes = [None, None, None];
+    axes[name.index()] = Some(ax.plant.clone());
+    let cfg = PlantConfig {
+        period_ns: s.period_ns,
+        rk4_step_ns: s.rk4_step_ns,
+        dj: 0.0,
+        axes,
+    };
+    if let Err(e) = Plant::new(&cfg, 0) {
+        return Err(match e {
+            PlantError::Param {
+                field,
+                expected,
+                value,
+                ..
+            } => Invalid::new(ap.key("plant").dotted(&field), expected, value),
+            other => Invalid::new(ap.key("plant"), "a valid plant", other),
+        });
+    }
+    Ok(())
+}
+
+/// `runs`: at least one; each with `dj` in (-1, 1) and reference overrides only for axes
+/// of the scenario, each valid.
+fn check_runs(s: &Scenario, root: &FieldPath) -> Result<(), Invalid> {
     if s.runs.is_empty() {
         return Err(Invalid::new(root.key("runs"), "at least one run", "[]"));
     }
@@ -161,47 +202,68 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
             r.validate().map_err(|e| param(&p, e))?;
         }
     }
+    Ok(())
+}
+
+/// `gates`: each valid ([`check_gate`]).
+fn check_gates(s: &Scenario, root: &FieldPath) -> Result<(), Invalid> {
     for (i, g) in s.gates.iter().enumerate() {
-        let gp = root.key("gates").index(i);
-        let Some(ax) = s.axes.get(&g.axis) else {
-            return Err(Invalid::new(gp.key("axis"), axes_list(s), g.axis.as_str()));
-        };
-        let first = g
-            .metric
-            .trim_start_matches('/')
-            .split('/')
-            .next()
-            .unwrap_or("");
-        // Every run's reference for this axis must offer the metric.
-        let refs = std::iter::once(&ax.reference)
-            .chain(s.runs.iter().filter_map(|r| r.reference.get(&g.axis)));
-        for r in refs {
-            let names = metric_names(r);
-            if !names.contains(&first) {
-                return Err(Invalid::new(
-                    gp.key("metric"),
-                    format!("one of {}", names.join(", ")),
-                    format!("\"{}\"", g.metric),
-                ));
-            }
-        }
-        if g.max.is_none() && g.min.is_none() {
-            return Err(Invalid::new(gp, "a gate with `max` or `min`", "neither"));
-        }
-        if let Some(c) = g.controller {
-            if !s.runs.iter().any(|r| r.controller == c) {
-                return Err(Invalid::new(
-                    gp.key("controller"),
-                    "a law that one of the runs uses",
-                    c.name(),
-                ));
-            }
+        check_gate(s, root.key("gates").index(i), g)?;
+    }
+    Ok(())
+}
+
+/// One gate at `gp`: an axis of the scenario, a metric every run's reference for that axis
+/// offers, a `max` or a `min`, and a law that one of the runs uses.
+fn check_gate(s: &Scenario, gp: FieldPath, g: &Gate) -> Result<(), Invalid> {
+    let Some(ax) = s.axes.get(&g.axis) else {
+        return Err(Invalid::new(gp.key("axis"), axes_list(s), g.axis.as_str()));
+    };
+    let first = g
+        .metric
+        .trim_start_matches('/')
+        .split('/')
+        .next()
+        .unwrap_or("");
+    // Every run's reference for this axis must offer the metric.
+    let refs = std::iter::once(&ax.reference)
+        .chain(s.runs.iter().filter_map(|r| r.reference.get(&g.axis)));
+    for r in refs {
+        let names = metric_names(r);
+        if !names.contains(&first) {
+            return Err(Invalid::new(
+                gp.key("metric"),
+                format!("one of {}", names.join(", ")),
+                format!("\"{}\"", g.metric),
+            ));
         }
     }
+    if g.max.is_none() && g.min.is_none() {
+        return Err(Invalid::new(gp, "a gate with `max` or `min`", "neither"));
+    }
+    if let Some(c) = g.controller {
+        if !s.runs.iter().any(|r| r.controller == c) {
+            return Err(Invalid::new(
+                gp.key("controller"),
+                "a law that one of the runs uses",
+                c.name(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `timing_gates`: a round-trip bound, when given, is positive.
+fn check_timing_gates(s: &Scenario, root: &FieldPath) -> Result<(), Invalid> {
     let tg = &s.timing_gates;
     if let Some(p99) = tg.max_round_trip_p99_us {
         finite_positive(root.key("timing_gates").key("max_round_trip_p99_us"), p99)?;
     }
+    Ok(())
+}
+
+/// `command_delay`, when given: a whole number of periods.
+fn check_command_delay(s: &Scenario, root: &FieldPath) -> Result<(), Invalid> {
     if let Some(d) = &s.command_delay {
         d.periods_of(s.period_ns)
             .map_err(|(field, expected, got)| {
@@ -213,6 +275,12 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
                 )
             })?;
     }
+    Ok(())
+}
+
+/// `faults`: the entries themselves ([`faults::validate`]), then each fault's axis: one of
+/// the scenario's, with the physical plant model for a torque pulse.
+fn check_faults(s: &Scenario, root: &FieldPath) -> Result<(), Invalid> {
     if let Err(e) = faults::validate(&s.faults, s.duration_s) {
         let mut p = root.key("faults").index(e.index);
         if !e.field.is_empty() {
@@ -242,6 +310,12 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
             }
         }
     }
+    Ok(())
+}
+
+/// `soak`, when given: its duration (positive, within the limits), its recovery and settle
+/// times (>= 0) and its tracking bounds (positive, for axes of the scenario).
+fn check_soak(s: &Scenario, root: &FieldPath) -> Result<(), Invalid> {
     if let Some(sk) = &s.soak {
         let sp = root.key("soak");
         if let Some(d) = sk.duration_s {
