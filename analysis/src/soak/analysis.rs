@@ -29,7 +29,7 @@ use rt::stats::{LatencyHistogram, LatencySummary};
 use serde::{Deserialize, Serialize};
 use transport::wire::AXES;
 
-use super::record::PeriodRecord;
+use super::record::{AxisRecord, PeriodRecord};
 use crate::timing::TimingFold;
 use scenarios::doc::{Axis, Scenario};
 use scenarios::plan::RunPlan;
@@ -311,11 +311,39 @@ impl Analyzer {
         self.drain_lag(Some(t));
     }
 
-    /// Analyses one period.
+    /// Analyses one period: its timing, its tracking error per axis, the harness stalls and
+    /// the faults' windows it is in (what they excuse), then the figures the gates judge.
     fn process(&mut self, r: PeriodRecord) {
         let t = r.t_s;
         let safe = r.in_safe_state();
         let times = self.timing.push(&r.timing());
+        self.plot_latencies(t, times);
+        let (err_rad, bad) = self.tracking_errors(&r, safe);
+        // A harness stall first: the periods of one that did what a gate judges are the
+        // stall's to judge, not the fault's whose window they fall in.
+        let err_max = err_rad
+            .iter()
+            .flatten()
+            .fold(0.0, |m: f64, e| m.max(e.abs()));
+        let in_stopping_fault = self.in_stopping_fault(t);
+        let stalled = self.stall_step(&r, bad, err_max, in_stopping_fault);
+        self.count_round_trip(times);
+        let mut ex = self.observe_fault_windows(&r, &err_rad, bad, stalled);
+        if stalled {
+            ex = faults::Excuses::ALL;
+        }
+        self.count_excused(&r, ex);
+        self.follow_safe_state(&r, safe, ex.safe_state);
+        if r.has_ctrl {
+            self.last_ctrl = (t, r.overruns);
+        }
+        self.fold_tracking(&r, &err_rad, ex.tracking);
+        self.last = Some(r);
+    }
+
+    /// The period's round trip and wake lateness (at least 0.1 us: the plot is
+    /// logarithmic) into their seconds' values, a finished second on the jitter plot.
+    fn plot_latencies(&mut self, t: f64, times: crate::timing::PeriodTimes) {
         if let Some(rt) = times.round_trip_ns {
             let s = self.latency_seconds[0].push(t, rt as f64 * 1e-3);
             self.plot_second(0, s);
@@ -324,7 +352,13 @@ impl Analyzer {
             let s = self.latency_seconds[1].push(t, (late as f64 * 1e-3).max(0.1));
             self.plot_second(1, s);
         }
-        // Tracking error per axis, against the scenario's reference.
+    }
+
+    /// Tracking error per axis of period `r`, `e = theta - theta_d(t)` against the
+    /// scenario's reference, rad, each plotted; and whether the period is out of bounds
+    /// (`safe`: the plant in its safe state, or some `|e|` over its axis's bound).
+    fn tracking_errors(&mut self, r: &PeriodRecord, safe: bool) -> ([Option<f64>; AXES], bool) {
+        let t = r.t_s;
         let mut err_rad = [None; AXES];
         let mut bad = safe;
         for i in 0..AXES {
@@ -340,55 +374,75 @@ impl Analyzer {
             if self.bounds_rad[i].is_some_and(|b| e.abs() > b) {
                 bad = true;
             }
-            let n = NAMES[i];
-            self.plot("tracking", Some(n), 0, t, deg(rs.pos_rad));
-            self.plot("tracking", Some(n), 1, t, deg(a.angle_rad));
-            self.plot("error", Some(n), 0, t, deg(e));
-            if r.has_ctrl {
-                self.plot("control", Some(n), 0, t, a.u);
-            }
-            self.plot("control", Some(n), 1, t, a.applied_u);
-            if r.has_ctrl {
-                self.plot("sliding", Some(n), 0, t, a.s);
-                for j in 0..3 {
-                    self.plot("sliding", Some(n), 1 + j, t, a.d_hat[j]);
-                }
+            self.plot_axis(NAMES[i], t, rs.pos_rad, a, e, r.has_ctrl);
+        }
+        (err_rad, bad)
+    }
+
+    /// Axis `n`'s period at `t` on its plots: the reference `ref_rad` and the angle, the
+    /// error `e`, the demand (with the controller's telemetry, `has_ctrl`) and what the drive
+    /// applied, the sliding variable and the disturbance estimates (with the telemetry).
+    fn plot_axis(&mut self, n: &str, t: f64, ref_rad: f64, a: &AxisRecord, e: f64, has_ctrl: bool) {
+        self.plot("tracking", Some(n), 0, t, deg(ref_rad));
+        self.plot("tracking", Some(n), 1, t, deg(a.angle_rad));
+        self.plot("error", Some(n), 0, t, deg(e));
+        if has_ctrl {
+            self.plot("control", Some(n), 0, t, a.u);
+        }
+        self.plot("control", Some(n), 1, t, a.applied_u);
+        if has_ctrl {
+            self.plot("sliding", Some(n), 0, t, a.s);
+            for j in 0..3 {
+                self.plot("sliding", Some(n), 1 + j, t, a.d_hat[j]);
             }
         }
-        // A harness stall first: the periods of one that did what a gate judges are the
-        // stall's to judge, not the fault's whose window they fall in.
-        let err_max = err_rad
-            .iter()
-            .flatten()
-            .fold(0.0, |m: f64, e| m.max(e.abs()));
-        let in_stopping_fault = self.faults.iter().any(|f| {
+    }
+
+    /// Whether `t` is inside the window `[start, end + recovery]` of a fault that stops the
+    /// loop (expects the safe state: hang, crash, burst loss, bus-off).
+    fn in_stopping_fault(&self, t: f64) -> bool {
+        self.faults.iter().any(|f| {
             f.entry.fault.expects_safe_state()
                 && t >= f.entry.start_s
                 && t <= f.entry.end_s() + f.recovery_s
-        });
-        let stalled = self.stall_step(&r, bad, err_max, in_stopping_fault);
+        })
+    }
+
+    /// Counts the period's round trip against `timing_gates.max_round_trip_p99_us` (when
+    /// given): over the bound as the p99 reads it (the top of its histogram bucket), over
+    /// the run and in the open stall's window.
+    fn count_round_trip(&mut self, times: crate::timing::PeriodTimes) {
         if let (Some(rt_ns), Some(bound_us)) = (times.round_trip_ns, self.round_trip_bound_us) {
             // Over the bound as the p99 reads it (the top of its histogram bucket).
             let over = self.timing.round_trip_histogram().reported_us(rt_ns) > bound_us;
             self.round_trips.add(over);
             self.stall_round_trip(over);
         }
-        let mut ex = self.observe_fault_windows(&r, &err_rad, bad, stalled);
-        if stalled {
-            ex = faults::Excuses::ALL;
-        }
+    }
+
+    /// What the windows period `r` is in excuse (`ex`): the metrics' first pass sees
+    /// whether its tracking is judged; its run of misses counts unless excused; it is judged
+    /// when its tracking is not excused and `t >= settle_s`.
+    fn count_excused(&mut self, r: &PeriodRecord, ex: faults::Excuses) {
         if let Some(m) = self.metrics.as_mut() {
-            m.first(&r, ex.tracking);
+            m.first(r, ex.tracking);
         }
         if !ex.deadline_misses {
             self.max_consecutive_outside = self.max_consecutive_outside.max(r.consecutive_misses);
         }
-        let in_window = ex.tracking;
         self.periods_seen += 1;
-        if !in_window && t >= self.settle_s {
+        if !ex.tracking && r.t_s >= self.settle_s {
             self.periods_judged += 1;
         }
-        if safe && !ex.safe_state && !self.expect_safe_state {
+    }
+
+    /// The safe state of period `r` (`safe`) outside the faults that excuse it
+    /// (`excused`), unless the scenario expects it: the first such time, and each entry
+    /// listed (the first [`MAX_LISTED`]) with how long the controller had been silent and the
+    /// plant's overruns since its last telemetry.
+    fn follow_safe_state(&mut self, r: &PeriodRecord, safe: bool, excused: bool) {
+        let t = r.t_s;
+        if safe && !excused && !self.expect_safe_state {
             self.unexpected_safe_s.get_or_insert(t);
             if !self.was_safe && self.unexpected.len() < MAX_LISTED {
                 self.unexpected.push(UnexpectedSafeState {
@@ -399,10 +453,13 @@ impl Analyzer {
             }
         }
         self.was_safe = safe;
-        if r.has_ctrl {
-            self.last_ctrl = (t, r.overruns);
-        }
-        // Tracking outside the faults.
+    }
+
+    /// Folds period `r`'s tracking errors `err_rad` per axis: over every period (the
+    /// largest, the saturated share) and over the judged ones (not `in_window`, after
+    /// `settle_s`): `n`, `sum e^2`, `sum |e|`, `max |e|`, the first over the bound.
+    fn fold_tracking(&mut self, r: &PeriodRecord, err_rad: &[Option<f64>; AXES], in_window: bool) {
+        let t = r.t_s;
         for i in 0..AXES {
             let Some(e) = err_rad[i] else { continue };
             let a = &mut self.axes[i];
@@ -424,7 +481,6 @@ impl Analyzer {
                 }
             }
         }
-        self.last = Some(r);
     }
 
     /// A second's latency summary (`which`: 0 round trip, 1 wake lateness) on the jitter

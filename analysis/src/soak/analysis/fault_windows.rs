@@ -140,6 +140,221 @@ impl FaultAcc {
     }
 }
 
+impl FaultAcc {
+    /// A period `r` of the second before the fault (`t` in `[start - 1 s, start)`): the
+    /// largest tracking error and sensor errors on its axis (`axis`), the baseline its
+    /// effect is compared with.
+    fn observe_before(
+        &mut self,
+        r: &PeriodRecord,
+        err_rad: &[Option<f64>; AXES],
+        axis: Option<usize>,
+    ) {
+        self.max_err_before = self.max_err_before.max(error_of(err_rad, axis));
+        let (sa, sr) = sensor_error_of(r, axis);
+        self.max_sensor_before = self.max_sensor_before.max(sa);
+        self.max_rate_before = self.max_rate_before.max(sr);
+    }
+
+    /// A period `r` inside the fault's window `[start, end + recovery]` (`prev`: the period
+    /// analysed before it): the window's first and last periods (their counters' differences
+    /// are the window's counts), the largest tracking error, what happened during the fault,
+    /// and the safe state's entry and exit.
+    fn observe_in_window(
+        &mut self,
+        r: &PeriodRecord,
+        err_rad: &[Option<f64>; AXES],
+        axis: Option<usize>,
+        prev: &Option<PeriodRecord>,
+    ) {
+        let t = r.t_s;
+        let safe = r.in_safe_state();
+        if self.first.is_none() {
+            self.first = prev.clone().or_else(|| Some(r.clone()));
+        }
+        self.last = Some(r.clone());
+        self.max_err = self.max_err.max(error_of(err_rad, axis));
+        if t < self.entry.end_s() {
+            self.observe_during(r, axis, safe);
+        }
+        if safe && self.safe_entered.is_none() {
+            self.safe_entered = Some(t);
+        }
+        if !safe && self.safe_entered.is_some() && self.safe_left.is_none() {
+            self.safe_left = Some(t);
+        }
+    }
+
+    /// A period `r` during the fault (`t` in `[start, end)`): the largest sensor errors and
+    /// round trip, on its axis `sum |u|` and `sum |u_applied|` (outside the safe state, with
+    /// the controller's telemetry), and what the link faults did.
+    fn observe_during(&mut self, r: &PeriodRecord, axis: Option<usize>, safe: bool) {
+        let (sa, sr) = sensor_error_of(r, axis);
+        self.max_sensor = self.max_sensor.max(sa);
+        self.max_rate = self.max_rate.max(sr);
+        if let Some(rt) = r.round_trip_ns() {
+            self.max_rt_ns = Some(self.max_rt_ns.map_or(rt, |m| m.max(rt)));
+        }
+        if let (false, true, Some(a)) = (safe, r.has_ctrl, axis.and_then(|i| r.axes.get(NAMES[i])))
+        {
+            self.sum_demand += a.u.abs();
+            self.sum_delivered += a.applied_u.abs();
+        }
+        self.injected.add_period(r.link_events, r.link_event_counts);
+    }
+
+    /// The recovery's follow-up at period `t` (no later fault active; `bad`: out of bounds
+    /// and not a stall's): the last period out of bounds after the fault's `end`, and
+    /// whether the last period seen was.
+    fn follow_recovery(&mut self, t: f64, end: f64, bad: bool) {
+        if t >= end && bad {
+            self.last_bad_s = Some(t);
+        }
+        self.last_t = t;
+        self.last_was_bad = bad;
+    }
+
+    /// Counters over the window: the last period's minus the first's (`saturating_sub`).
+    fn window_counts(&self) -> WindowCounts {
+        let (a, b) = (
+            self.first.clone().unwrap_or_default(),
+            self.last.clone().unwrap_or_default(),
+        );
+        let d = |x: fn(&PeriodRecord) -> u64| x(&b).saturating_sub(x(&a));
+        WindowCounts {
+            misses: d(|r| r.deadline_misses),
+            overruns: d(|r| r.overruns),
+            lost: d(|r| r.rx_gaps),
+            dup: d(|r| r.rx_duplicates),
+            stale: d(|r| r.rx_stale),
+            corrupt: d(|r| r.rx_corrupt) + d(|r| r.rejected_commands),
+            bus_errors: d(|r| r.bus_error_frames),
+            bus_down: d(|r| r.bus_down_events),
+        }
+    }
+
+    /// The typed evidence the fault's kind judges (`faults::detect`): the window's counts
+    /// `c`, the largest errors during and before it, the share of the demand the drive
+    /// delivered (`sum |u_applied| / sum |u|`, `None` without demand), the watchdog's
+    /// latency `watchdog_ms` against `bound_ms`.
+    fn evidence(
+        &self,
+        c: &WindowCounts,
+        watchdog_ms: Option<f64>,
+        bound_ms: f64,
+    ) -> faults::FaultEvidence {
+        faults::FaultEvidence {
+            deadline_misses: c.misses,
+            lost_samples: c.lost,
+            duplicate_samples: c.dup,
+            stale_samples: c.stale,
+            corrupt_dropped: c.corrupt,
+            bus_error_frames: c.bus_errors,
+            bus_down_events: c.bus_down,
+            injected: self.injected,
+            max_round_trip_us: self.max_rt_ns.map(|x| x as f64 * 1e-3),
+            max_error: self.max_err,
+            max_error_before: self.max_err_before,
+            max_sensor: self.max_sensor,
+            max_sensor_before: self.max_sensor_before,
+            max_rate: self.max_rate,
+            max_rate_before: self.max_rate_before,
+            delivered_fraction: (self.sum_demand > 0.0)
+                .then(|| self.sum_delivered / self.sum_demand),
+            watchdog_ms,
+            watchdog_bound_ms: bound_ms,
+            safe_state_entered_s: self.safe_entered,
+            safe_state_left_s: self.safe_left,
+        }
+    }
+
+    /// Whether the fault was detected and what was seen: its kind's judgement of
+    /// `evidence` (`Fault::detect`), or, when the trace ends before the fault, not observed
+    /// (neither detected nor failed).
+    fn detection(&self, evidence: &faults::FaultEvidence) -> (bool, String) {
+        let faults::Detection { detected, observed } = self.entry.fault.detect(evidence);
+        if self.first.is_none() {
+            (
+                false,
+                "not observed: the trace ends before the fault's start".to_string(),
+            )
+        } else {
+            (detected, observed)
+        }
+    }
+
+    /// The recovery's time and verdict. Judged when the recovery window closed; a run that
+    /// ended inside it is judged by its last period: the fault over and the loop within
+    /// bounds. Time: `max(last_bad - end, 0)` (0 without a period out of bounds after the
+    /// end); recovered: `last_bad + period_s < end + recovery_s`.
+    fn recovery(&self, period_s: f64) -> (Option<f64>, bool) {
+        let e = &self.entry;
+        let ended_ok = self.last_t >= e.end_s() && !self.last_was_bad;
+        let judged = self.window_closed || ended_ok;
+        let recovery_time_s =
+            judged.then(|| self.last_bad_s.map_or(0.0, |t| (t - e.end_s()).max(0.0)));
+        let recovered = judged
+            && self
+                .last_bad_s
+                .is_none_or(|t| t + period_s < e.end_s() + self.recovery_s);
+        (recovery_time_s, recovered)
+    }
+
+    /// The link faults' events over the fault, by name, those that happened.
+    fn injected_named(&self) -> BTreeMap<String, u64> {
+        self.injected
+            .named()
+            .into_iter()
+            .filter(|(_, n)| *n > 0)
+            .map(|(k, n)| (k.to_string(), n))
+            .collect()
+    }
+}
+
+/// Counters over a fault's window (see [`FaultObservation`]): deadline misses, overruns,
+/// samples lost, duplicated, stale, corrupt messages dropped (samples and commands), bus
+/// error frames and interface-down events.
+struct WindowCounts {
+    misses: u64,
+    overruns: u64,
+    lost: u64,
+    dup: u64,
+    stale: u64,
+    corrupt: u64,
+    bus_errors: u64,
+    bus_down: u64,
+}
+
+/// |tracking error| of axis `i`, rad (0 when not known); of all axes the largest when
+/// the fault has no axis.
+fn error_of(err_rad: &[Option<f64>; AXES], i: Option<usize>) -> f64 {
+    match i {
+        Some(i) => err_rad[i].map_or(0.0, f64::abs),
+        None => err_rad.iter().flatten().fold(0.0, |m, e| m.max(e.abs())),
+    }
+}
+
+/// `|measured - true|` angle, rad, and rate, rad/s, of axis `i` in period `r` (0 for a
+/// fault without an axis, or an axis absent).
+fn sensor_error_of(r: &PeriodRecord, i: Option<usize>) -> (f64, f64) {
+    let ax = i.and_then(|i| r.axes.get(NAMES[i]));
+    ax.map_or((0.0, 0.0), |a| {
+        (
+            (a.measured_angle_rad - a.angle_rad).abs(),
+            (a.measured_rate_rad_s - a.rate_rad_s).abs(),
+        )
+    })
+}
+
+/// Whether a fault that starts after `start_s` is active at `t` (`spans`: every fault's
+/// `[start, end)`, its window extended by `recovery_s`): a fault's recovery is judged until
+/// a later fault starts, what that one does is its own.
+fn later_fault_active(spans: &[(f64, f64)], start_s: f64, t: f64, recovery_s: f64) -> bool {
+    spans
+        .iter()
+        .any(|(s0, e0)| *s0 > start_s && t >= *s0 && t < *e0 + recovery_s)
+}
+
 impl Analyzer {
     /// Follows every fault's window through period `r` (`err_rad`: its tracking error per
     /// axis; out of bounds: `bad`; inside the window of a harness stall that did what a gate
@@ -153,7 +368,6 @@ impl Analyzer {
         stalled: bool,
     ) -> faults::Excuses {
         let t = r.t_s;
-        let safe = r.in_safe_state();
         // Which faults' windows this period is in. A fault's recovery is judged until a later
         // fault starts: what that one does is its own.
         let spans: Vec<(f64, f64)> = self
@@ -163,76 +377,25 @@ impl Analyzer {
             .collect();
         let mut ex = faults::Excuses::NONE;
         for f in &mut self.faults {
-            let e = &f.entry;
-            let end = e.end_s();
-            let axis = e.fault.axis().map(|a| a.index());
-            let err_of = |i: Option<usize>| -> f64 {
-                match i {
-                    Some(i) => err_rad[i].map_or(0.0, f64::abs),
-                    None => err_rad.iter().flatten().fold(0.0, |m, e| m.max(e.abs())),
-                }
-            };
-            let sensor_of = |i: Option<usize>| -> (f64, f64) {
-                let ax = i.and_then(|i| r.axes.get(NAMES[i]));
-                ax.map_or((0.0, 0.0), |a| {
-                    (
-                        (a.measured_angle_rad - a.angle_rad).abs(),
-                        (a.measured_rate_rad_s - a.rate_rad_s).abs(),
-                    )
-                })
-            };
-            if t >= e.start_s - PRE_WINDOW_S && t < e.start_s {
-                f.max_err_before = f.max_err_before.max(err_of(axis));
-                let (sa, sr) = sensor_of(axis);
-                f.max_sensor_before = f.max_sensor_before.max(sa);
-                f.max_rate_before = f.max_rate_before.max(sr);
+            let start_s = f.entry.start_s;
+            let end = f.entry.end_s();
+            let axis = f.entry.fault.axis().map(|a| a.index());
+            if t >= start_s - PRE_WINDOW_S && t < start_s {
+                f.observe_before(r, err_rad, axis);
             }
             let window_end = end + f.recovery_s;
-            if t < e.start_s || t > window_end {
+            if t < start_s || t > window_end {
                 if t > window_end {
                     f.window_closed = true;
                 }
                 continue;
             }
-            ex = ex.or(e.fault.excuses());
-            if f.first.is_none() {
-                f.first = self.last.clone().or_else(|| Some(r.clone()));
-            }
-            f.last = Some(r.clone());
-            f.max_err = f.max_err.max(err_of(axis));
-            if t < end {
-                let (sa, sr) = sensor_of(axis);
-                f.max_sensor = f.max_sensor.max(sa);
-                f.max_rate = f.max_rate.max(sr);
-                if let Some(rt) = r.round_trip_ns() {
-                    f.max_rt_ns = Some(f.max_rt_ns.map_or(rt, |m| m.max(rt)));
-                }
-                if let (false, true, Some(a)) =
-                    (safe, r.has_ctrl, axis.and_then(|i| r.axes.get(NAMES[i])))
-                {
-                    f.sum_demand += a.u.abs();
-                    f.sum_delivered += a.applied_u.abs();
-                }
-                f.injected.add_period(r.link_events, r.link_event_counts);
-            }
-            if safe && f.safe_entered.is_none() {
-                f.safe_entered = Some(t);
-            }
-            if !safe && f.safe_entered.is_some() && f.safe_left.is_none() {
-                f.safe_left = Some(t);
-            }
-            let later_active = spans
-                .iter()
-                .any(|(s0, e0)| *s0 > e.start_s && t >= *s0 && t < *e0 + f.recovery_s);
-            if later_active {
+            ex = ex.or(f.entry.fault.excuses());
+            f.observe_in_window(r, err_rad, axis, &self.last);
+            if later_fault_active(&spans, start_s, t, f.recovery_s) {
                 continue;
             }
-            let bad_here = bad && !stalled;
-            if t >= end && bad_here {
-                f.last_bad_s = Some(t);
-            }
-            f.last_t = t;
-            f.last_was_bad = bad_here;
+            f.follow_recovery(t, end, bad && !stalled);
         }
         ex
     }
@@ -246,120 +409,71 @@ impl Analyzer {
     ) -> Vec<FaultObservation> {
         self.faults
             .iter()
-            .map(|f| {
-                let e = &f.entry;
-                let (a, b) = (
-                    f.first.clone().unwrap_or_default(),
-                    f.last.clone().unwrap_or_default(),
-                );
-                let d = |x: fn(&PeriodRecord) -> u64| x(&b).saturating_sub(x(&a));
-                let misses = d(|r| r.deadline_misses);
-                let overruns = d(|r| r.overruns);
-                let lost = d(|r| r.rx_gaps);
-                let dup = d(|r| r.rx_duplicates);
-                let stale = d(|r| r.rx_stale);
-                let corrupt = d(|r| r.rx_corrupt) + d(|r| r.rejected_commands);
-                let bus_errors = d(|r| r.bus_error_frames);
-                let bus_down = d(|r| r.bus_down_events);
-                let injected: BTreeMap<String, u64> = f
-                    .injected
-                    .named()
-                    .into_iter()
-                    .filter(|(_, n)| *n > 0)
-                    .map(|(k, n)| (k.to_string(), n))
-                    .collect();
-                let injection = injections.iter().find(|v| v.index == f.index);
-                let start_actual = injection.and_then(|v| v.injected_at_s).unwrap_or(e.start_s);
-                let watchdog_ms = f
-                    .safe_entered
-                    .filter(|_| e.fault.times_watchdog())
-                    .map(|t| (t - start_actual) * 1e3);
-                let bound_ms =
-                    (safe_after_misses as f64 * self.period_s + deadline_us as f64 * 1e-6) * 1e3;
-                // The fault kind judges its own evidence (`faults::detect`).
-                let evidence = faults::FaultEvidence {
-                    deadline_misses: misses,
-                    lost_samples: lost,
-                    duplicate_samples: dup,
-                    stale_samples: stale,
-                    corrupt_dropped: corrupt,
-                    bus_error_frames: bus_errors,
-                    bus_down_events: bus_down,
-                    injected: f.injected,
-                    max_round_trip_us: f.max_rt_ns.map(|x| x as f64 * 1e-3),
-                    max_error: f.max_err,
-                    max_error_before: f.max_err_before,
-                    max_sensor: f.max_sensor,
-                    max_sensor_before: f.max_sensor_before,
-                    max_rate: f.max_rate,
-                    max_rate_before: f.max_rate_before,
-                    delivered_fraction: (f.sum_demand > 0.0)
-                        .then(|| f.sum_delivered / f.sum_demand),
-                    watchdog_ms,
-                    watchdog_bound_ms: bound_ms,
-                    safe_state_entered_s: f.safe_entered,
-                    safe_state_left_s: f.safe_left,
-                };
-                let faults::Detection { detected, observed } = e.fault.detect(&evidence);
-                // A fault the trace ends before: not observed, neither detected nor failed.
-                let not_observed = f.first.is_none();
-                let (detected, observed) = if not_observed {
-                    (
-                        false,
-                        "not observed: the trace ends before the fault's start".to_string(),
-                    )
-                } else {
-                    (detected, observed)
-                };
-                // Judged when the recovery window closed; a run that ended inside it is
-                // judged by its last period: the fault over and the loop within bounds.
-                let ended_ok = f.last_t >= e.end_s() && !f.last_was_bad;
-                let judged = f.window_closed || ended_ok;
-                let recovery_time_s =
-                    judged.then(|| f.last_bad_s.map_or(0.0, |t| (t - e.end_s()).max(0.0)));
-                let recovered = judged
-                    && f.last_bad_s
-                        .is_none_or(|t| t + self.period_s < e.end_s() + f.recovery_s);
-                FaultObservation {
-                    index: f.index,
-                    kind: e.fault.kind().into(),
-                    class: e.fault.class().into(),
-                    label: e.name(),
-                    axis: e.fault.axis().map(|a| NAMES[a.index()].to_string()),
-                    start_s: e.start_s,
-                    duration_s: e.duration_s,
-                    recovery_s: f.recovery_s,
-                    params: serde_json::to_value(&e.fault)
-                        .ok()
-                        .and_then(|v| v.as_object().and_then(|o| o.values().next().cloned()))
-                        .unwrap_or_default(),
-                    detected,
-                    observed,
-                    deadline_misses: misses,
-                    overruns,
-                    lost_samples: lost,
-                    duplicate_samples: dup,
-                    stale_samples: stale,
-                    corrupt_dropped: corrupt,
-                    bus_error_frames: bus_errors,
-                    bus_down_events: bus_down,
-                    injected,
-                    max_error_deg: deg(f.max_err),
-                    max_error_before_deg: deg(f.max_err_before),
-                    max_sensor_error_deg: deg(f.max_sensor),
-                    max_sensor_error_before_deg: deg(f.max_sensor_before),
-                    max_rate_error_dps: deg(f.max_rate),
-                    max_rate_error_before_dps: deg(f.max_rate_before),
-                    max_round_trip_us: f.max_rt_ns.map(|x| x as f64 * 1e-3),
-                    safe_state_entered_s: f.safe_entered,
-                    watchdog_latency_ms: watchdog_ms,
-                    safe_state_left_s: f.safe_left,
-                    recovery_time_s,
-                    recovered,
-                    not_observed,
-                    injection: injection.and_then(|v| serde_json::to_value(v).ok()),
-                }
-            })
+            .map(|f| self.fault_observation(f, injections, safe_after_misses, deadline_us))
             .collect()
+    }
+
+    /// What was observed of fault `f` (see [`Analyzer::faults`]). The watchdog's latency is
+    /// from the fault's actual injection (the orchestrator's log, else its planned start) to
+    /// the safe state, for the kinds it times; its bound
+    /// `safe_after_misses * period + deadline`, ms.
+    fn fault_observation(
+        &self,
+        f: &FaultAcc,
+        injections: &[run_folder::InjectionLog],
+        safe_after_misses: u64,
+        deadline_us: u64,
+    ) -> FaultObservation {
+        let e = &f.entry;
+        let c = f.window_counts();
+        let injection = injections.iter().find(|v| v.index == f.index);
+        let start_actual = injection.and_then(|v| v.injected_at_s).unwrap_or(e.start_s);
+        let watchdog_ms = f
+            .safe_entered
+            .filter(|_| e.fault.times_watchdog())
+            .map(|t| (t - start_actual) * 1e3);
+        let bound_ms = (safe_after_misses as f64 * self.period_s + deadline_us as f64 * 1e-6) * 1e3;
+        // The fault kind judges its own evidence (`faults::detect`).
+        let (detected, observed) = f.detection(&f.evidence(&c, watchdog_ms, bound_ms));
+        let (recovery_time_s, recovered) = f.recovery(self.period_s);
+        FaultObservation {
+            index: f.index,
+            kind: e.fault.kind().into(),
+            class: e.fault.class().into(),
+            label: e.name(),
+            axis: e.fault.axis().map(|a| NAMES[a.index()].to_string()),
+            start_s: e.start_s,
+            duration_s: e.duration_s,
+            recovery_s: f.recovery_s,
+            params: serde_json::to_value(&e.fault)
+                .ok()
+                .and_then(|v| v.as_object().and_then(|o| o.values().next().cloned()))
+                .unwrap_or_default(),
+            detected,
+            observed,
+            deadline_misses: c.misses,
+            overruns: c.overruns,
+            lost_samples: c.lost,
+            duplicate_samples: c.dup,
+            stale_samples: c.stale,
+            corrupt_dropped: c.corrupt,
+            bus_error_frames: c.bus_errors,
+            bus_down_events: c.bus_down,
+            injected: f.injected_named(),
+            max_error_deg: deg(f.max_err),
+            max_error_before_deg: deg(f.max_err_before),
+            max_sensor_error_deg: deg(f.max_sensor),
+            max_sensor_error_before_deg: deg(f.max_sensor_before),
+            max_rate_error_dps: deg(f.max_rate),
+            max_rate_error_before_dps: deg(f.max_rate_before),
+            max_round_trip_us: f.max_rt_ns.map(|x| x as f64 * 1e-3),
+            safe_state_entered_s: f.safe_entered,
+            watchdog_latency_ms: watchdog_ms,
+            safe_state_left_s: f.safe_left,
+            recovery_time_s,
+            recovered,
+            not_observed: f.first.is_none(),
+            injection: injection.and_then(|v| serde_json::to_value(v).ok()),
+        }
     }
 }

@@ -21,29 +21,47 @@ impl Analyzer {
         faults: &[FaultObservation],
     ) -> Vec<GateResult> {
         let mut b = GateBuilder::new(label, seed);
-        let axes = self.axes();
-        if let Some(sk) = &s.soak {
-            for (name, bound) in &sk.max_tracking_error_deg {
-                let v = axes
-                    .get(name.as_str())
-                    .and_then(|a| a.max_tracking_error_deg);
-                let none = if v.is_none() {
-                    " (no period judged: all inside fault or stall windows, or before settle_s)"
-                } else {
-                    ""
-                };
-                b.check(
-                    format!(
-                        "{} tracking error <= {bound} deg outside the faults{none}",
-                        name.as_str()
-                    ),
-                    v,
-                    None,
-                    Some(*bound),
-                    v.is_some_and(|v| v <= *bound),
-                );
-            }
+        self.tracking_gates(&mut b, s);
+        self.safe_state_gate(&mut b);
+        for f in faults {
+            self.fault_gates(&mut b, f);
         }
+        self.harness_stall_gates(&mut b, s);
+        self.timing_gates(&mut b, s, faults);
+        b.finish()
+    }
+
+    /// Per axis with a bound in `soak.max_tracking_error_deg`: the largest |tracking error|
+    /// over the judged periods (outside the faults' and stalls' windows, after `settle_s`)
+    /// is at most the bound; no period judged fails it.
+    fn tracking_gates(&self, b: &mut GateBuilder, s: &Scenario) {
+        let axes = self.axes();
+        let Some(sk) = &s.soak else { return };
+        for (name, bound) in &sk.max_tracking_error_deg {
+            let v = axes
+                .get(name.as_str())
+                .and_then(|a| a.max_tracking_error_deg);
+            let none = if v.is_none() {
+                " (no period judged: all inside fault or stall windows, or before settle_s)"
+            } else {
+                ""
+            };
+            b.check(
+                format!(
+                    "{} tracking error <= {bound} deg outside the faults{none}",
+                    name.as_str()
+                ),
+                v,
+                None,
+                Some(*bound),
+                v.is_some_and(|v| v <= *bound),
+            );
+        }
+    }
+
+    /// The safe state: entered at least once when the scenario expects it; else never
+    /// outside the windows of the faults that expect one (a rule of the harness).
+    fn safe_state_gate(&self, b: &mut GateBuilder) {
         match (self.unexpected_safe_s, self.expect_safe_state) {
             (_, true) => b.safe_state_expected(self.timing().safe_state_entries),
             (t, false) => b
@@ -60,45 +78,56 @@ impl Analyzer {
                 )
                 .builtin(),
         };
-        for f in faults {
-            if f.not_observed {
-                b.check(
-                    format!(
-                        "faults[{}] {} at {} s: not observed (the trace ends before it)",
-                        f.index, f.label, f.start_s
-                    ),
-                    None,
-                    None,
-                    Some(f.recovery_s),
-                    true,
-                );
-                continue;
-            }
+    }
+
+    /// Fault `f`'s gates: recovered within its `recovery_s` (not judged when the trace
+    /// ends before it), and, for the kinds that check it, every corrupted message injected
+    /// dropped by a CRC check (`corrupt_dropped >= injected > 0`).
+    fn fault_gates(&self, b: &mut GateBuilder, f: &FaultObservation) {
+        if f.not_observed {
             b.check(
                 format!(
-                    "faults[{}] {} at {} s: recovered within {} s",
-                    f.index, f.label, f.start_s, f.recovery_s
+                    "faults[{}] {} at {} s: not observed (the trace ends before it)",
+                    f.index, f.label, f.start_s
                 ),
-                f.recovery_time_s,
+                None,
                 None,
                 Some(f.recovery_s),
-                f.recovered,
+                true,
             );
-            let acc = self.faults.iter().find(|a| a.index == f.index);
-            if let Some(acc) = acc.filter(|a| a.entry.fault.checks_every_corruption_dropped()) {
-                let injected = acc.injected.corrupted();
-                b.check(
-                    format!(
-                        "faults[{}] every corrupted message dropped by a CRC check",
-                        f.index
-                    ),
-                    Some(f.corrupt_dropped as f64),
-                    Some(injected as f64),
-                    None,
-                    f.corrupt_dropped >= injected && injected > 0,
-                );
-            }
+            return;
         }
+        b.check(
+            format!(
+                "faults[{}] {} at {} s: recovered within {} s",
+                f.index, f.label, f.start_s, f.recovery_s
+            ),
+            f.recovery_time_s,
+            None,
+            Some(f.recovery_s),
+            f.recovered,
+        );
+        let acc = self.faults.iter().find(|a| a.index == f.index);
+        if let Some(acc) = acc.filter(|a| a.entry.fault.checks_every_corruption_dropped()) {
+            let injected = acc.injected.corrupted();
+            b.check(
+                format!(
+                    "faults[{}] every corrupted message dropped by a CRC check",
+                    f.index
+                ),
+                Some(f.corrupt_dropped as f64),
+                Some(injected as f64),
+                None,
+                f.corrupt_dropped >= injected && injected > 0,
+            );
+        }
+    }
+
+    /// The harness stalls' gates: each stall (not the controller's windows) recovered
+    /// within its `recovery_s`, and their number at most `soak.max_harness_stalls`.
+    /// Machine evidence where the machine caused it; the harness's own lateness is a rule of
+    /// the harness.
+    fn harness_stall_gates(&self, b: &mut GateBuilder, s: &Scenario) {
         let (stalls, n_stalls) = self.harness_stalls();
         for h in &stalls {
             // The controller's windows excuse nothing: their misses and safe state are judged
@@ -137,6 +166,12 @@ impl Analyzer {
             )
             .machine_evidence("machine evidence: how often the machine stopped the loop");
         }
+    }
+
+    /// The scenario's `timing_gates`, in order: consecutive misses (outside the faults that
+    /// cost commands), round-trip p99 and deadline misses, each with the machine's evidence
+    /// where the windows it caused explain a failure.
+    fn timing_gates(&self, b: &mut GateBuilder, s: &Scenario, faults: &[FaultObservation]) {
         let t = self.timing();
         let g = &s.timing_gates;
         if let Some(m) = g.max_consecutive_misses {
@@ -156,21 +191,27 @@ impl Analyzer {
             }
         }
         if let Some(m) = g.max_deadline_misses {
-            b.deadline_misses(m, t.deadline_misses);
-            // As `hil run` judges it with its noise canary: misses beyond the bound that all
-            // fell in windows the machine caused (measured) say nothing of the controller.
-            let machine = self.machine_window_misses();
-            if t.deadline_misses > m && t.deadline_misses.saturating_sub(machine) <= m {
-                b.machine_evidence(format!(
-                    "machine evidence: {machine} of the {} deadline misses fell in windows the \
-                     machine caused (steal or run-queue wait measured); the other {} are within \
-                     the bound",
-                    t.deadline_misses,
-                    t.deadline_misses - machine.min(t.deadline_misses)
-                ));
-            }
+            self.deadline_miss_gate(b, m, t.deadline_misses);
         }
-        b.finish()
+    }
+
+    /// `timing_gates.max_deadline_misses` `m` over the run's `misses`: machine evidence when
+    /// the misses beyond the bound all fell in windows the machine caused
+    /// (`misses > m` and `misses - machine <= m`).
+    fn deadline_miss_gate(&self, b: &mut GateBuilder, m: u64, misses: u64) {
+        b.deadline_misses(m, misses);
+        // As `hil run` judges it with its noise canary: misses beyond the bound that all
+        // fell in windows the machine caused (measured) say nothing of the controller.
+        let machine = self.machine_window_misses();
+        if misses > m && misses.saturating_sub(machine) <= m {
+            b.machine_evidence(format!(
+                "machine evidence: {machine} of the {} deadline misses fell in windows the \
+                 machine caused (steal or run-queue wait measured); the other {} are within \
+                 the bound",
+                misses,
+                misses - machine.min(misses)
+            ));
+        }
     }
 
     /// Longest run of consecutive misses seen outside the windows of the faults whose effect

@@ -284,6 +284,121 @@ fn count_evidence(s: &mut HarnessStall, ev: &Evidence) {
     };
 }
 
+impl HarnessStall {
+    /// A window opened at `t` with `recovery_s`, nothing counted yet (the harness's until
+    /// evidence says otherwise).
+    fn opened(t: f64, recovery_s: f64) -> Self {
+        HarnessStall {
+            attribution: Attribution::Harness,
+            controller_sched_wait_ms: 0.0,
+            plant_sched_wait_ms: 0.0,
+            controller_step_wall_ms: 0.0,
+            controller_step_cpu_ms: None,
+            start_s: t,
+            end_s: None,
+            recovery_s,
+            evidence: String::new(),
+            max_plant_lateness_ms: 0.0,
+            host_steal_ms: 0.0,
+            controller_silent_ms: 0.0,
+            controller_unscheduled_ms: 0.0,
+            deadline_misses: 0,
+            overruns: 0,
+            safe_state_entered_s: None,
+            safe_state_left_s: None,
+            max_error_deg: 0.0,
+            recovery_time_s: None,
+            recovered: false,
+        }
+    }
+}
+
+impl StallAcc {
+    /// A stall opened at `t` (`last`: the period analysed before, whose counters the
+    /// window's counts start from).
+    fn open(t: f64, recovery_s: f64, last: Option<&PeriodRecord>) -> Self {
+        StallAcc {
+            s: HarnessStall::opened(t, recovery_s),
+            misses0: last.map_or(0, |l| l.deadline_misses),
+            overruns0: last.map_or(0, |l| l.overruns),
+            counted: Vec::new(),
+            last_bad_s: None,
+            last_was_bad: false,
+            touched: false,
+            round_trips: RoundTripsOver::default(),
+        }
+    }
+
+    /// Keeps the stall open through period `r` while it has `evidence` or while what it
+    /// caused lasts: a run of misses or a safe state that began while it was active (or at
+    /// most [`STALL_LEAD_S`] before its first evidence: a stall stops both processes at
+    /// once), never one that was there before or that began in its recovery. Else its end
+    /// is the first period with none of these.
+    fn extend(&mut self, r: &PeriodRecord, evidence: bool, period_s: f64) {
+        let t = r.t_s;
+        let safe = r.in_safe_state();
+        let began_in = |since_s: f64| {
+            since_s >= self.s.start_s - STALL_LEAD_S && self.s.end_s.is_none_or(|e| since_s < e)
+        };
+        let misses_since_s = t - r.consecutive_misses as f64 * period_s;
+        // (A silent controller shows as a run of misses: its telemetry is not used here, since
+        // a `--controller-cmd` executable sends none.)
+        let caused = (safe && (self.s.safe_state_entered_s.is_some() || began_in(t)))
+            || (r.consecutive_misses > 0 && began_in(misses_since_s));
+        if evidence || caused {
+            self.s.end_s = None;
+        } else if self.s.end_s.is_none() {
+            self.s.end_s = Some(t);
+        }
+    }
+
+    /// The window's numbers through period `r`: the evidence `found` (each counted once),
+    /// the controller's silence `silent_ms`, the misses and overruns since it opened, the
+    /// largest tracking error `err_rad`, the safe state's entry and exit.
+    fn count(&mut self, r: &PeriodRecord, found: &[Evidence], silent_ms: f64, err_rad: f64) {
+        let t = r.t_s;
+        let safe = r.in_safe_state();
+        for ev in found {
+            if !self.counted.contains(&ev.id) {
+                self.counted.push(ev.id);
+                count_evidence(&mut self.s, ev);
+            }
+        }
+        let s = &mut self.s;
+        s.controller_silent_ms = s.controller_silent_ms.max(silent_ms);
+        s.deadline_misses = r.deadline_misses.saturating_sub(self.misses0);
+        s.overruns = r.overruns.saturating_sub(self.overruns0);
+        s.max_error_deg = s.max_error_deg.max(deg(err_rad));
+        if safe && s.safe_state_entered_s.is_none() {
+            s.safe_state_entered_s = Some(t);
+        }
+        if !safe && s.safe_state_entered_s.is_some() && s.safe_state_left_s.is_none() {
+            s.safe_state_left_s = Some(t);
+        }
+    }
+
+    /// Period `r` judged (out of bounds: `bad`): the stall touched the loop once it did what
+    /// a gate judges (an error out of bounds, the safe state, a run of misses longer than
+    /// `max_allowed`); the last period out of bounds after its end. True when `r` is
+    /// excluded from the gates: the stall touched the loop and is not the controller's.
+    fn judge_period(&mut self, r: &PeriodRecord, bad: bool, max_allowed: u64) -> bool {
+        let t = r.t_s;
+        // Listed only when it did what a gate judges: an error out of bounds, the safe
+        // state, or a run of misses longer than the scenario allows.
+        self.touched |= bad || r.consecutive_misses > max_allowed;
+        if let Some(e) = self.s.end_s {
+            if bad && t >= e {
+                self.last_bad_s = Some(t);
+            }
+        }
+        self.last_was_bad = bad;
+        // Excluded from the gates only once it did what a gate judges: before that its
+        // periods were within every bound, and judging them costs nothing. A window the
+        // controller caused excuses nothing: its misses and safe state are the controller's.
+        self.touched && self.s.attribution != Attribution::Controller
+    }
+}
+
 /// A closed (or, at the run's end, the open) stall judged; `None` when it did not touch the
 /// loop. Recovered: the window closed (or the run ended) with the loop within bounds and no
 /// out-of-bounds period later than `recovery_s` after its end.
@@ -348,41 +463,10 @@ impl Analyzer {
         in_stopping_fault: bool,
     ) -> bool {
         let t = r.t_s;
-        let safe = r.in_safe_state();
         let found = self.evidence_at(t);
         let evidence = !found.is_empty();
         if evidence && self.stall.is_none() && !in_stopping_fault {
-            self.stall = Some(StallAcc {
-                s: HarnessStall {
-                    attribution: Attribution::Harness,
-                    controller_sched_wait_ms: 0.0,
-                    plant_sched_wait_ms: 0.0,
-                    controller_step_wall_ms: 0.0,
-                    controller_step_cpu_ms: None,
-                    start_s: t,
-                    end_s: None,
-                    recovery_s: self.recovery_s,
-                    evidence: String::new(),
-                    max_plant_lateness_ms: 0.0,
-                    host_steal_ms: 0.0,
-                    controller_silent_ms: 0.0,
-                    controller_unscheduled_ms: 0.0,
-                    deadline_misses: 0,
-                    overruns: 0,
-                    safe_state_entered_s: None,
-                    safe_state_left_s: None,
-                    max_error_deg: 0.0,
-                    recovery_time_s: None,
-                    recovered: false,
-                },
-                misses0: self.last.as_ref().map_or(0, |l| l.deadline_misses),
-                overruns0: self.last.as_ref().map_or(0, |l| l.overruns),
-                counted: Vec::new(),
-                last_bad_s: None,
-                last_was_bad: false,
-                touched: false,
-                round_trips: RoundTripsOver::default(),
-            });
+            self.stall = Some(StallAcc::open(t, self.recovery_s, self.last.as_ref()));
         }
         let Some(st) = self.stall.as_ref() else {
             return false;
@@ -391,57 +475,16 @@ impl Analyzer {
             self.close_stall();
             return false;
         }
-        let st = self.stall.as_mut().expect("open");
-        // What the stall caused keeps it open: a run of misses or a safe state that began
-        // while it was active (or just before its first evidence: a stall stops both
-        // processes at once), never one that was there before or that began in its recovery.
-        let began_in = |since_s: f64| {
-            since_s >= st.s.start_s - STALL_LEAD_S && st.s.end_s.is_none_or(|e| since_s < e)
-        };
         let silent_ms = if r.has_ctrl {
             0.0
         } else {
             (t - self.last_ctrl.0) * 1e3
         };
-        let misses_since_s = t - r.consecutive_misses as f64 * self.period_s;
-        // (A silent controller shows as a run of misses: its telemetry is not used here, since
-        // a `--controller-cmd` executable sends none.)
-        let caused = (safe && (st.s.safe_state_entered_s.is_some() || began_in(t)))
-            || (r.consecutive_misses > 0 && began_in(misses_since_s));
-        if evidence || caused {
-            st.s.end_s = None;
-        } else if st.s.end_s.is_none() {
-            st.s.end_s = Some(t);
-        }
-        for ev in &found {
-            if !st.counted.contains(&ev.id) {
-                st.counted.push(ev.id);
-                count_evidence(&mut st.s, ev);
-            }
-        }
-        st.s.controller_silent_ms = st.s.controller_silent_ms.max(silent_ms);
-        st.s.deadline_misses = r.deadline_misses.saturating_sub(st.misses0);
-        st.s.overruns = r.overruns.saturating_sub(st.overruns0);
-        st.s.max_error_deg = st.s.max_error_deg.max(deg(err_rad));
-        if safe && st.s.safe_state_entered_s.is_none() {
-            st.s.safe_state_entered_s = Some(t);
-        }
-        if !safe && st.s.safe_state_entered_s.is_some() && st.s.safe_state_left_s.is_none() {
-            st.s.safe_state_left_s = Some(t);
-        }
-        // Listed only when it did what a gate judges: an error out of bounds, the safe
-        // state, or a run of misses longer than the scenario allows.
-        st.touched |= bad || r.consecutive_misses > self.max_consecutive_allowed;
-        if let Some(e) = st.s.end_s {
-            if bad && t >= e {
-                st.last_bad_s = Some(t);
-            }
-        }
-        st.last_was_bad = bad;
-        // Excluded from the gates only once it did what a gate judges: before that its
-        // periods were within every bound, and judging them costs nothing. A window the
-        // controller caused excuses nothing: its misses and safe state are the controller's.
-        st.touched && st.s.attribution != Attribution::Controller
+        let (period_s, max_allowed) = (self.period_s, self.max_consecutive_allowed);
+        let st = self.stall.as_mut().expect("open");
+        st.extend(r, evidence, period_s);
+        st.count(r, &found, silent_ms, err_rad);
+        st.judge_period(r, bad, max_allowed)
     }
 
     /// Looks for evidence in the newest period `r` (see [`HarnessStall`]).
