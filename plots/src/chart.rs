@@ -417,92 +417,29 @@ struct PreparedChart<'a> {
     y: AxisRange,
 }
 
-impl<'a> PreparedChart<'a> {
-    fn new(chart: &'a Chart) -> Self {
-        let mut series: Vec<Vec<(f64, f64)>> = chart
-            .series
-            .iter()
-            .map(|s| {
-                s.points
-                    .iter()
-                    .copied()
-                    .filter(|(x, y)| x.is_finite() && y.is_finite())
-                    .collect()
-            })
-            .collect();
-        let skipped: usize = chart
-            .series
-            .iter()
-            .zip(&series)
-            .map(|(raw, clean)| raw.points.len() - clean.len())
-            .sum();
+/// The chart context the line charts draw their parts on.
+type LineCtx<'a, DB, Y> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, Y>>;
 
+impl<'a> PreparedChart<'a> {
+    /// Clean the chart's data (non-finite points dropped, log-y clamping), note what was
+    /// done in the title, and fit the axes.
+    fn new(chart: &'a Chart) -> Self {
+        let (mut series, skipped) = finite_series(chart);
         let mut notes = Vec::new();
         if skipped > 0 {
             notes.push(format!("{skipped} non-finite points skipped"));
         }
-
         let mut hlines: Vec<(f64, &str)> = chart
             .hlines
             .iter()
             .filter(|(v, _)| v.is_finite())
             .map(|(v, l)| (*v, l.as_str()))
             .collect();
-
         if chart.log_y {
-            let min_pos = series
-                .iter()
-                .flatten()
-                .map(|p| p.1)
-                .chain(hlines.iter().map(|h| h.0))
-                .filter(|v| *v > 0.0)
-                .fold(f64::INFINITY, f64::min);
-            let clamped: usize = series.iter().flatten().filter(|p| p.1 <= 0.0).count();
-            if min_pos.is_finite() {
-                for p in series.iter_mut().flatten() {
-                    if p.1 <= 0.0 {
-                        p.1 = min_pos;
-                    }
-                }
-                if clamped > 0 {
-                    notes.push(format!(
-                        "log y: {clamped} values <= 0 clamped to {}",
-                        fmt_sig(min_pos)
-                    ));
-                }
-            } else {
-                // Nothing positive at all: nothing can be drawn on a log axis.
-                for s in &mut series {
-                    s.clear();
-                }
-                if clamped > 0 {
-                    notes.push(format!("log y: all {clamped} values <= 0"));
-                }
-            }
-            let dropped = hlines.len();
-            hlines.retain(|h| h.0 > 0.0);
-            if hlines.len() < dropped {
-                notes.push("log y: lines at values <= 0 not drawn".to_owned());
-            }
+            clamp_for_log_y(&mut series, &mut hlines, &mut notes);
         }
-
         let has_data = series.iter().any(|s| !s.is_empty());
-        let span_x = chart.spans.iter().flat_map(|s| [s.start_s, s.end_s]);
-        let x_ext = extent(series.iter().flatten().map(|p| p.0).chain(span_x));
-        let y_ext = extent(
-            series
-                .iter()
-                .flatten()
-                .map(|p| p.1)
-                .chain(hlines.iter().map(|h| h.0)),
-        );
-        let x = AxisRange::linear(x_ext, (0.0, 1.0), 0.0);
-        let y = if chart.log_y {
-            AxisRange::log(y_ext, (1.0, 10.0))
-        } else {
-            AxisRange::linear(y_ext, (0.0, 1.0), 0.05)
-        };
-
+        let (x, y) = axis_ranges(chart, &series, &hlines);
         let mut title = chart.title.clone();
         if !notes.is_empty() {
             title = format!("{title} ({})", notes.join("; "));
@@ -518,24 +455,41 @@ impl<'a> PreparedChart<'a> {
         }
     }
 
+    /// The frame, then spans, markers, reference lines and series in that order (back to
+    /// front), the legend and, without data, the notice.
     fn draw<DB, Y>(&self, root: &DrawingArea<DB, Shift>, y_coord: Y) -> DrawResult
     where
         DB: DrawingBackend,
         Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
     {
         let c = self.chart;
-        let log_y = c.log_y;
         let x_coord: RangedCoordf64 = (self.x.lo..self.x.hi).into();
         let labels = (c.x_label.as_str(), c.y_label.as_str());
-        let mut ctx = xy_chart(root, &self.title, x_coord, y_coord, labels, log_y)?;
+        let mut ctx = xy_chart(root, &self.title, x_coord, y_coord, labels, c.log_y)?;
+        self.draw_spans(&mut ctx)?;
+        self.draw_markers(&mut ctx)?;
+        self.draw_hlines(&mut ctx)?;
+        self.draw_series(&mut ctx)?;
+        let plot_px = ctx.plotting_area().get_pixel_range();
+        self.draw_legend(root, plot_px.clone())?;
+        if !self.has_data {
+            draw_no_data(root, plot_px, "no data")?;
+        }
+        Ok(())
+    }
 
+    /// Spans behind everything else, shaded in their kind's colour, the kinds in the
+    /// legend. Up to SPAN_LABELS_MAX spans are labelled at the top, staggered; more would
+    /// overlap (a soak's eighteen faults did): their names are the timeline's.
+    fn draw_spans<DB, Y>(&self, ctx: &mut LineCtx<'_, DB, Y>) -> DrawResult
+    where
+        DB: DrawingBackend,
+        Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
         let (x0, x1, y0, y1) = (self.x.lo, self.x.hi, self.y.lo, self.y.hi);
-
-        // Spans behind everything else, shaded in their kind's colour, the kinds in the
-        // legend. Up to SPAN_LABELS_MAX spans are labelled at the top, staggered; more would
-        // overlap (a soak's eighteen faults did): their names are the timeline's.
-        let label_spans = c.spans.len() <= SPAN_LABELS_MAX;
-        for (i, span) in c.spans.iter().enumerate() {
+        let spans = &self.chart.spans;
+        let label_spans = spans.len() <= SPAN_LABELS_MAX;
+        for (i, span) in spans.iter().enumerate() {
             let (a, b) = (span.start_s.min(span.end_s), span.start_s.max(span.end_s));
             if !(a.is_finite() && b.is_finite()) || b < x0 || a > x1 {
                 continue;
@@ -554,10 +508,18 @@ impl<'a> PreparedChart<'a> {
                 ctx.plotting_area().draw(&label).map_err(err)?;
             }
         }
+        Ok(())
+    }
 
-        // Markers: a solid line each, the label at the bottom (the spans' are at the top),
-        // staggered.
-        for (i, m) in c.markers.iter().enumerate() {
+    /// Markers: a solid line each, the label at the bottom (the spans' are at the top),
+    /// staggered.
+    fn draw_markers<DB, Y>(&self, ctx: &mut LineCtx<'_, DB, Y>) -> DrawResult
+    where
+        DB: DrawingBackend,
+        Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let (x0, x1, y0, y1) = (self.x.lo, self.x.hi, self.y.lo, self.y.hi);
+        for (i, m) in self.chart.markers.iter().enumerate() {
             if !(m.x_s.is_finite() && (x0..=x1).contains(&m.x_s)) {
                 continue;
             }
@@ -571,8 +533,16 @@ impl<'a> PreparedChart<'a> {
                 + Text::new(m.label.clone(), (4, offset), text_style(12, &MARKER_COLOR));
             ctx.plotting_area().draw(&label).map_err(err)?;
         }
+        Ok(())
+    }
 
-        // Reference lines, labelled above their left end (the legend is top right).
+    /// Reference lines, dashed, labelled above their left end (the legend is top right).
+    fn draw_hlines<DB, Y>(&self, ctx: &mut LineCtx<'_, DB, Y>) -> DrawResult
+    where
+        DB: DrawingBackend,
+        Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let (x0, x1) = (self.x.lo, self.x.hi);
         for (v, label) in &self.hlines {
             ctx.draw_series(DashedLineSeries::new(
                 [(x0, *v), (x1, *v)],
@@ -585,8 +555,15 @@ impl<'a> PreparedChart<'a> {
             let text = EmptyElement::at((x0, *v)) + Text::new(label.to_string(), (4, -2), style);
             ctx.plotting_area().draw(&text).map_err(err)?;
         }
+        Ok(())
+    }
 
-        // The series.
+    /// The series, each in its palette colour: a line, or a dot for a single point.
+    fn draw_series<DB, Y>(&self, ctx: &mut LineCtx<'_, DB, Y>) -> DrawResult
+    where
+        DB: DrawingBackend,
+        Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
         for (i, points) in self.series.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
             match points.as_slice() {
@@ -603,12 +580,6 @@ impl<'a> PreparedChart<'a> {
                     .map_err(err)?;
                 }
             }
-        }
-
-        let plot_px = ctx.plotting_area().get_pixel_range();
-        self.draw_legend(root, plot_px.clone())?;
-        if !self.has_data {
-            draw_no_data(root, plot_px, "no data")?;
         }
         Ok(())
     }
@@ -698,6 +669,96 @@ impl Render for PreparedChart<'_> {
             self.draw(root, y)
         }
     }
+}
+
+/// The chart's series without their non-finite points, and how many points were dropped.
+fn finite_series(chart: &Chart) -> (Vec<Vec<(f64, f64)>>, usize) {
+    let series: Vec<Vec<(f64, f64)>> = chart
+        .series
+        .iter()
+        .map(|s| {
+            s.points
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .collect()
+        })
+        .collect();
+    let skipped: usize = chart
+        .series
+        .iter()
+        .zip(&series)
+        .map(|(raw, clean)| raw.points.len() - clean.len())
+        .sum();
+    (series, skipped)
+}
+
+/// For a log y axis: values <= 0 clamped to the smallest positive value (the series
+/// emptied when there is none), lines at values <= 0 dropped, each noted in `notes`.
+fn clamp_for_log_y(
+    series: &mut [Vec<(f64, f64)>],
+    hlines: &mut Vec<(f64, &str)>,
+    notes: &mut Vec<String>,
+) {
+    let min_pos = series
+        .iter()
+        .flatten()
+        .map(|p| p.1)
+        .chain(hlines.iter().map(|h| h.0))
+        .filter(|v| *v > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let clamped: usize = series.iter().flatten().filter(|p| p.1 <= 0.0).count();
+    if min_pos.is_finite() {
+        for p in series.iter_mut().flatten() {
+            if p.1 <= 0.0 {
+                p.1 = min_pos;
+            }
+        }
+        if clamped > 0 {
+            notes.push(format!(
+                "log y: {clamped} values <= 0 clamped to {}",
+                fmt_sig(min_pos)
+            ));
+        }
+    } else {
+        // Nothing positive at all: nothing can be drawn on a log axis.
+        for s in series.iter_mut() {
+            s.clear();
+        }
+        if clamped > 0 {
+            notes.push(format!("log y: all {clamped} values <= 0"));
+        }
+    }
+    let dropped = hlines.len();
+    hlines.retain(|h| h.0 > 0.0);
+    if hlines.len() < dropped {
+        notes.push("log y: lines at values <= 0 not drawn".to_owned());
+    }
+}
+
+/// The x range over the points and the spans, the y range over the points and the
+/// reference lines (logarithmic for a log-y chart).
+fn axis_ranges(
+    chart: &Chart,
+    series: &[Vec<(f64, f64)>],
+    hlines: &[(f64, &str)],
+) -> (AxisRange, AxisRange) {
+    let span_x = chart.spans.iter().flat_map(|s| [s.start_s, s.end_s]);
+    let x_ext = extent(series.iter().flatten().map(|p| p.0).chain(span_x));
+    let y_ext = extent(
+        series
+            .iter()
+            .flatten()
+            .map(|p| p.1)
+            .chain(hlines.iter().map(|h| h.0)),
+    );
+    let x = AxisRange::linear(x_ext, (0.0, 1.0), 0.0);
+    let y = if chart.log_y {
+        AxisRange::log(y_ext, (1.0, 10.0))
+    } else {
+        AxisRange::linear(y_ext, (0.0, 1.0), 0.05)
+    };
+    (x, y)
 }
 
 #[cfg(test)]

@@ -71,6 +71,9 @@ pub fn write_timeline(path: &Path, t: &Timeline) -> Result<(), PlotError> {
     output(path, t.size(), t)
 }
 
+/// The chart context a timeline draws on: time across, one unit per lane down.
+type LaneCtx<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
 impl Render for Timeline {
     fn render<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
         root.fill(&WHITE).map_err(err)?;
@@ -80,6 +83,31 @@ impl Render for Timeline {
         } else {
             1.0
         };
+        let mut ctx = self.frame(root, n, t1)?;
+        for (i, lane) in self.lanes.iter().enumerate() {
+            draw_lane(root, &mut ctx, lane, (i, n), t1)?;
+        }
+        self.draw_markers(&mut ctx, n, t1)?;
+        if self.lanes.is_empty() {
+            draw_no_data(
+                root,
+                ctx.plotting_area().get_pixel_range(),
+                "no faults, no stalls",
+            )?;
+        }
+        Ok(())
+    }
+}
+
+impl Timeline {
+    /// The frame: the caption, the time axis `[0, t1]` with its mesh, `n` lanes and room at
+    /// the left for the widest lane name.
+    fn frame<'a, DB: DrawingBackend>(
+        &self,
+        root: &'a DrawingArea<DB, Shift>,
+        n: usize,
+        t1: f64,
+    ) -> Result<LaneCtx<'a, DB>, String> {
         let label_style = text_style(12, &BLACK);
         let name_w = self
             .lanes
@@ -108,40 +136,16 @@ impl Render for Timeline {
             .light_line_style(BLACK.mix(0.04))
             .draw()
             .map_err(err)?;
-        for (i, lane) in self.lanes.iter().enumerate() {
-            // Lane 0 at the top.
-            let row = (n - 1 - i) as f64;
-            if i % 2 == 1 {
-                ctx.draw_series(std::iter::once(Rectangle::new(
-                    [(0.0, row), (t1, row + 1.0)],
-                    BLACK.mix(0.03).filled(),
-                )))
-                .map_err(err)?;
-            }
-            let color = lane.kind.color();
-            // A bar at least 0.2 % of the axis wide, so a one-period stall shows.
-            let min_w = t1 * 0.002;
-            ctx.draw_series(
-                lane.spans
-                    .iter()
-                    .filter(|(a, b)| a.is_finite() && b.is_finite())
-                    .map(|&(a, b)| {
-                        let (a, b) = (a.min(b).max(0.0), a.max(b).min(t1));
-                        Rectangle::new(
-                            [(a, row + 0.2), (b.max(a + min_w), row + 0.8)],
-                            color.mix(0.75).filled(),
-                        )
-                    }),
-            )
-            .map_err(err)?;
-            let (px, py) = ctx.backend_coord(&(0.0, row + 0.5));
-            root.draw(&Text::new(
-                lane.name.clone(),
-                (px - 6, py),
-                label_style.pos(Pos::new(HPos::Right, VPos::Center)),
-            ))
-            .map_err(err)?;
-        }
+        Ok(ctx)
+    }
+
+    /// The markers: a solid line each over every lane, the label at the top, staggered.
+    fn draw_markers<DB: DrawingBackend>(
+        &self,
+        ctx: &mut LaneCtx<'_, DB>,
+        n: usize,
+        t1: f64,
+    ) -> DrawResult {
         for (i, m) in self.markers.iter().enumerate() {
             if !(m.x_s.is_finite() && (0.0..=t1).contains(&m.x_s)) {
                 continue;
@@ -159,15 +163,51 @@ impl Render for Timeline {
                 );
             ctx.plotting_area().draw(&label).map_err(err)?;
         }
-        if self.lanes.is_empty() {
-            draw_no_data(
-                root,
-                ctx.plotting_area().get_pixel_range(),
-                "no faults, no stalls",
-            )?;
-        }
         Ok(())
     }
+}
+
+/// Lane `i` of `n` (lane 0 at the top): its shading on every other lane, its spans as
+/// bars in its kind's colour, its name at the left.
+fn draw_lane<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    ctx: &mut LaneCtx<'_, DB>,
+    lane: &Lane,
+    (i, n): (usize, usize),
+    t1: f64,
+) -> DrawResult {
+    let row = (n - 1 - i) as f64;
+    if i % 2 == 1 {
+        ctx.draw_series(std::iter::once(Rectangle::new(
+            [(0.0, row), (t1, row + 1.0)],
+            BLACK.mix(0.03).filled(),
+        )))
+        .map_err(err)?;
+    }
+    let color = lane.kind.color();
+    // A bar at least 0.2 % of the axis wide, so a one-period stall shows.
+    let min_w = t1 * 0.002;
+    ctx.draw_series(
+        lane.spans
+            .iter()
+            .filter(|(a, b)| a.is_finite() && b.is_finite())
+            .map(|&(a, b)| {
+                let (a, b) = (a.min(b).max(0.0), a.max(b).min(t1));
+                Rectangle::new(
+                    [(a, row + 0.2), (b.max(a + min_w), row + 0.8)],
+                    color.mix(0.75).filled(),
+                )
+            }),
+    )
+    .map_err(err)?;
+    let (px, py) = ctx.backend_coord(&(0.0, row + 0.5));
+    root.draw(&Text::new(
+        lane.name.clone(),
+        (px - 6, py),
+        text_style(12, &BLACK).pos(Pos::new(HPos::Right, VPos::Center)),
+    ))
+    .map_err(err)?;
+    Ok(())
 }
 
 #[cfg(test)]

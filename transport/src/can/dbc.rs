@@ -197,125 +197,158 @@ fn command_message(
     }
 }
 
+/// The frame set of the variant: SYNC, the feedback frames, the command frame.
 fn messages(v: Variant) -> Vec<Message> {
     let mut out = vec![sync_message()];
     match v {
         Variant::Classic => {
-            for (i, ax) in AXIS_NAMES.iter().enumerate() {
-                let mut signals = vec![
-                    raw(
-                        format!("Fb_{ax}_CRC"),
-                        0,
-                        8,
-                        255,
-                        "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..7",
-                    ),
-                    raw(
-                        format!("Fb_{ax}_Counter"),
-                        8,
-                        4,
-                        14,
-                        "E2E alive counter 0..14, +1 per frame",
-                    ),
-                ];
-                signals.extend(status_signals(ax, 12));
-                signals.extend(sensor_signals(ax, 16, 40, 24));
-                out.push(Message {
-                    id: FEEDBACK_IDS[i],
-                    name: format!("Fb_{ax}"),
-                    size: 8,
-                    sender: "PLANT",
-                    receiver: "CONTROLLER",
-                    fd: false,
-                    comment: format!(
-                        "Feedback of axis {ax} (TPDO1 of node {}), sampled at t_k, sent right \
-                         after SYNC k; absent axes send no frame.",
-                        i + 1
-                    ),
-                    signals,
-                });
-            }
-            out.push(command_message(
-                COMMAND_ID,
-                8,
-                16,
-                DEMAND_LSB,
-                f64::from(DEMAND_RAW_MAX) * DEMAND_LSB,
-                false,
-                "Command of all axes (RPDO1 of node 1), answering SYNC k.",
-            ));
+            out.extend(
+                AXIS_NAMES
+                    .iter()
+                    .enumerate()
+                    .map(|(i, ax)| classic_feedback_message(i, ax)),
+            );
+            out.push(classic_command_message());
         }
         Variant::Fd => {
-            let mut signals = vec![
-                raw(
-                    "Fb_CRC",
-                    0,
-                    8,
-                    255,
-                    "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..31",
-                ),
-                raw(
-                    "Fb_Counter",
-                    8,
-                    4,
-                    14,
-                    "E2E alive counter 0..14, +1 per frame",
-                ),
-            ];
-            for (i, ax) in AXIS_NAMES.iter().enumerate() {
-                signals.push(raw(
-                    format!("Fb_Present_{ax}"),
-                    12 + i as u32,
-                    1,
-                    1,
-                    "1 when the axis exists (its block is valid)",
-                ));
-            }
-            signals.push(raw("Fb_Reserved", 15, 1, 0, "reserved, 0"));
-            for (i, ax) in AXIS_NAMES.iter().enumerate() {
-                let o = 8 * fd_axis_offset(i) as u32;
-                signals.extend(sensor_signals(ax, o, o + 32, 32));
-                signals.extend(status_signals(ax, o + 64));
-                signals.push(raw(
-                    format!("{ax}_Status_Reserved"),
-                    o + 68,
-                    4,
-                    0,
-                    "reserved status bits, 0",
-                ));
-            }
-            let pad = 8 * fd_axis_offset(AXIS_NAMES.len()) as u32;
-            signals.push(raw(
-                "Fb_Padding",
-                pad,
-                8 * u32::from(FD_FEEDBACK_LEN) - pad,
-                0,
-                "padding, 0",
-            ));
-            out.push(Message {
-                id: FD_FEEDBACK_ID,
-                name: "Fb".into(),
-                size: FD_FEEDBACK_LEN,
-                sender: "PLANT",
-                receiver: "CONTROLLER",
-                fd: true,
-                comment: "Feedback of all axes (CAN FD, BRS), sampled at t_k, sent right after \
-                          SYNC k; bytes 29..31 are padding (0)."
-                    .into(),
-                signals,
-            });
-            out.push(command_message(
-                FD_COMMAND_ID,
-                FD_COMMAND_LEN,
-                32,
-                FD_DEMAND_LSB,
-                f64::from(FD_DEMAND_RAW_MAX) * FD_DEMAND_LSB,
-                true,
-                "Command of all axes (CAN FD, BRS), answering SYNC k.",
-            ));
+            out.push(fd_feedback_message());
+            out.push(fd_command_message());
         }
     }
     out
+}
+
+/// Classic CAN: the feedback frame of axis `ax` (the `i`-th in wire order): CRC, alive
+/// counter, status bits, then its 24-bit encoder and gyro readings.
+fn classic_feedback_message(i: usize, ax: &str) -> Message {
+    let mut signals = vec![
+        raw(
+            format!("Fb_{ax}_CRC"),
+            0,
+            8,
+            255,
+            "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..7",
+        ),
+        raw(
+            format!("Fb_{ax}_Counter"),
+            8,
+            4,
+            14,
+            "E2E alive counter 0..14, +1 per frame",
+        ),
+    ];
+    signals.extend(status_signals(ax, 12));
+    signals.extend(sensor_signals(ax, 16, 40, 24));
+    Message {
+        id: FEEDBACK_IDS[i],
+        name: format!("Fb_{ax}"),
+        size: 8,
+        sender: "PLANT",
+        receiver: "CONTROLLER",
+        fd: false,
+        comment: format!(
+            "Feedback of axis {ax} (TPDO1 of node {}), sampled at t_k, sent right \
+             after SYNC k; absent axes send no frame.",
+            i + 1
+        ),
+        signals,
+    }
+}
+
+/// Classic CAN: the command frame, 16-bit demands.
+fn classic_command_message() -> Message {
+    command_message(
+        COMMAND_ID,
+        8,
+        16,
+        DEMAND_LSB,
+        f64::from(DEMAND_RAW_MAX) * DEMAND_LSB,
+        false,
+        "Command of all axes (RPDO1 of node 1), answering SYNC k.",
+    )
+}
+
+/// CAN FD: the one feedback frame of all axes: its header, each axis's block (32-bit
+/// encoder and gyro readings, status bits), then the padding.
+fn fd_feedback_message() -> Message {
+    let mut signals = fd_feedback_header();
+    for (i, ax) in AXIS_NAMES.iter().enumerate() {
+        let o = 8 * fd_axis_offset(i) as u32;
+        signals.extend(sensor_signals(ax, o, o + 32, 32));
+        signals.extend(status_signals(ax, o + 64));
+        signals.push(raw(
+            format!("{ax}_Status_Reserved"),
+            o + 68,
+            4,
+            0,
+            "reserved status bits, 0",
+        ));
+    }
+    let pad = 8 * fd_axis_offset(AXIS_NAMES.len()) as u32;
+    signals.push(raw(
+        "Fb_Padding",
+        pad,
+        8 * u32::from(FD_FEEDBACK_LEN) - pad,
+        0,
+        "padding, 0",
+    ));
+    Message {
+        id: FD_FEEDBACK_ID,
+        name: "Fb".into(),
+        size: FD_FEEDBACK_LEN,
+        sender: "PLANT",
+        receiver: "CONTROLLER",
+        fd: true,
+        comment: "Feedback of all axes (CAN FD, BRS), sampled at t_k, sent right after \
+                  SYNC k; bytes 29..31 are padding (0)."
+            .into(),
+        signals,
+    }
+}
+
+/// CAN FD: the feedback frame's header: CRC, alive counter, a present bit per axis and a
+/// reserved bit.
+fn fd_feedback_header() -> Vec<Signal> {
+    let mut signals = vec![
+        raw(
+            "Fb_CRC",
+            0,
+            8,
+            255,
+            "E2E CRC-8 SAE J1850 over the Data ID (CAN ID, 2 bytes LE) and bytes 1..31",
+        ),
+        raw(
+            "Fb_Counter",
+            8,
+            4,
+            14,
+            "E2E alive counter 0..14, +1 per frame",
+        ),
+    ];
+    for (i, ax) in AXIS_NAMES.iter().enumerate() {
+        signals.push(raw(
+            format!("Fb_Present_{ax}"),
+            12 + i as u32,
+            1,
+            1,
+            "1 when the axis exists (its block is valid)",
+        ));
+    }
+    signals.push(raw("Fb_Reserved", 15, 1, 0, "reserved, 0"));
+    signals
+}
+
+/// CAN FD: the command frame, 32-bit demands and the high bits of the echo.
+fn fd_command_message() -> Message {
+    command_message(
+        FD_COMMAND_ID,
+        FD_COMMAND_LEN,
+        32,
+        FD_DEMAND_LSB,
+        f64::from(FD_DEMAND_RAW_MAX) * FD_DEMAND_LSB,
+        true,
+        "Command of all axes (CAN FD, BRS), answering SYNC k.",
+    )
 }
 
 /// A signal's limit as the DBC writes it: a 64-bit signal's largest value exactly
@@ -401,43 +434,60 @@ pub fn dbc_fd_mac() -> String {
     )
 }
 
+/// The new symbols the file declares (the `NS_` section), as every DBC writer lists them.
+const NEW_SYMBOLS: [&str; 28] = [
+    "NS_DESC_",
+    "CM_",
+    "BA_DEF_",
+    "BA_",
+    "VAL_",
+    "CAT_DEF_",
+    "CAT_",
+    "FILTER",
+    "BA_DEF_DEF_",
+    "EV_DATA_",
+    "ENVVAR_DATA_",
+    "SGTYPE_",
+    "SGTYPE_VAL_",
+    "BA_DEF_SGTYPE_",
+    "BA_SGTYPE_",
+    "SIG_TYPE_REF_",
+    "VAL_TABLE_",
+    "SIG_GROUP_",
+    "SIG_VALTYPE_",
+    "SIGTYPE_VALTYPE_",
+    "BO_TX_BU_",
+    "BA_DEF_REL_",
+    "BA_REL_",
+    "BA_DEF_DEF_REL_",
+    "BU_SG_REL_",
+    "BU_EV_REL_",
+    "BU_BO_REL_",
+    "SG_MUL_VAL_",
+];
+
+/// The DBC text of `msgs`: header, messages, comments, attributes.
 fn render(v: Variant, msgs: &[Message], keyed: &str) -> String {
     let mut s = String::new();
+    render_header(&mut s, v);
+    render_messages(&mut s, msgs);
+    render_comments(&mut s, v, msgs, keyed);
+    render_attributes(&mut s, v, msgs);
+    s
+}
+
+/// The header: `VERSION`, the `NS_` section, `BS_` and the nodes (`BU_`).
+fn render_header(s: &mut String, v: Variant) {
     let _ = writeln!(s, "VERSION \"gimbal-hil {} 1\"", v.name());
     s.push_str("\n\nNS_ :\n");
-    for ns in [
-        "NS_DESC_",
-        "CM_",
-        "BA_DEF_",
-        "BA_",
-        "VAL_",
-        "CAT_DEF_",
-        "CAT_",
-        "FILTER",
-        "BA_DEF_DEF_",
-        "EV_DATA_",
-        "ENVVAR_DATA_",
-        "SGTYPE_",
-        "SGTYPE_VAL_",
-        "BA_DEF_SGTYPE_",
-        "BA_SGTYPE_",
-        "SIG_TYPE_REF_",
-        "VAL_TABLE_",
-        "SIG_GROUP_",
-        "SIG_VALTYPE_",
-        "SIGTYPE_VALTYPE_",
-        "BO_TX_BU_",
-        "BA_DEF_REL_",
-        "BA_REL_",
-        "BA_DEF_DEF_REL_",
-        "BU_SG_REL_",
-        "BU_EV_REL_",
-        "BU_BO_REL_",
-        "SG_MUL_VAL_",
-    ] {
+    for ns in NEW_SYMBOLS {
         let _ = writeln!(s, "\t{ns}");
     }
     s.push_str("\nBS_:\n\nBU_: PLANT CONTROLLER\n\n");
+}
+
+/// The messages (`BO_`), each with its signals (`SG_`).
+fn render_messages(s: &mut String, msgs: &[Message]) {
     for m in msgs {
         let _ = writeln!(s, "BO_ {} {}: {} {}", m.id, m.name, m.size, m.sender);
         for g in &m.signals {
@@ -457,6 +507,10 @@ fn render(v: Variant, msgs: &[Message], keyed: &str) -> String {
         }
         s.push('\n');
     }
+}
+
+/// The comments (`CM_`): the file's, the nodes', then each message's and its signals'.
+fn render_comments(s: &mut String, v: Variant, msgs: &[Message], keyed: &str) {
     let _ = writeln!(
         s,
         "CM_ \"Gimbal HIL frame set, {}{keyed}: SYNC 0x080, feedback, command; period 1 ms. See \
@@ -480,6 +534,11 @@ fn render(v: Variant, msgs: &[Message], keyed: &str) -> String {
             let _ = writeln!(s, "CM_ SG_ {} {} \"{}\";", m.id, g.name, quote(&g.comment));
         }
     }
+}
+
+/// The attributes: their definitions (`BA_DEF_`), defaults (`BA_DEF_DEF_`) and values
+/// (`BA_`): the cycle time of every message and, on CAN FD, the bus type and frame formats.
+fn render_attributes(s: &mut String, v: Variant, msgs: &[Message]) {
     s.push_str("BA_DEF_ BO_ \"GenMsgCycleTime\" INT 0 65535;\n");
     if v == Variant::Fd {
         s.push_str("BA_DEF_ \"BusType\" STRING ;\n");
@@ -509,7 +568,6 @@ fn render(v: Variant, msgs: &[Message], keyed: &str) -> String {
             );
         }
     }
-    s
 }
 
 #[cfg(test)]
