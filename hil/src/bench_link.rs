@@ -204,6 +204,22 @@ struct InitiatorOutcome {
     echo_spun_ns: u64,
 }
 
+impl InitiatorOutcome {
+    fn new(granted: RtGranted, notes: Vec<u8>) -> Self {
+        Self {
+            granted,
+            notes,
+            round_trip: LatencyHistogram::new(),
+            p2c: LatencyHistogram::new(),
+            c2p: LatencyHistogram::new(),
+            allocations: 0,
+            measured_ns: 0,
+            spun_ns: 0,
+            echo_spun_ns: 0,
+        }
+    }
+}
+
 /// The initiator's loop: `warmup + count` round trips, the last `count` recorded.
 fn initiate(
     end: &mut impl PlantEnd,
@@ -324,17 +340,7 @@ where
                 let mut notes = Vec::new();
                 let (granted, _guard) =
                     rt::apply_with_notes(&rt_request(opts.realtime, INITIATOR_CPU), &mut notes);
-                let mut out = InitiatorOutcome {
-                    granted,
-                    notes,
-                    round_trip: LatencyHistogram::new(),
-                    p2c: LatencyHistogram::new(),
-                    c2p: LatencyHistogram::new(),
-                    allocations: 0,
-                    measured_ns: 0,
-                    spun_ns: 0,
-                    echo_spun_ns: 0,
-                };
+                let mut out = InitiatorOutcome::new(granted, notes);
                 let made = make_initiator();
                 // Both ends exist before the first sample (iceoryx2 keeps no history).
                 barrier.wait();

@@ -23,12 +23,25 @@ use transport::wire::{CommandMsg, SampleMsg, TelemetryMsg, TruthMsg};
 
 static N: AtomicU64 = AtomicU64::new(0);
 
+thread_local! {
+    /// This thread's allocations: the test harness's own thread allocates when it reports
+    /// another test's end, which a process-wide count would see inside a measured call.
+    static MINE: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// Counts one allocation, process-wide and on the calling thread.
+fn counted() {
+    N.fetch_add(1, Ordering::Relaxed);
+    // A thread being torn down has no TLS left: counted process-wide only.
+    let _ = MINE.try_with(|m| m.set(m.get() + 1));
+}
+
 struct Counting;
 
 // SAFETY: forwards to `System` unchanged.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        N.fetch_add(1, Ordering::Relaxed);
+        counted();
         // SAFETY: the caller's contract.
         unsafe { System.alloc(l) }
     }
@@ -37,7 +50,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        N.fetch_add(1, Ordering::Relaxed);
+        counted();
         // SAFETY: the caller's contract.
         unsafe { System.realloc(p, l, n) }
     }
@@ -49,10 +62,12 @@ static A: Counting = Counting;
 /// The counter is process-wide: the tests take turns.
 static SERIAL: Mutex<()> = Mutex::new(());
 
+/// The allocations `f` made on this thread (every link end here does its work on the calling
+/// thread; iceoryx2 starts no thread of its own).
 fn count(f: impl FnOnce()) -> u64 {
-    let before = N.load(Ordering::Relaxed);
+    let before = MINE.with(|m| m.get());
     f();
-    N.load(Ordering::Relaxed) - before
+    MINE.with(|m| m.get()) - before
 }
 
 #[test]
