@@ -5,6 +5,10 @@
 //! In a scenario and in a report an axis is written `"A"`, `"R"` or `"P"`. It is deserialised
 //! from a plain string (not as a serde enum) so that, as a map key, it stays in the field path
 //! of an error message.
+//!
+//! [`AxisSample`] is the one per-axis record of the plant's state and sensors: the plant
+//! emulator produces it, the wire's truth record carries it (`transport::wire::AxisTruth`),
+//! the soak trace flattens it into each axis's record, the lockstep trace nests it.
 
 use std::fmt;
 
@@ -56,6 +60,41 @@ impl fmt::Display for Axis {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
     }
+}
+
+/// Status bits of one axis sample ([`AxisSample::status`], also carried on the wire).
+pub mod status {
+    /// The axis is at a hard stop.
+    pub const AT_STOP: u32 = 1 << 0;
+    /// Friction is in its stick state (physical model).
+    pub const STUCK: u32 = 1 << 1;
+    /// The drive saturates: `|u| >= phi_max` or the current limit is reached.
+    pub const SATURATED: u32 = 1 << 2;
+}
+
+/// What one axis looks like at a sample time `t_k`: its true state and what its sensors read.
+///
+/// Plain `repr(C)` data (no pointers), so the wire's truth record can carry it verbatim in
+/// shared memory; its JSON form (the soak trace's per-axis fields) is its field names.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct AxisSample {
+    /// True (inertial) angle, rad.
+    pub angle_rad: f64,
+    /// True (inertial) rate, rad/s.
+    pub rate_rad_s: f64,
+    /// Armature current, A (0 for the reference model).
+    pub current_a: f64,
+    /// What the controller sees: the encoder angle, rad (exact when the encoder is off).
+    pub measured_angle_rad: f64,
+    /// What the controller sees: the gyro rate, rad/s (exact when the gyro is off).
+    pub measured_rate_rad_s: f64,
+    /// Encoder reading in counts: `round(theta / q)` (0 when the encoder is off).
+    pub encoder_counts: i64,
+    /// Gyro reading in LSB: `round(w_m / qw)` (0 when the gyro is off).
+    pub gyro_lsb: i64,
+    /// Bits of [`status`].
+    pub status: u32,
 }
 
 impl Serialize for Axis {

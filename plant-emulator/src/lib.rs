@@ -20,7 +20,7 @@ pub use rng::standard_normal;
 
 use thiserror::Error;
 
-pub use axis::{Axis, AXIS_COUNT};
+pub use axis::{status, Axis, AxisSample, AXIS_COUNT};
 
 /// Configuration of a whole plant for one run.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,37 +50,6 @@ pub enum PlantError {
         expected: &'static str,
         value: f64,
     },
-}
-
-/// Status bits of one axis sample (also carried on the wire).
-pub mod status {
-    /// The axis is at a hard stop.
-    pub const AT_STOP: u32 = 1 << 0;
-    /// Friction is in its stick state (physical model).
-    pub const STUCK: u32 = 1 << 1;
-    /// The drive saturates: `|u| >= phi_max` or the current limit is reached.
-    pub const SATURATED: u32 = 1 << 2;
-}
-
-/// What one axis looks like at a sample time `t_k`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct AxisSample {
-    /// True (inertial) angle, rad.
-    pub angle_rad: f64,
-    /// True (inertial) rate, rad/s.
-    pub rate_rad_s: f64,
-    /// Armature current, A (0 for the reference model).
-    pub current_a: f64,
-    /// What the controller sees: the encoder angle, rad (exact when the encoder is off).
-    pub measured_angle_rad: f64,
-    /// What the controller sees: the gyro rate, rad/s (exact when the gyro is off).
-    pub measured_rate_rad_s: f64,
-    /// Encoder reading in counts: `round(theta / q)` (0 when the encoder is off).
-    pub encoder_counts: i64,
-    /// Gyro reading in LSB: `round(w_m / qw)` (0 when the gyro is off).
-    pub gyro_lsb: i64,
-    /// Bits of [`status`].
-    pub status: u32,
 }
 
 /// The sensors of all axes at one sample time.

@@ -24,7 +24,7 @@ use super::RunConfig;
 use analysis::report::RunReport;
 use analysis::timing::{PeriodTiming, TimingFold};
 use analysis::trace::TraceWriter;
-use sim::node::{axis_sample_of, axis_step_of};
+use sim::node::axis_step_of;
 use sim::runner::{AxisRow, TraceRow};
 
 /// Entries kept while a period's messages come together.
@@ -282,7 +282,7 @@ impl Assembler {
             missing_telemetry: tel.is_none(),
         };
         for (i, slot) in row.axes.iter_mut().enumerate() {
-            *slot = axis_sample_of(&t.axes[i]).map(|plant| AxisRow {
+            *slot = t.axes[i].sample().map(|plant| AxisRow {
                 plant,
                 step: tel.map(|x| axis_step_of(&x.axes[i])).unwrap_or_default(),
                 applied_u: t.applied_u[i],

@@ -366,34 +366,7 @@ impl ControllerNode {
 
 /// The plant's truth of every axis, for the bridge.
 pub fn truth_axes(ps: &PlantSample) -> [transport::wire::AxisTruth; AXES] {
-    ps.axes.map(|a| match a {
-        Some(a) => transport::wire::AxisTruth {
-            angle_rad: a.angle_rad,
-            rate_rad_s: a.rate_rad_s,
-            current_a: a.current_a,
-            measured_angle_rad: a.measured_angle_rad,
-            measured_rate_rad_s: a.measured_rate_rad_s,
-            encoder_counts: a.encoder_counts,
-            gyro_lsb: a.gyro_lsb,
-            status: a.status,
-            present: 1,
-        },
-        None => transport::wire::AxisTruth::default(),
-    })
-}
-
-/// The inverse of [`truth_axes`] for one axis: `None` for an absent axis.
-pub fn axis_sample_of(t: &transport::wire::AxisTruth) -> Option<plant_emulator::AxisSample> {
-    (t.present == 1).then_some(plant_emulator::AxisSample {
-        angle_rad: t.angle_rad,
-        rate_rad_s: t.rate_rad_s,
-        current_a: t.current_a,
-        measured_angle_rad: t.measured_angle_rad,
-        measured_rate_rad_s: t.measured_rate_rad_s,
-        encoder_counts: t.encoder_counts,
-        gyro_lsb: t.gyro_lsb,
-        status: t.status,
-    })
+    ps.axes.map(transport::wire::AxisTruth::of)
 }
 
 /// The controller's terms of every axis, for the bridge.

@@ -11,6 +11,7 @@
 // The ZeroCopySend derive expands to an `unsafe impl` (the types are plain repr(C) data).
 #![allow(unsafe_code)]
 
+use axis::AxisSample;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Number of axes on the wire (A, R, P in this order).
@@ -364,19 +365,34 @@ impl CommandMsg {
     }
 }
 
-/// The plant's true state of one axis at `t_k` and what its sensors read (for the record).
+/// The plant's true state of one axis at `t_k` and what its sensors read (for the record):
+/// the plant's own [`AxisSample`], and whether the axis exists on this plant.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AxisTruth {
-    pub angle_rad: f64,
-    pub rate_rad_s: f64,
-    pub current_a: f64,
-    pub measured_angle_rad: f64,
-    pub measured_rate_rad_s: f64,
-    pub encoder_counts: i64,
-    pub gyro_lsb: i64,
-    pub status: u32,
+    pub sample: AxisSample,
+    /// 1 when the axis exists on this plant, 0 otherwise (then `sample` is all zeros).
     pub present: u32,
+}
+
+// SAFETY: `repr(C)` plain data with no pointers (`AxisSample` is `repr(C)` floats and
+// integers), the same layout in every process of the build; what the derive would write,
+// which cannot see into `AxisSample` (it is defined in the `axis` crate, without iceoryx2).
+unsafe impl ZeroCopySend for AxisTruth {}
+
+impl AxisTruth {
+    /// The truth of one axis: `None` is an absent axis.
+    pub fn of(sample: Option<AxisSample>) -> Self {
+        match sample {
+            Some(sample) => Self { sample, present: 1 },
+            None => Self::default(),
+        }
+    }
+
+    /// The inverse of [`AxisTruth::of`]: `None` for an absent axis.
+    pub fn sample(&self) -> Option<AxisSample> {
+        (self.present == 1).then_some(self.sample)
+    }
 }
 
 /// The plant emulator's record of period k, published after the period's command wait.
@@ -452,7 +468,7 @@ impl TruthMsg {
         };
         for (out, a) in t.axes.iter_mut().zip(s.axes.iter()) {
             if a.present == 1 {
-                *out = AxisTruth {
+                *out = AxisTruth::of(Some(AxisSample {
                     angle_rad: a.angle_rad,
                     rate_rad_s: a.rate_rad_s,
                     current_a: 0.0,
@@ -461,8 +477,7 @@ impl TruthMsg {
                     encoder_counts: a.encoder_counts,
                     gyro_lsb: a.gyro_lsb,
                     status: a.status,
-                    present: 1,
-                };
+                }));
             }
         }
         t

@@ -115,14 +115,14 @@ impl PeriodRecord {
                 continue;
             }
             let mut r = AxisRecord {
-                angle_rad: a.angle_rad,
-                rate_rad_s: a.rate_rad_s,
-                current_a: a.current_a,
-                measured_angle_rad: a.measured_angle_rad,
-                measured_rate_rad_s: a.measured_rate_rad_s,
-                encoder_counts: a.encoder_counts,
-                gyro_lsb: a.gyro_lsb,
-                status: a.status,
+                angle_rad: a.sample.angle_rad,
+                rate_rad_s: a.sample.rate_rad_s,
+                current_a: a.sample.current_a,
+                measured_angle_rad: a.sample.measured_angle_rad,
+                measured_rate_rad_s: a.sample.measured_rate_rad_s,
+                encoder_counts: a.sample.encoder_counts,
+                gyro_lsb: a.sample.gyro_lsb,
+                status: a.sample.status,
                 applied_u: t.applied_u[i],
                 ..AxisRecord::default()
             };
