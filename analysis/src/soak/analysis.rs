@@ -369,7 +369,7 @@ impl Analyzer {
                 continue;
             };
             let rs = reference.eval(t);
-            let e = a.angle_rad - rs.pos_rad;
+            let e = a.plant.angle_rad - rs.pos_rad;
             err_rad[i] = Some(e);
             if self.bounds_rad[i].is_some_and(|b| e.abs() > b) {
                 bad = true;
@@ -384,7 +384,7 @@ impl Analyzer {
     /// applied, the sliding variable and the disturbance estimates (with the telemetry).
     fn plot_axis(&mut self, n: &str, t: f64, ref_rad: f64, a: &AxisRecord, e: f64, has_ctrl: bool) {
         self.plot("tracking", Some(n), 0, t, deg(ref_rad));
-        self.plot("tracking", Some(n), 1, t, deg(a.angle_rad));
+        self.plot("tracking", Some(n), 1, t, deg(a.plant.angle_rad));
         self.plot("error", Some(n), 0, t, deg(e));
         if has_ctrl {
             self.plot("control", Some(n), 0, t, a.u);
@@ -467,7 +467,7 @@ impl Analyzer {
             a.max_abs_all = a.max_abs_all.max(e.abs());
             if r.axes
                 .get(NAMES[i])
-                .is_some_and(|x| x.status & plant_emulator::status::SATURATED != 0)
+                .is_some_and(|x| x.plant.status & plant_emulator::status::SATURATED != 0)
             {
                 a.saturated += 1;
             }
@@ -618,8 +618,11 @@ mod tests {
             if let Some(l) = law.as_ref() {
                 let angle_rad = l.2.eval(t).pos_rad + off_rad;
                 let a = AxisRecord {
-                    angle_rad,
-                    measured_angle_rad: angle_rad,
+                    plant: plant_emulator::AxisSample {
+                        angle_rad,
+                        measured_angle_rad: angle_rad,
+                        ..Default::default()
+                    },
                     ..AxisRecord::default()
                 };
                 axes.insert(name.to_string(), a);

@@ -3,25 +3,20 @@
 //! the JSON messages of an MCAP file) and complete enough that the whole report can be
 //! rebuilt from the trace alone.
 
+use plant_emulator::AxisSample;
 use serde::{Deserialize, Serialize};
 use transport::wire::{TelemetryMsg, TruthMsg, AXES};
 
 use crate::timing::{ControllerTiming, PeriodTiming};
 
-/// One axis of one period.
+/// One axis of one period: the plant's [`AxisSample`] (its fields flattened into the record,
+/// so the trace's JSON keeps one flat object per axis), the demand applied, and the
+/// controller's terms.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct AxisRecord {
-    /// True angle and rate (the plant's state), rad, rad/s.
-    pub angle_rad: f64,
-    pub rate_rad_s: f64,
-    pub current_a: f64,
-    /// What the controller saw (after the sensor faults).
-    pub measured_angle_rad: f64,
-    pub measured_rate_rad_s: f64,
-    pub encoder_counts: i64,
-    pub gyro_lsb: i64,
-    /// Status bits of the plant (at stop, stuck, saturated).
-    pub status: u32,
+    /// The plant's true state and what the controller saw (after the sensor faults).
+    #[serde(flatten)]
+    pub plant: AxisSample,
     /// The demand the plant applied over the period (0 in the safe state).
     pub applied_u: f64,
     /// From the controller (0 when its telemetry is missing, `has_ctrl` false).
@@ -115,14 +110,7 @@ impl PeriodRecord {
                 continue;
             }
             let mut r = AxisRecord {
-                angle_rad: a.sample.angle_rad,
-                rate_rad_s: a.sample.rate_rad_s,
-                current_a: a.sample.current_a,
-                measured_angle_rad: a.sample.measured_angle_rad,
-                measured_rate_rad_s: a.sample.measured_rate_rad_s,
-                encoder_counts: a.sample.encoder_counts,
-                gyro_lsb: a.sample.gyro_lsb,
-                status: a.sample.status,
+                plant: a.sample,
                 applied_u: t.applied_u[i],
                 ..AxisRecord::default()
             };
@@ -221,5 +209,65 @@ impl PeriodRecord {
     /// The round trip of the period (sample sent -> command received), ns.
     pub fn round_trip_ns(&self) -> Option<u64> {
         self.timing().round_trip_ns()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The plant's sample nested in the record is still one flat object per axis in the
+    /// trace, its keys in the order the trace has always had (viewers and old traces read
+    /// them), and it reads back the same.
+    #[test]
+    fn an_axis_record_is_one_flat_object_in_the_trace() {
+        let r = AxisRecord {
+            plant: AxisSample {
+                angle_rad: 0.1,
+                encoder_counts: -7,
+                status: 4,
+                ..AxisSample::default()
+            },
+            applied_u: 0.5,
+            d_hat: [1.0, 2.0, 3.0],
+            ..AxisRecord::default()
+        };
+        let json = serde_json::to_string(&r).unwrap();
+        let keys: Vec<String> =
+            serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(&json)
+                .unwrap()
+                .keys()
+                .cloned()
+                .collect();
+        let order: Vec<usize> = [
+            "angle_rad",
+            "rate_rad_s",
+            "current_a",
+            "measured_angle_rad",
+            "measured_rate_rad_s",
+            "encoder_counts",
+            "gyro_lsb",
+            "status",
+            "applied_u",
+            "ref_rad",
+            "ref_rad_s",
+            "u",
+            "e1_rad",
+            "e2_rad_s",
+            "s",
+            "kbar",
+            "d_hat",
+            "integral",
+        ]
+        .iter()
+        .map(|k| {
+            json.find(&format!("\"{k}\":"))
+                .unwrap_or_else(|| panic!("{k} in {json}"))
+        })
+        .collect();
+        assert!(order.windows(2).all(|w| w[0] < w[1]), "{json}");
+        assert_eq!(keys.len(), 18, "{json}");
+        assert!(!json.contains("plant"), "{json}");
+        assert_eq!(serde_json::from_str::<AxisRecord>(&json).unwrap(), r);
     }
 }

@@ -71,7 +71,7 @@ fn export_csv(run_dir: &Path, out: &Path) -> Result<()> {
             write!(
                 w,
                 ",{},{},{},{},{}",
-                a.angle_rad, a.measured_angle_rad, a.ref_rad, a.u, a.applied_u
+                a.plant.angle_rad, a.plant.measured_angle_rad, a.ref_rad, a.u, a.applied_u
             )?;
         }
         writeln!(w)?;

@@ -340,8 +340,8 @@ fn sensor_error_of(r: &PeriodRecord, i: Option<usize>) -> (f64, f64) {
     let ax = i.and_then(|i| r.axes.get(NAMES[i]));
     ax.map_or((0.0, 0.0), |a| {
         (
-            (a.measured_angle_rad - a.angle_rad).abs(),
-            (a.measured_rate_rad_s - a.rate_rad_s).abs(),
+            (a.plant.measured_angle_rad - a.plant.angle_rad).abs(),
+            (a.plant.measured_rate_rad_s - a.plant.rate_rad_s).abs(),
         )
     })
 }

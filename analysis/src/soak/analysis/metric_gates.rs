@@ -64,7 +64,7 @@ impl SoakMetrics {
         let bad = r
             .axes
             .values()
-            .any(|a| !(a.angle_rad.is_finite() && a.rate_rad_s.is_finite()));
+            .any(|a| !(a.plant.angle_rad.is_finite() && a.plant.rate_rad_s.is_finite()));
         if bad && self.diverged_at_s.is_none() {
             self.diverged_at_s = Some(r.t_s);
         }
@@ -110,8 +110,8 @@ impl SoakMetrics {
                 t_ns: r.k * self.period_ns,
                 ref_rad: rs.pos_rad,
                 ref_rad_s: rs.vel_rad_s,
-                angle_rad: a.angle_rad,
-                rate_rad_s: a.rate_rad_s,
+                angle_rad: a.plant.angle_rad,
+                rate_rad_s: a.plant.rate_rad_s,
                 u: if r.has_ctrl { a.u } else { f64::NAN },
             };
             acc.push(pass, &s);
@@ -173,7 +173,10 @@ mod tests {
                     0.0
                 };
                 let a = AxisRecord {
-                    angle_rad: l.2.eval(t).pos_rad + off,
+                    plant: plant_emulator::AxisSample {
+                        angle_rad: l.2.eval(t).pos_rad + off,
+                        ..Default::default()
+                    },
                     u: 1.0,
                     ..AxisRecord::default()
                 };
