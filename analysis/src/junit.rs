@@ -118,6 +118,34 @@ struct Case {
 
 /// The JUnit XML text of `suite` (see [`write()`]).
 pub fn to_xml(suite: &str, gates: &[GateResult], other: &[String], verdict: Verdict) -> String {
+    let cases = cases_of(suite, gates, other, verdict);
+    let tests = cases.len();
+    let failures = cases.iter().filter(|c| c.failure.is_some()).count();
+    let skipped = cases.iter().filter(|c| c.skipped.is_some()).count();
+    let suite_name = esc(&token(suite));
+    let mut x = String::new();
+    x.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+    // The Ant schema declares no attribute on `testsuites`: the counts are on the suite.
+    x.push_str("<testsuites>\n");
+    let _ = writeln!(
+        x,
+        "    <testsuite name=\"{suite_name}\" tests=\"{tests}\" failures=\"{failures}\" \
+         errors=\"0\" skipped=\"{skipped}\" time=\"0\" timestamp=\"{}\" hostname=\"{}\" id=\"0\" \
+         package=\"{suite_name}\">",
+        timestamp_utc(),
+        esc(&token(&hostname()))
+    );
+    x.push_str("        <properties/>\n");
+    for c in &cases {
+        write_case(&mut x, c);
+    }
+    x.push_str("        <system-out/>\n        <system-err/>\n    </testsuite>\n</testsuites>\n");
+    x
+}
+
+/// The cases of the suite, in order: one per gate, one for a run no gate judged, then one
+/// per other failure (or one passing "the run completes cleanly" when there is none).
+fn cases_of(suite: &str, gates: &[GateResult], other: &[String], verdict: Verdict) -> Vec<Case> {
     let mut cases = Vec::new();
     for g in gates {
         let evidence_failed = g.kind == GateKind::MachineEvidence && !g.passed;
@@ -160,51 +188,36 @@ pub fn to_xml(suite: &str, gates: &[GateResult], other: &[String], verdict: Verd
             skipped: None,
         });
     }
-    let tests = cases.len();
-    let failures = cases.iter().filter(|c| c.failure.is_some()).count();
-    let skipped = cases.iter().filter(|c| c.skipped.is_some()).count();
-    let suite_name = esc(&token(suite));
-    let mut x = String::new();
-    x.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
-    // The Ant schema declares no attribute on `testsuites`: the counts are on the suite.
-    x.push_str("<testsuites>\n");
-    let _ = writeln!(
-        x,
-        "    <testsuite name=\"{suite_name}\" tests=\"{tests}\" failures=\"{failures}\" \
-         errors=\"0\" skipped=\"{skipped}\" time=\"0\" timestamp=\"{}\" hostname=\"{}\" id=\"0\" \
-         package=\"{suite_name}\">",
-        timestamp_utc(),
-        esc(&token(&hostname()))
+    cases
+}
+
+/// Appends the `testcase` element of `c` to `x`: empty when it passed, else holding its
+/// `skipped` or `failure` (a failure wins over a skip).
+fn write_case(x: &mut String, c: &Case) {
+    let head = format!(
+        "        <testcase name=\"{}\" classname=\"{}\" time=\"0\"",
+        esc(&token(&c.name)),
+        esc(&token(&c.classname))
     );
-    x.push_str("        <properties/>\n");
-    for c in &cases {
-        let head = format!(
-            "        <testcase name=\"{}\" classname=\"{}\" time=\"0\"",
-            esc(&token(&c.name)),
-            esc(&token(&c.classname))
-        );
-        match (&c.failure, &c.skipped) {
-            (None, None) => {
-                let _ = writeln!(x, "{head}/>");
-            }
-            (None, Some(why)) => {
-                let _ = writeln!(
-                    x,
-                    "{head}>\n            <skipped message=\"{}\"/>\n        </testcase>",
-                    esc(why)
-                );
-            }
-            (Some((msg, kind)), _) => {
-                let _ = writeln!(
-                    x,
-                    "{head}>\n            <failure message=\"{m}\" type=\"{kind}\">{m}</failure>\n        </testcase>",
-                    m = esc(msg)
-                );
-            }
+    match (&c.failure, &c.skipped) {
+        (None, None) => {
+            let _ = writeln!(x, "{head}/>");
+        }
+        (None, Some(why)) => {
+            let _ = writeln!(
+                x,
+                "{head}>\n            <skipped message=\"{}\"/>\n        </testcase>",
+                esc(why)
+            );
+        }
+        (Some((msg, kind)), _) => {
+            let _ = writeln!(
+                x,
+                "{head}>\n            <failure message=\"{m}\" type=\"{kind}\">{m}</failure>\n        </testcase>",
+                m = esc(msg)
+            );
         }
     }
-    x.push_str("        <system-out/>\n        <system-err/>\n    </testsuite>\n</testsuites>\n");
-    x
 }
 
 /// Writes the JUnit report of `suite` (the scenario's name): a case per gate; `other` are the

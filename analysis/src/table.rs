@@ -15,6 +15,14 @@ fn opt(v: Option<f64>, width: usize, prec: usize) -> String {
 
 /// Prints the metrics of `runs`: one table for sine and hold axes, one for step axes.
 pub fn print_tables(out: &mut impl Write, runs: &[RunReport]) -> std::io::Result<()> {
+    print_sine_table(out, runs)?;
+    print_steps_table(out, runs)
+}
+
+/// The table of the sine and hold axes (none without such axes): a row per run and axis,
+/// its windowed tracking errors and, for a sine, its convergence, phase lag and the
+/// tracking before the disturbance.
+fn print_sine_table(out: &mut impl Write, runs: &[RunReport]) -> std::io::Result<()> {
     let sine: Vec<_> = rows_of(runs, |m| {
         matches!(m, AxisMetrics::Sine(_) | AxisMetrics::Hold(_))
     });
@@ -63,6 +71,12 @@ pub fn print_tables(out: &mut impl Write, runs: &[RunReport]) -> std::io::Result
             )?;
         }
     }
+    Ok(())
+}
+
+/// The table of the step axes (none without such axes): a row per step of each run and
+/// axis, its rise, settling, overshoot and steady state.
+fn print_steps_table(out: &mut impl Write, runs: &[RunReport]) -> std::io::Result<()> {
     let steps: Vec<_> = rows_of(runs, |m| matches!(m, AxisMetrics::Steps(_)));
     if !steps.is_empty() {
         writeln!(

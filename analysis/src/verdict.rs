@@ -293,6 +293,20 @@ impl std::fmt::Display for Failure {
             Failure::NoGates => {
                 f.write_str("no gate of the scenario judged the run (--require-gates)")
             }
+            Failure::ControllerStep { .. }
+            | Failure::BuildAllocated { .. }
+            | Failure::BuildOverDeadline { .. }
+            | Failure::BuildBlocked { .. } => self.fmt_build(f),
+        }
+    }
+}
+
+impl Failure {
+    /// The text of a failure of the controller build's contract (its failed step, its
+    /// allocations, its steps over the deadline, its blocked steps); any other failure's is
+    /// its `Display` text.
+    fn fmt_build(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
             Failure::ControllerStep { axis, k, cause } => write!(
                 f,
                 "the controller build failed at k = {k} on axis {axis}: {cause}"
@@ -315,6 +329,7 @@ impl std::fmt::Display for Failure {
                 if *steps == 1 { "" } else { "s" },
                 wall_max_us.map_or("-".to_string(), |us| format!("{us:.0}"))
             ),
+            other => std::fmt::Display::fmt(other, f),
         }
     }
 }

@@ -127,11 +127,7 @@ pub fn build_unwritten(cfg: &run_folder::RunConfig, reason: &str) -> Result<Soak
 
 fn build_of(dir: &Path, folder: &RunFolder, cfg: &run_folder::RunConfig) -> Result<SoakReport> {
     let (s, plan) = cfg.plan()?;
-    let steal_path = folder.host_steal();
-    let steal = run_folder::steal::read(&steal_path)?;
-    let host_steal_ms = steal_path
-        .exists()
-        .then(|| steal.iter().map(|iv| iv.steal_ms.iter().sum::<f64>()).sum());
+    let (steal, host_steal_ms) = host_steal(folder)?;
     let mut a = Analyzer::new(&s, &plan, plan.duration_s)
         .with_steal(steal)
         .with_deadline_us(cfg.deadline_us);
@@ -154,16 +150,7 @@ fn build_of(dir: &Path, folder: &RunFolder, cfg: &run_folder::RunConfig) -> Resu
         failures.extend(crate::verdict::build_failures(b));
     }
     let (harness_stalls, harness_stall_count) = a.harness_stalls();
-    let count_of = |who| {
-        harness_stalls
-            .iter()
-            .filter(|h| h.attribution == who)
-            .count() as u64
-    };
-    let (machine_window_count, controller_window_count) = (
-        count_of(super::analysis::Attribution::Machine),
-        count_of(super::analysis::Attribution::Controller),
-    );
+    let (machine_window_count, controller_window_count) = window_counts(&harness_stalls);
     // A folder that cannot be written (a full disk) still gives the report (to `--json`
     // elsewhere, and on stdout): each failed write is said in it.
     let mut io_errors = Vec::new();
@@ -215,6 +202,31 @@ fn build_of(dir: &Path, folder: &RunFolder, cfg: &run_folder::RunConfig) -> Resu
         io_errors,
     };
     Ok(write_report_files(dir, folder, report))
+}
+
+/// The run's hypervisor steal time (`host-steal.jsonl`): its intervals, for the analysis,
+/// and their sum over the CPUs, ms (`None`: the run has no such file).
+fn host_steal(folder: &RunFolder) -> Result<(Vec<run_folder::steal::StealInterval>, Option<f64>)> {
+    let steal_path = folder.host_steal();
+    let steal = run_folder::steal::read(&steal_path)?;
+    let host_steal_ms = steal_path
+        .exists()
+        .then(|| steal.iter().map(|iv| iv.steal_ms.iter().sum::<f64>()).sum());
+    Ok((steal, host_steal_ms))
+}
+
+/// Of the stall windows listed, how many the machine caused and how many the controller did.
+fn window_counts(harness_stalls: &[super::analysis::HarnessStall]) -> (u64, u64) {
+    let count_of = |who| {
+        harness_stalls
+            .iter()
+            .filter(|h| h.attribution == who)
+            .count() as u64
+    };
+    (
+        count_of(super::analysis::Attribution::Machine),
+        count_of(super::analysis::Attribution::Controller),
+    )
 }
 
 /// Where the report's scenario came from: the run's own copy, or (a folder older than the
@@ -419,10 +431,41 @@ fn write_plots(
     stalls: &[super::analysis::HarnessStall],
     gates: &[GateResult],
 ) -> Result<Vec<String>> {
-    use super::analysis::Attribution;
     let pdir = RunFolder::new(dir).plots();
     std::fs::create_dir_all(&pdir).with_context(|| format!("cannot create {}", pdir.display()))?;
-    // The faults, and the stalls by who caused them (measured: see `Attribution`).
+    let spans = spans_of(a, faults, stalls);
+    let safe_marks = safe_state_marks(a);
+    let over_bound = a.first_over_bound();
+    let png = plots::font_status().is_loaded();
+    let mut out = vec![write_timeline_plot(
+        dir,
+        a,
+        &spans,
+        &safe_marks,
+        &over_bound,
+        png,
+    )?];
+    let marks = ChartMarks {
+        spans: &spans,
+        safe_marks: &safe_marks,
+        over_bound: &over_bound,
+        gates,
+    };
+    for (i, p) in a.plots.iter().enumerate() {
+        out.push(write_chart_plot(dir, i, p, &marks, png)?);
+    }
+    out.push(write_latency_histogram(dir, a, png)?);
+    Ok(out)
+}
+
+/// The spans the plots shade: the faults, and the stalls by who caused them (measured: see
+/// `Attribution`).
+fn spans_of(
+    a: &Analyzer,
+    faults: &[faults::FaultEntry],
+    stalls: &[super::analysis::HarnessStall],
+) -> Vec<plots::Span> {
+    use super::analysis::Attribution;
     let mut spans: Vec<plots::Span> = faults
         .iter()
         .filter(|f| f.start_s < a.duration_s())
@@ -448,57 +491,72 @@ fn write_plots(
             kind,
         }
     }));
-    // Where gates failed, in time: every unexpected safe-state entry (all charts), and per
-    // axis the first judged period over its tracking bound.
-    let safe_marks: Vec<plots::Marker> = a
-        .unexpected_safe_states()
+    spans
+}
+
+/// Where a gate failed on every chart: each unexpected safe-state entry.
+fn safe_state_marks(a: &Analyzer) -> Vec<plots::Marker> {
+    a.unexpected_safe_states()
         .iter()
         .map(|u| plots::Marker {
             x_s: u.t_s,
             label: format!("unexpected safe state {:.3} s", u.t_s),
         })
+        .collect()
+}
+
+/// Where a gate of `axis` failed: its first judged period over its tracking bound (none when
+/// every judged period was within it).
+fn over_bound_marks(over_bound: &[Option<(f64, f64)>], axis: &str) -> Vec<plots::Marker> {
+    let i = plant_emulator::Axis::NAMES
+        .iter()
+        .position(|n| *n == axis)
+        .unwrap_or(0);
+    over_bound[i]
+        .map(|(t, b)| plots::Marker {
+            x_s: t,
+            label: format!("{axis} tracking error > {b} deg"),
+        })
+        .into_iter()
+        .collect()
+}
+
+/// The metrics of the axis's failed scenario gates (`A pos_rms_deg <= 0.01 (pid, seed 0)`:
+/// `pos_rms_deg`), for the chart's title: at most three named, the count of the rest.
+fn failed_metric_gates(gates: &[GateResult], axis: &str) -> Option<String> {
+    let failed: Vec<&str> = gates
+        .iter()
+        .filter(|g| g.fails_the_run() && g.gate_index.is_some())
+        .filter_map(|g| {
+            let mut words = g.name.split(' ');
+            (words.next() == Some(axis)).then(|| words.next()).flatten()
+        })
         .collect();
-    let over_bound = a.first_over_bound();
-    let axis_marks = |axis: &str| -> Vec<plots::Marker> {
-        let i = plant_emulator::Axis::NAMES
-            .iter()
-            .position(|n| *n == axis)
-            .unwrap_or(0);
-        over_bound[i]
-            .map(|(t, b)| plots::Marker {
-                x_s: t,
-                label: format!("{axis} tracking error > {b} deg"),
-            })
-            .into_iter()
-            .collect()
-    };
-    // The metrics of the axis's failed scenario gates (`A pos_rms_deg <= 0.01 (pid, seed 0)`:
-    // `pos_rms_deg`), for the chart's title: at most three named, the count of the rest.
-    let failed_metric_gates = |axis: &str| -> Option<String> {
-        let failed: Vec<&str> = gates
-            .iter()
-            .filter(|g| g.fails_the_run() && g.gate_index.is_some())
-            .filter_map(|g| {
-                let mut words = g.name.split(' ');
-                (words.next() == Some(axis)).then(|| words.next()).flatten()
-            })
-            .collect();
-        match failed.len() {
-            0 => None,
-            1..=3 => Some(failed.join(", ")),
-            n => Some(format!("{} and {} more", failed[..3].join(", "), n - 3)),
-        }
-    };
-    let mut out = Vec::new();
-    let png = plots::font_status().is_loaded();
-    let mut timeline_marks = safe_marks.clone();
+    match failed.len() {
+        0 => None,
+        1..=3 => Some(failed.join(", ")),
+        n => Some(format!("{} and {} more", failed[..3].join(", "), n - 3)),
+    }
+}
+
+/// The timeline of the faults and the stalls (one lane each), marked where a gate failed:
+/// `plots/timeline.svg` (and `.png`); the SVG's path.
+fn write_timeline_plot(
+    dir: &Path,
+    a: &Analyzer,
+    spans: &[plots::Span],
+    safe_marks: &[plots::Marker],
+    over_bound: &[Option<(f64, f64)>],
+    png: bool,
+) -> Result<String> {
+    let mut timeline_marks = safe_marks.to_vec();
     for axis in plant_emulator::Axis::NAMES {
-        timeline_marks.extend(axis_marks(axis));
+        timeline_marks.extend(over_bound_marks(over_bound, axis));
     }
     let timeline = plots::Timeline {
         title: "Faults and stalls (by who caused them); red: where a gate failed".into(),
         duration_s: a.duration_s(),
-        lanes: plots::Timeline::lanes_of(&spans),
+        lanes: plots::Timeline::lanes_of(spans),
         markers: timeline_marks,
     };
     let svg = "plots/timeline.svg".to_string();
@@ -506,48 +564,71 @@ fn write_plots(
     if png {
         plots::write_timeline(&dir.join("plots/timeline.png"), &timeline)?;
     }
-    out.push(svg);
-    for (i, p) in a.plots.iter().enumerate() {
-        let axis = p.title.split(':').next().unwrap_or("");
-        let judged = matches!(p.name, "tracking" | "error");
-        let (title, markers) = if judged {
-            let mut m = safe_marks.clone();
-            m.extend(axis_marks(axis));
-            let title = match failed_metric_gates(axis) {
-                None => p.title.clone(),
-                Some(f) => format!("{} (gates failed: {f})", p.title),
-            };
-            (title, m)
-        } else {
-            (p.title.clone(), Vec::new())
+    Ok(svg)
+}
+
+/// What an axis's charts are drawn with besides their data: the spans shaded, and where
+/// gates failed (the safe-state entries, the first period over the bound, the failed gates).
+struct ChartMarks<'a> {
+    spans: &'a [plots::Span],
+    safe_marks: &'a [plots::Marker],
+    over_bound: &'a [Option<(f64, f64)>],
+    gates: &'a [GateResult],
+}
+
+/// Chart `i` of the analysis, `plots/NN-<title>.svg` (and `.png`): its spans shaded and, on
+/// the tracking and error charts, marked where its axis's gates failed, those failed metric
+/// gates in its title; the SVG's path.
+fn write_chart_plot(
+    dir: &Path,
+    i: usize,
+    p: &super::analysis::PlotData,
+    marks: &ChartMarks<'_>,
+    png: bool,
+) -> Result<String> {
+    let axis = p.title.split(':').next().unwrap_or("");
+    let judged = matches!(p.name, "tracking" | "error");
+    let (title, markers) = if judged {
+        let mut m = marks.safe_marks.to_vec();
+        m.extend(over_bound_marks(marks.over_bound, axis));
+        let title = match failed_metric_gates(marks.gates, axis) {
+            None => p.title.clone(),
+            Some(f) => format!("{} (gates failed: {f})", p.title),
         };
-        let chart = plots::Chart {
-            title,
-            x_label: "t, s".into(),
-            y_label: p.y_label.clone(),
-            series: p
-                .series
-                .iter()
-                .map(|(n, d)| plots::Series {
-                    name: n.clone(),
-                    points: d.points(),
-                })
-                .collect(),
-            spans: spans.clone(),
-            hlines: p.hlines.clone(),
-            log_y: p.log_y,
-            markers,
-        };
-        let stem = format!("{:02}-{}", i, slug(&p.title));
-        let svg = PathBuf::from(format!("plots/{stem}.svg"));
-        plots::write_chart(&dir.join(&svg), &chart)?;
-        out.push(svg.display().to_string());
-        if png {
-            let f = PathBuf::from(format!("plots/{stem}.png"));
-            plots::write_chart(&dir.join(&f), &chart)?;
-        }
+        (title, m)
+    } else {
+        (p.title.clone(), Vec::new())
+    };
+    let chart = plots::Chart {
+        title,
+        x_label: "t, s".into(),
+        y_label: p.y_label.clone(),
+        series: p
+            .series
+            .iter()
+            .map(|(n, d)| plots::Series {
+                name: n.clone(),
+                points: d.points(),
+            })
+            .collect(),
+        spans: marks.spans.to_vec(),
+        hlines: p.hlines.clone(),
+        log_y: p.log_y,
+        markers,
+    };
+    let stem = format!("{:02}-{}", i, slug(&p.title));
+    let svg = PathBuf::from(format!("plots/{stem}.svg"));
+    plots::write_chart(&dir.join(&svg), &chart)?;
+    if png {
+        let f = PathBuf::from(format!("plots/{stem}.png"));
+        plots::write_chart(&dir.join(&f), &chart)?;
     }
-    // The latency histogram, from the HdrHistogram of the whole run.
+    Ok(svg.display().to_string())
+}
+
+/// The latency histogram, from the HdrHistogram of the whole run:
+/// `plots/latency-histogram.svg` (and `.png`); the SVG's path.
+fn write_latency_histogram(dir: &Path, a: &Analyzer, png: bool) -> Result<String> {
     let h = a.round_trip_histogram().histogram();
     let buckets: Vec<(f64, f64, u64)> = h
         .iter_log(1_000, 1.25)
@@ -568,8 +649,7 @@ fn write_plots(
     if png {
         plots::write_histogram(&dir.join("plots/latency-histogram.png"), &hist)?;
     }
-    out.push(svg);
-    Ok(out)
+    Ok(svg)
 }
 
 fn slug(s: &str) -> String {
