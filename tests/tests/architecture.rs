@@ -274,14 +274,12 @@ fn functions(lines: &[String]) -> Vec<(String, usize)> {
 /// Files still over 800 lines (issue 12 splits them): path and its line count today.
 const FILES_OVER_800: &[&str] = &[];
 
-/// Where functions may not exceed 80 lines: the loop, the runtime and the command line.
-const SHORT_FUNCTION_DIRS: &[&str] = &["cycle/src", "runtime/src", "hil/src"];
-
-/// Functions still over 80 lines there (issue 12 splits them): `path::name`.
+/// Functions still over 80 lines (issue 12 split them all; first the loop, the runtime and
+/// the command line, then every crate): `path::name`.
 const FUNCTIONS_OVER_80: &[&str] = &[];
 
 #[test]
-fn no_source_file_over_800_lines_and_no_long_function_in_the_loop_runtime_and_cli() {
+fn no_source_file_over_800_lines_and_no_function_over_80_lines_in_any_crate() {
     let mut files = Vec::new();
     for p in workspace() {
         rust_files(&p.src, &mut files);
@@ -302,15 +300,13 @@ fn no_source_file_over_800_lines_and_no_long_function_in_the_loop_runtime_and_cl
                 problems.push(format!("{r}: {} lines (at most 800)", lines.len()));
             }
         }
-        if SHORT_FUNCTION_DIRS.iter().any(|d| r.starts_with(d)) {
-            for (name, n) in functions(&lines) {
-                if n > 80 {
-                    let key = format!("{r}::{name}");
-                    if !FUNCTIONS_OVER_80.contains(&key.as_str()) {
-                        problems.push(format!("{key}: {n} lines (at most 80)"));
-                    }
-                    long.insert(key);
+        for (name, n) in functions(&lines) {
+            if n > 80 {
+                let key = format!("{r}::{name}");
+                if !FUNCTIONS_OVER_80.contains(&key.as_str()) {
+                    problems.push(format!("{key}: {n} lines (at most 80)"));
                 }
+                long.insert(key);
             }
         }
     }
