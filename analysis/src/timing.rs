@@ -125,6 +125,12 @@ pub struct TimingSummary {
     pub round_trip_us: LatencySummary,
     /// Woke minus planned, us.
     pub plant_wake_lateness_us: LatencySummary,
+    /// The same over the periods whose early wake saw no machine stall and did not oversleep
+    /// (neither `TruthMsg::FLAG_WAKE_STALLED` nor `FLAG_WAKE_OVERSLEPT`), us; and how many
+    /// periods had each. Meaningful with the early wake only (the flags need its spin).
+    pub plant_wake_lateness_outside_stalls_us: LatencySummary,
+    pub plant_wake_stalled_periods: u64,
+    pub plant_wake_overslept_periods: u64,
     /// The controller's laws, us.
     pub controller_compute_us: LatencySummary,
     /// Sample sent (plant) -> sample received (controller), us.
@@ -164,6 +170,9 @@ pub struct TimingFold {
     periods: u64,
     h_rt: LatencyHistogram,
     h_wake: LatencyHistogram,
+    h_wake_clear: LatencyHistogram,
+    wake_stalled: u64,
+    wake_overslept: u64,
     h_compute: LatencyHistogram,
     h_p2c: LatencyHistogram,
     h_c2p: LatencyHistogram,
@@ -188,6 +197,9 @@ impl TimingFold {
             periods: 0,
             h_rt: LatencyHistogram::new(),
             h_wake: LatencyHistogram::new(),
+            h_wake_clear: LatencyHistogram::new(),
+            wake_stalled: 0,
+            wake_overslept: 0,
             h_compute: LatencyHistogram::new(),
             h_p2c: LatencyHistogram::new(),
             h_c2p: LatencyHistogram::new(),
@@ -213,7 +225,7 @@ impl TimingFold {
         let round_trip_ns = p.round_trip_ns();
         let wake_lateness_ns = p.wake_lateness_ns().filter(|_| self.wake_lateness);
         if let Some(late) = wake_lateness_ns {
-            self.h_wake.record(late);
+            self.fold_wake(p.flags, late);
         }
         if let Some(rt) = round_trip_ns {
             self.h_rt.record(rt);
@@ -242,6 +254,18 @@ impl TimingFold {
         }
     }
 
+    /// One period's wake-up lateness, and apart from it the machine's stalls and oversleeps.
+    fn fold_wake(&mut self, flags: u32, late_ns: u64) {
+        self.h_wake.record(late_ns);
+        let stalled = flags & TruthMsg::FLAG_WAKE_STALLED != 0;
+        let overslept = flags & TruthMsg::FLAG_WAKE_OVERSLEPT != 0;
+        self.wake_stalled += u64::from(stalled);
+        self.wake_overslept += u64::from(overslept);
+        if !stalled && !overslept {
+            self.h_wake_clear.record(late_ns);
+        }
+    }
+
     /// Periods folded.
     pub fn periods(&self) -> u64 {
         self.periods
@@ -259,6 +283,9 @@ impl TimingFold {
             periods: self.periods,
             round_trip_us: self.h_rt.summary(),
             plant_wake_lateness_us: self.h_wake.summary(),
+            plant_wake_lateness_outside_stalls_us: self.h_wake_clear.summary(),
+            plant_wake_stalled_periods: self.wake_stalled,
+            plant_wake_overslept_periods: self.wake_overslept,
             controller_compute_us: self.h_compute.summary(),
             plant_to_controller_us: self.h_p2c.summary(),
             controller_to_plant_us: self.h_c2p.summary(),

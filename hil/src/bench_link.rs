@@ -74,7 +74,8 @@ pub struct BenchOptions {
     /// Round trips before the measured ones, per transport (not recorded).
     pub warmup: u64,
     /// 0: back to back; P > 0: the initiator sleeps until the next multiple of P us of the
-    /// monotonic clock before each sample.
+    /// monotonic clock (shifted by `runtime::GRID_OFFSET_NS` modulo P, off the kernel tick's
+    /// grid as the harness's periods) before each sample.
     pub period_us: u64,
     /// Ask for SCHED_FIFO, pinning, mlockall and cpu_dma_latency.
     pub realtime: bool,
@@ -239,9 +240,14 @@ fn initiate(
             measured_from = monotonic_ns();
             out.spun_ns = 0;
         }
-        if let Some(periods) = monotonic_ns().checked_div(period_ns) {
+        // Off the kernel tick's grid, as the harness's periods (`runtime::GRID_OFFSET_NS`).
+        let offset_ns = runtime::GRID_OFFSET_NS.checked_rem(period_ns).unwrap_or(0);
+        if let Some(periods) = monotonic_ns()
+            .saturating_sub(offset_ns)
+            .checked_div(period_ns)
+        {
             // The period's start on the shared clock: what the echo's early wake expects.
-            sample.plant_time_ns = (periods + 1) * period_ns;
+            sample.plant_time_ns = (periods + 1) * period_ns + offset_ns;
             out.spun_ns += rt::sleep_then_spin_until_ns(sample.plant_time_ns, lead_ns);
         }
         sample.seq = i;

@@ -60,6 +60,16 @@ pub struct WakeMode {
     pub lead_us: u64,
     /// The spin's share of one CPU over the periods recorded, %.
     pub spin_cpu_pct: f64,
+    /// The plant's early wake only (`null` otherwise, and in folders written before them):
+    /// periods whose spin the machine stalled for at least their lateness, periods whose
+    /// timer woke later than the lead, and the wake-up lateness of the other periods, us.
+    // Default: absent for the controller's wake, a sleeping plant and older folders.
+    #[serde(default)]
+    pub stalled_periods: Option<u64>,
+    #[serde(default)]
+    pub overslept_periods: Option<u64>,
+    #[serde(default)]
+    pub lateness_outside_stalls_us: Option<LatencySummary>,
 }
 
 impl WakeMode {
@@ -80,6 +90,9 @@ impl WakeMode {
             } else {
                 0.0
             },
+            stalled_periods: None,
+            overslept_periods: None,
+            lateness_outside_stalls_us: None,
         }
     }
 }

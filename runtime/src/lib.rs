@@ -14,6 +14,18 @@ pub mod monitor;
 pub mod orchestrate;
 pub mod plant;
 
+/// Where the periods start, ns past a whole millisecond of `CLOCK_MONOTONIC`: half a
+/// millisecond, off the grid of the kernel's periodic tick (whole milliseconds here), which
+/// on a period's start made every fourth early wake up to 25 us late (measured: 1,245 of
+/// 5,001 periods at HZ 250, in the spin's gaps).
+pub const GRID_OFFSET_NS: u64 = 500_000;
+
+/// The start of a real-time run's first period when it is planned at `now_ns`: 20 ms ahead
+/// (every process settled), [`GRID_OFFSET_NS`] past a whole millisecond.
+pub fn first_period_ns(now_ns: u64) -> u64 {
+    (now_ns / 1_000_000 + 20) * 1_000_000 + GRID_OFFSET_NS
+}
+
 pub use run_folder::steal;
 
 use std::path::{Path, PathBuf};

@@ -656,15 +656,8 @@ fn timing_of(
             .then(|| a.last_telemetry.map(|t| t.rx_forged))
             .flatten(),
         // The plant's own timer woke it (not lockstep, not a drive on the bus's SYNC).
-        plant_wake: (!cfg.lockstep && !cfg.no_plant && !cfg.plant_is_drive).then(|| {
-            let t = a.last_truth.unwrap_or_default();
-            WakeMode::of(
-                cfg.wake_lead_us,
-                t.wake_spin_total_ns,
-                t.seq + 1,
-                a.period_ns,
-            )
-        }),
+        plant_wake: (!cfg.lockstep && !cfg.no_plant && !cfg.plant_is_drive)
+            .then(|| plant_wake(cfg, a, &f)),
         // Over iceoryx2 in real time (busy-polling never sleeps: no early wake).
         controller_wake: (matches!(cfg.link, super::LinkSpec::Iceoryx2) && !cfg.lockstep).then(
             || {
@@ -679,6 +672,27 @@ fn timing_of(
         bus: None,
     };
     Ok(timing)
+}
+
+/// How the plant woke, what the spin cost and, with the early wake, which periods the
+/// machine made late (`TruthMsg::FLAG_WAKE_*`) and the lateness of the others.
+fn plant_wake(cfg: &RunConfig, a: &Assembler, f: &analysis::timing::TimingSummary) -> WakeMode {
+    let t = a.last_truth.unwrap_or_default();
+    let w = WakeMode::of(
+        cfg.wake_lead_us,
+        t.wake_spin_total_ns,
+        t.seq + 1,
+        a.period_ns,
+    );
+    match cfg.wake_lead_us {
+        0 => w,
+        _ => WakeMode {
+            stalled_periods: Some(f.plant_wake_stalled_periods),
+            overslept_periods: Some(f.plant_wake_overslept_periods),
+            lateness_outside_stalls_us: Some(f.plant_wake_lateness_outside_stalls_us),
+            ..w
+        },
+    }
 }
 
 /// Over CAN, the bus monitor's figures added to the timing (with no plant emulator, the bus's

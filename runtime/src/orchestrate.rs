@@ -45,6 +45,9 @@ pub struct RunOptions {
     /// Ask for SCHED_FIFO, CPU pinning, mlockall and cpu_dma_latency.
     pub realtime: bool,
     pub priority: u8,
+    /// The CPUs the plant and the controller are pinned to (with `realtime`).
+    pub plant_cpu: usize,
+    pub controller_cpu: usize,
     pub noise_canary: bool,
     /// Write an HdrHistogram interval log of the round trip in each run's folder.
     pub hlog: bool,
@@ -122,13 +125,13 @@ fn rt_requests(o: &RunOptions) -> (RtRequest, RtRequest, RtRequest) {
     let fifo = Some(o.priority);
     let plant = RtRequest {
         priority: fifo,
-        cpu: Some(1),
+        cpu: Some(o.plant_cpu),
         mlock: true,
         dma_latency: true,
     };
     let mut controller = RtRequest {
         priority: fifo,
-        cpu: Some(0),
+        cpu: Some(o.controller_cpu),
         mlock: true,
         dma_latency: true,
     };

@@ -27,7 +27,7 @@ use cycle::{
     PlantCycleConfig, SendErrorAction,
 };
 use faults::FaultyPlantEnd;
-use rt::{monotonic_ns, sleep_then_spin_until_ns};
+use rt::{monotonic_ns, sleep_then_spin, SpinWake};
 use transport::ipc::{IpcNode, IpcPublisher};
 use transport::link::PlantEnd;
 use transport::wire::{SampleMsg, TruthMsg};
@@ -136,6 +136,8 @@ struct Tick {
     start: PeriodStart,
     /// The bus's cycle a drive answers (its sample's seq), `None` on the plant's own timer.
     bus_seq: Option<u64>,
+    /// `TruthMsg::FLAG_WAKE_*`: what the early wake says of the period's lateness.
+    wake_flags: u32,
 }
 
 fn run_loop<L: PlantEnd>(
@@ -151,24 +153,13 @@ fn run_loop<L: PlantEnd>(
     cfg.folder().rt("plant").write(&granted)?;
     super::mark_ready(cfg, "plant")?;
     let mut cycle = PlantCycle::new(cycle_config(cfg, plan.plant.period_ns));
-    // Start on a whole millisecond a little ahead, so every process is settled.
-    let t0 = (monotonic_ns() / 1_000_000 + 20) * 1_000_000;
+    // Start a little ahead, so every process is settled, off the kernel tick's grid.
+    let t0 = super::first_period_ns(monotonic_ns());
     // The orchestrator times the process faults (and the soak's progress) from t0.
     cfg.folder()
         .plant_start()
         .write(&run_folder::PlantStart { t0_ns: t0 })?;
-    let mut io = PlantIo {
-        cfg,
-        link,
-        truth_pub,
-        allocs: super::LoopAllocations::default(),
-        h_rt: rt::stats::LatencyHistogram::new(),
-        h_wake: rt::stats::LatencyHistogram::new(),
-        periods: 0,
-        wake_spin_ns: 0,
-        // Opened on the loop's thread, before the loop: each period is one pread.
-        sched: rt::sched::SchedStat::open_current_thread().ok(),
-    };
+    let mut io = PlantIo::new(cfg, link, truth_pub);
     let slave = io.link.is_cycle_slave();
     // As a drive (cycle slave), the bus numbers the cycles; the plant's own k stays its
     // physics index.
@@ -179,6 +170,7 @@ fn run_loop<L: PlantEnd>(
         io.allocs.period(k);
         let aborting = stop.load(Ordering::Relaxed);
         let mut planned_ns = cycle.planned_ns(t0, k);
+        let mut spin = SpinWake::default();
         if slave {
             let Some((ks, seen_ns)) = io.link.wait_cycle(monotonic_ns() + peer_timeout_ns(cfg))?
             else {
@@ -195,17 +187,25 @@ fn run_loop<L: PlantEnd>(
             }
             planned_ns = seen_ns;
         } else if cycle.sleeps() {
-            io.wake_spin_ns += sleep_then_spin_until_ns(planned_ns, cfg.wake_lead_us * 1_000);
+            spin = sleep_then_spin(planned_ns, cfg.wake_lead_us * 1_000);
+            io.wake_spin_ns += spin.spun_ns;
         }
+        let wake_ns = monotonic_ns();
         let start = PeriodStart {
             k,
             planned_ns,
-            wake_ns: monotonic_ns(),
+            wake_ns,
             last: k + 1 == n,
             aborting,
         };
         let bus_seq = bus.sample_seq();
-        io.period(&mut cycle, &mut plant, Tick { start, bus_seq })?;
+        let wake_flags = TruthMsg::wake_flags(&spin, wake_ns.saturating_sub(planned_ns));
+        let tick = Tick {
+            start,
+            bus_seq,
+            wake_flags,
+        };
+        io.period(&mut cycle, &mut plant, tick)?;
         if aborting {
             break;
         }
@@ -214,11 +214,35 @@ fn run_loop<L: PlantEnd>(
     io.finish(&cycle)
 }
 
-impl<L: PlantEnd> PlantIo<'_, L> {
+impl<'a, L: PlantEnd> PlantIo<'a, L> {
+    /// Made on the loop's thread, before the loop (the schedstat file is opened here: each
+    /// period is then one pread).
+    fn new(
+        cfg: &'a RunConfig,
+        link: &'a mut FaultyPlantEnd<L>,
+        truth_pub: &'a mut IpcPublisher<TruthMsg>,
+    ) -> Self {
+        Self {
+            cfg,
+            link,
+            truth_pub,
+            allocs: super::LoopAllocations::default(),
+            h_rt: rt::stats::LatencyHistogram::new(),
+            h_wake: rt::stats::LatencyHistogram::new(),
+            periods: 0,
+            wake_spin_ns: 0,
+            sched: rt::sched::SchedStat::open_current_thread().ok(),
+        }
+    }
+
     /// One period from the wake-up: the sample out, the command in, the period integrated
     /// and recorded.
     fn period(&mut self, cycle: &mut PlantCycle, plant: &mut PlantNode, tick: Tick) -> Result<()> {
-        let Tick { start, bus_seq } = tick;
+        let Tick {
+            start,
+            bus_seq,
+            wake_flags,
+        } = tick;
         let k = start.k;
         let wake = cycle.begin(start);
         if let Some(late_ns) = wake.wake_lateness_ns {
@@ -273,7 +297,7 @@ impl<L: PlantEnd> PlantIo<'_, L> {
             command_rx_ns: end.command_rx_ns,
             command_seq: end.command_seq,
             applied_u,
-            flags: end.flags | sched_flag,
+            flags: end.flags | sched_flag | wake_flags,
             faults_active: plant.faults_active(),
             deadline_misses: c.deadline_misses,
             overruns: c.overruns,

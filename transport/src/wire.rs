@@ -499,6 +499,26 @@ impl TruthMsg {
     pub const FLAG_ABORT: u32 = 1 << 4;
     /// `sched_wait_total_ns` was measured (`/proc/self/task/TID/schedstat`).
     pub const FLAG_SCHED_WAIT: u32 = 1 << 5;
+    /// Early wake: the plant's spin before the period was interrupted for at least as long as
+    /// its wake-up lateness (the thread did not run: an interrupt, a preemption, the
+    /// hypervisor's), so the lateness is the machine's (`rt::SpinWake::max_gap_ns`).
+    pub const FLAG_WAKE_STALLED: u32 = 1 << 6;
+    /// Early wake: the plant's timer woke it after the period's start, later than the lead.
+    pub const FLAG_WAKE_OVERSLEPT: u32 = 1 << 7;
+
+    /// The wake flags of a period whose early wake did `w` and woke `lateness_ns` late: a
+    /// stall counts when the period was late by 1 us or more (a clock read of the spin takes
+    /// tens of ns) and the spin's longest gap was at least that lateness.
+    pub fn wake_flags(w: &rt::SpinWake, lateness_ns: u64) -> u32 {
+        let mut flags = 0;
+        if w.overslept {
+            flags |= Self::FLAG_WAKE_OVERSLEPT;
+        }
+        if lateness_ns >= 1_000 && w.max_gap_ns >= lateness_ns {
+            flags |= Self::FLAG_WAKE_STALLED;
+        }
+        flags
+    }
 }
 
 /// A control law's reference and internal terms of one axis at one sample.

@@ -18,7 +18,8 @@ pub enum BenchCommand {
         /// Round trips before the measured ones, per transport.
         #[arg(long, default_value_t = 1_000, value_name = "N")]
         warmup: u64,
-        /// 0: back to back; P > 0: one sample at each multiple of P us.
+        /// 0: back to back; P > 0: one sample each P us (on the harness's grid: a multiple of P
+        /// us plus 500 us modulo P).
         #[arg(long, default_value_t = 0, value_name = "P")]
         period_us: u64,
         /// With --period-us: both ends wake this many us before their message is due and

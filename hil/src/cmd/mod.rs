@@ -28,6 +28,22 @@ use runtime::LinkSpec;
 /// (p99 35-70 us), 6 % of one CPU at 1 kHz at most.
 pub const DEFAULT_WAKE_LEAD_US: u64 = 60;
 
+/// The CPUs the plant and the controller are pinned to by default: one each, the controller
+/// on CPU 0 (where the bridge and the rest of the machine also run on a 2-CPU machine).
+pub const DEFAULT_PLANT_CPU: usize = 1;
+pub const DEFAULT_CONTROLLER_CPU: usize = 0;
+
+/// A CPU number given on the command line is one this machine has online.
+pub fn check_cpu(flag: &str, cpu: usize) -> Result<()> {
+    let n = std::thread::available_parallelism().map_or(1, usize::from);
+    if cpu >= n {
+        anyhow::bail!(
+            "{flag}: expected a CPU number below {n} (the CPUs this process may use), got {cpu}"
+        );
+    }
+    Ok(())
+}
+
 /// `pid`, `nftsmc`, `anftsmc` or `proposed`.
 pub fn parse_law(s: &str) -> Result<LawKind, String> {
     LawKind::from_name(s).ok_or_else(|| {
@@ -253,5 +269,18 @@ mod tests {
         // No retry: no attempts listed; a failure is never retried.
         assert_eq!(attempts_of(&[Inconclusive], 0), (Inconclusive, vec![]));
         assert_eq!(attempts_of(&[Fail, Pass], 3), (Fail, vec![]));
+    }
+
+    #[test]
+    fn a_cpu_the_machine_does_not_have_is_refused_naming_the_flag() {
+        assert!(super::check_cpu("--plant-cpu", 0).is_ok());
+        let e = super::check_cpu("--controller-cpu", 100_000)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("--controller-cpu: expected a CPU number below"),
+            "{e}"
+        );
+        assert!(e.ends_with("got 100000"), "{e}");
     }
 }

@@ -50,6 +50,13 @@ pub struct Args {
     /// SCHED_FIFO priority of the plant and the controller.
     #[arg(long, default_value_t = 80, value_name = "1-99")]
     pub priority: u8,
+    /// The CPU the plant emulator is pinned to (real time).
+    #[arg(long, default_value_t = super::DEFAULT_PLANT_CPU, value_name = "N")]
+    pub plant_cpu: usize,
+    /// The CPU the controller is pinned to (real time); the same as --plant-cpu puts both
+    /// ends on one CPU.
+    #[arg(long, default_value_t = super::DEFAULT_CONTROLLER_CPU, value_name = "N")]
+    pub controller_cpu: usize,
     /// Do not run the machine-noise canary.
     #[arg(long)]
     pub no_noise_canary: bool,
@@ -141,6 +148,8 @@ struct Outputs {
 fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
     super::doctor::check_user(a.no_plant, a.allow_root)?;
     scenarios::limits::check_priority(a.priority).map_err(anyhow::Error::msg)?;
+    super::check_cpu("--plant-cpu", a.plant_cpu)?;
+    super::check_cpu("--controller-cpu", a.controller_cpu)?;
     let lp = a.lp.validate()?;
     if let Some(u) = a.max_demand {
         scenarios::limits::check_max_demand(u).map_err(anyhow::Error::msg)?;
@@ -179,6 +188,8 @@ fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
         wake_lead_us: a.wake_lead_us,
         realtime: lp.realtime,
         priority: a.priority,
+        plant_cpu: a.plant_cpu,
+        controller_cpu: a.controller_cpu,
         noise_canary: !a.no_noise_canary,
         with_bridge: !a.no_bridge,
         hlog: a.hlog,

@@ -130,6 +130,8 @@ fn validate(a: Args) -> Result<RunOptions> {
         wake_lead_us: super::DEFAULT_WAKE_LEAD_US,
         realtime: lp.realtime,
         priority: 80,
+        plant_cpu: super::DEFAULT_PLANT_CPU,
+        controller_cpu: super::DEFAULT_CONTROLLER_CPU,
         noise_canary: false,
         with_bridge: true,
         hlog: true,
