@@ -446,6 +446,35 @@ mod tests {
         );
     }
 
+    /// A wake the machine stalled or the timer overslept counts apart; the lateness outside
+    /// them is that of the other periods only (all of them still in the whole histogram).
+    #[test]
+    fn stalled_and_overslept_wakes_are_counted_apart_from_the_lateness_outside_them() {
+        let mut f = TimingFold::new();
+        for (k, late_ns, flags) in [
+            (0u64, 100, 0),
+            (1, 25_000, TruthMsg::FLAG_WAKE_STALLED),
+            (2, 80_000, TruthMsg::FLAG_WAKE_OVERSLEPT),
+            (3, 300, 0),
+        ] {
+            let planned_ns = T0_NS + k * PERIOD_NS;
+            let t = TruthMsg {
+                seq: k,
+                planned_ns,
+                wake_ns: planned_ns + late_ns,
+                flags,
+                ..TruthMsg::default()
+            };
+            f.push(&PeriodTiming::of(&t, None));
+        }
+        let s = f.summary();
+        assert_eq!(s.plant_wake_lateness_us.count, 4);
+        assert_eq!(s.plant_wake_lateness_outside_stalls_us.count, 2);
+        assert!(s.plant_wake_lateness_outside_stalls_us.max.unwrap() < 1.0);
+        assert_eq!(s.plant_wake_stalled_periods, 1);
+        assert_eq!(s.plant_wake_overslept_periods, 1);
+    }
+
     #[test]
     fn a_soak_record_has_the_timing_of_its_messages() {
         for (t, c) in periods() {

@@ -591,6 +591,32 @@ impl TelemetryMsg {
 mod tests {
     use super::*;
 
+    /// A wake is the machine's only when the spin's gap covers a lateness of 1 us or more; an
+    /// oversleep is flagged whatever the lateness.
+    #[test]
+    fn a_wake_is_flagged_stalled_only_when_a_gap_of_the_spin_covers_its_lateness() {
+        let w = |max_gap_ns, overslept| rt::SpinWake {
+            spun_ns: 60_000,
+            max_gap_ns,
+            overslept,
+        };
+        assert_eq!(
+            TruthMsg::wake_flags(&w(30_000, false), 25_000),
+            TruthMsg::FLAG_WAKE_STALLED
+        );
+        assert_eq!(
+            TruthMsg::wake_flags(&w(5_000, false), 25_000),
+            0,
+            "late after the spin"
+        );
+        assert_eq!(TruthMsg::wake_flags(&w(5_000, false), 100), 0, "on time");
+        assert_eq!(
+            TruthMsg::wake_flags(&w(0, true), 80_000),
+            TruthMsg::FLAG_WAKE_OVERSLEPT
+        );
+        assert_eq!(TruthMsg::wake_flags(&rt::SpinWake::default(), 0), 0);
+    }
+
     #[test]
     fn layouts_are_fixed_size_and_padding_free() {
         // 8 + 8 + 8 + 8 + 4 + 4 bytes per axis.
