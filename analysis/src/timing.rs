@@ -441,6 +441,7 @@ mod tests {
             s,
             TimingSummary {
                 plant_wake_lateness_us: LatencySummary::empty(),
+                plant_wake_lateness_outside_stalls_us: LatencySummary::empty(),
                 ..fold(&mut TimingFold::new())
             }
         );
