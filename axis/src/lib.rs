@@ -9,6 +9,9 @@
 //! [`AxisSample`] is the one per-axis record of the plant's state and sensors: the plant
 //! emulator produces it, the wire's truth record carries it (`transport::wire::AxisTruth`),
 //! the soak trace flattens it into each axis's record, the lockstep trace nests it.
+//! [`RefSample`] and [`LawTerms`] are the law's side: the reference it followed and its
+//! internal terms, produced by `controller` and carried as they are by the wire's telemetry
+//! (`transport::wire::AxisTelemetry`).
 
 use std::fmt;
 
@@ -95,6 +98,41 @@ pub struct AxisSample {
     pub gyro_lsb: i64,
     /// Bits of [`status`].
     pub status: u32,
+}
+
+/// theta_d, theta_d', theta_d'' at one time, rad, rad/s, rad/s^2: the reference a law follows
+/// (`controller::reference`), as the wire's telemetry carries it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RefSample {
+    pub pos_rad: f64,
+    pub vel_rad_s: f64,
+    pub acc_rad_s2: f64,
+}
+
+/// The internal terms of one step, for logs and plots. Terms a law does not have are 0.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LawTerms {
+    /// e1 = theta - theta_d, rad.
+    pub e1_rad: f64,
+    /// e2 = theta' - theta_d', rad/s.
+    pub e2_rad_s: f64,
+    /// Sliding variable s.
+    pub s: f64,
+    /// Switching gain kbar in force (k for a constant gain).
+    pub kbar: f64,
+    /// The bound D = d0 + d1 |e1| + d2 e2^2 used in u_k (with the estimates for the adaptive laws).
+    pub d_bound: f64,
+    /// The estimates d0h, d1h, d2h used in u_k (the fixed d's for Method 2, 0 for PID).
+    pub d_hat: [f64; 3],
+    /// Equivalent part of u: `(1/B0)[theta_d'' + A0 theta' - (k0 + k1 alpha |e1|^(alpha-1)) |e2|^(2-beta) sgn(e2)/(k2 beta)]`.
+    /// For PID: the proportional part `-Kp e1`.
+    pub u_eq: f64,
+    /// Switching part of u: `(1/B0)[-(D + eta) sgn(s) - kbar s]`. For PID: `-(Ki I + Kd e2)`.
+    pub u_sw: f64,
+    /// PID integral I, rad s (0 for the SMCs).
+    pub integral: f64,
 }
 
 impl Serialize for Axis {

@@ -5,6 +5,7 @@ use crate::params::{
     UncertaintyBound,
 };
 use crate::reference::RefSample;
+pub use axis::LawTerms;
 
 /// What a law sees at sample k: the sensor outputs and the reference.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -15,30 +16,6 @@ pub struct LawInput {
     pub rate_rad_s: f64,
     /// Reference theta_d, theta_d', theta_d'' at `t_k`.
     pub reference: RefSample,
-}
-
-/// The internal terms of one step, for logs and plots. Terms a law does not have are 0.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct LawTerms {
-    /// e1 = theta - theta_d, rad.
-    pub e1_rad: f64,
-    /// e2 = theta' - theta_d', rad/s.
-    pub e2_rad_s: f64,
-    /// Sliding variable s.
-    pub s: f64,
-    /// Switching gain kbar in force (k for a constant gain).
-    pub kbar: f64,
-    /// The bound D = d0 + d1 |e1| + d2 e2^2 used in u_k (with the estimates for the adaptive laws).
-    pub d_bound: f64,
-    /// The estimates d0h, d1h, d2h used in u_k (the fixed d's for Method 2, 0 for PID).
-    pub d_hat: [f64; 3],
-    /// Equivalent part of u: `(1/B0)[theta_d'' + A0 theta' - (k0 + k1 alpha |e1|^(alpha-1)) |e2|^(2-beta) sgn(e2)/(k2 beta)]`.
-    /// For PID: the proportional part `-Kp e1`.
-    pub u_eq: f64,
-    /// Switching part of u: `(1/B0)[-(D + eta) sgn(s) - kbar s]`. For PID: `-(Ki I + Kd e2)`.
-    pub u_sw: f64,
-    /// PID integral I, rad s (0 for the SMCs).
-    pub integral: f64,
 }
 
 /// The result of one step.

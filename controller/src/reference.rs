@@ -3,13 +3,7 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-/// theta_d, theta_d', theta_d'' at one time, rad, rad/s, rad/s^2.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct RefSample {
-    pub pos_rad: f64,
-    pub vel_rad_s: f64,
-    pub acc_rad_s2: f64,
-}
+pub use axis::RefSample;
 
 /// One plateau of a step sequence: `theta_d = amplitude_deg` on `[start_s, end_s]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]

@@ -377,21 +377,10 @@ pub fn telemetry_of(seq: u64, steps: &[Option<AxisStep>; AXES]) -> transport::wi
     };
     for (out, step) in t.axes.iter_mut().zip(steps) {
         if let Some(s) = step {
-            let x = &s.output.terms;
             *out = transport::wire::AxisTelemetry {
-                ref_rad: s.reference.pos_rad,
-                ref_rad_s: s.reference.vel_rad_s,
-                ref_rad_s2: s.reference.acc_rad_s2,
+                reference: s.reference,
                 u: s.output.u,
-                e1_rad: x.e1_rad,
-                e2_rad_s: x.e2_rad_s,
-                s: x.s,
-                kbar: x.kbar,
-                d_bound: x.d_bound,
-                d_hat: x.d_hat,
-                u_eq: x.u_eq,
-                u_sw: x.u_sw,
-                integral: x.integral,
+                terms: s.output.terms,
                 present: 1,
             };
         }
@@ -405,24 +394,10 @@ pub fn axis_step_of(t: &transport::wire::AxisTelemetry) -> AxisStep {
         return AxisStep::default();
     }
     AxisStep {
-        reference: RefSample {
-            pos_rad: t.ref_rad,
-            vel_rad_s: t.ref_rad_s,
-            acc_rad_s2: t.ref_rad_s2,
-        },
+        reference: t.reference,
         output: LawOutput {
             u: t.u,
-            terms: controller::LawTerms {
-                e1_rad: t.e1_rad,
-                e2_rad_s: t.e2_rad_s,
-                s: t.s,
-                kbar: t.kbar,
-                d_bound: t.d_bound,
-                d_hat: t.d_hat,
-                u_eq: t.u_eq,
-                u_sw: t.u_sw,
-                integral: t.integral,
-            },
+            terms: t.terms,
         },
     }
 }

@@ -4,7 +4,7 @@
 //!   layer allows (read from `cargo metadata`); the pure cores depend on no I/O crate.
 //! - **No module cycle** inside a crate (`crate::a` uses `crate::b` and `b` uses `a`).
 //! - **Sizes**: no source file over 800 lines (its `#[cfg(test)] mod` apart) and no function
-//!   over 80 lines in the loop, runtime and CLI code.
+//!   over 80 lines in any crate.
 //!
 //! The module cycles and sizes still over the limits are listed below as known debts of
 //! issue 12. The lists only shrink: a listed item that is now within the limit fails the
@@ -19,11 +19,11 @@ use hil_tests::root;
 /// Each workspace crate and the workspace crates it may depend on (normal dependencies; the
 /// dev-dependencies of tests are free). A new crate must be added here, in its layer.
 const ALLOWED: &[(&str, &[&str])] = &[
-    // The one axis type.
+    // The one axis type and the per-axis records (the plant's sample, the law's terms).
     ("axis", &[]),
     // The pure cores: plain data and plain `step` functions.
     ("plant-emulator", &["axis"]),
-    ("controller", &[]),
+    ("controller", &["axis"]),
     ("plots", &[]),
     // The controller build under test, behind the C ABI.
     ("controller-ffi", &["controller"]),

@@ -11,7 +11,7 @@
 // The ZeroCopySend derive expands to an `unsafe impl` (the types are plain repr(C) data).
 #![allow(unsafe_code)]
 
-use axis::AxisSample;
+use axis::{AxisSample, LawTerms, RefSample};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Number of axes on the wire (A, R, P in this order).
@@ -521,26 +521,23 @@ impl TruthMsg {
     }
 }
 
-/// A control law's reference and internal terms of one axis at one sample.
+/// A control law's reference and internal terms of one axis at one sample: the law's own
+/// [`RefSample`] and [`LawTerms`] (the `axis` crate's), as it produced them.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AxisTelemetry {
-    pub ref_rad: f64,
-    pub ref_rad_s: f64,
-    pub ref_rad_s2: f64,
+    pub reference: RefSample,
+    /// The command u_k, drive units.
     pub u: f64,
-    pub e1_rad: f64,
-    pub e2_rad_s: f64,
-    pub s: f64,
-    pub kbar: f64,
-    pub d_bound: f64,
-    pub d_hat: [f64; 3],
-    pub u_eq: f64,
-    pub u_sw: f64,
-    pub integral: f64,
+    pub terms: LawTerms,
     /// 1 when the axis has a law.
     pub present: u64,
 }
+
+// SAFETY: `repr(C)` plain data with no pointers (`RefSample` and `LawTerms` are `repr(C)`
+// floats), the same layout in every process of the build; the derive cannot see into the
+// `axis` crate's types.
+unsafe impl ZeroCopySend for AxisTelemetry {}
 
 /// The controller's record of one step, published after the command. It repeats the
 /// command's timestamps and counters, so the bridge gets them whatever link carried the
@@ -623,6 +620,10 @@ mod tests {
         assert_eq!(std::mem::size_of::<AxisFeedback>(), 40);
         assert_eq!(std::mem::size_of::<SampleMsg>(), 24 + 3 * 40 + 8 + MAC_LEN);
         assert_eq!(std::mem::size_of::<CommandMsg>(), 56 + 3 * 8 + 8 + MAC_LEN);
+        // The plant's sample and the law's terms carried whole: 5 + 2 words and a status
+        // word (padded), then the presence; the reference, u, 11 terms and the presence.
+        assert_eq!(std::mem::size_of::<AxisTruth>(), 64 + 8);
+        assert_eq!(std::mem::size_of::<AxisTelemetry>(), 16 * 8);
     }
 
     #[test]

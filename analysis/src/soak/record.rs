@@ -115,15 +115,15 @@ impl PeriodRecord {
                 ..AxisRecord::default()
             };
             if let Some(x) = c.map(|c| &c.axes[i]).filter(|x| x.present == 1) {
-                r.ref_rad = x.ref_rad;
-                r.ref_rad_s = x.ref_rad_s;
+                r.ref_rad = x.reference.pos_rad;
+                r.ref_rad_s = x.reference.vel_rad_s;
                 r.u = x.u;
-                r.e1_rad = x.e1_rad;
-                r.e2_rad_s = x.e2_rad_s;
-                r.s = x.s;
-                r.kbar = x.kbar;
-                r.d_hat = x.d_hat;
-                r.integral = x.integral;
+                r.e1_rad = x.terms.e1_rad;
+                r.e2_rad_s = x.terms.e2_rad_s;
+                r.s = x.terms.s;
+                r.kbar = x.terms.kbar;
+                r.d_hat = x.terms.d_hat;
+                r.integral = x.terms.integral;
             }
             axes.insert(name.to_string(), r);
         }
