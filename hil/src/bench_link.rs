@@ -84,6 +84,10 @@ pub struct BenchOptions {
     /// [`rt::sleep_then_spin_until_ns`]; the echo polling for the sample,
     /// [`EarlyWake`]). 0: event-driven, as before.
     pub wake_lead_us: u64,
+    /// Each receive first polls the link (a receive that does not wait) for up to this long
+    /// before it waits: the reader already awake when its message comes, where shared memory
+    /// needs no system call and a socket still makes one per poll. 0: it waits at once.
+    pub poll_us: u64,
 }
 
 impl Default for BenchOptions {
@@ -94,6 +98,7 @@ impl Default for BenchOptions {
             period_us: 0,
             realtime: true,
             wake_lead_us: 0,
+            poll_us: 0,
         }
     }
 }
@@ -152,6 +157,8 @@ pub struct LinkBenchReport {
     pub count: u64,
     pub warmup: u64,
     pub period_us: u64,
+    /// How long each receive polled before it waited, us (0: it waited at once).
+    pub poll_us: u64,
     pub message_bytes: MessageBytes,
     pub rt: BenchRt,
     pub transports: Transports,
@@ -258,7 +265,8 @@ fn initiate(
         };
         sample.sent_ns = monotonic_ns();
         end.send_sample(&sample)?;
-        let Some(cmd) = end.recv_command(timeout_deadline())? else {
+        let poll_ns = opts.poll_us * 1000;
+        let Some(cmd) = poll_then_wait(poll_ns, |d| end.recv_command(d))? else {
             return Err(LinkError::Receive {
                 transport,
                 detail: format!("no reply to sample {i} within {} s", TIMEOUT.as_secs()),
@@ -283,6 +291,27 @@ fn initiate(
     Ok(())
 }
 
+/// A receive that first polls (`recv(0)`: no wait) for up to `poll_ns`, then waits until
+/// [`TIMEOUT`] from now. No allocation.
+fn poll_then_wait<T>(
+    poll_ns: u64,
+    mut recv: impl FnMut(u64) -> Result<Option<T>, LinkError>,
+) -> Result<Option<T>, LinkError> {
+    if poll_ns > 0 {
+        let until = monotonic_ns() + poll_ns;
+        loop {
+            if let Some(x) = recv(0)? {
+                return Ok(Some(x));
+            }
+            if monotonic_ns() >= until {
+                break;
+            }
+            std::hint::spin_loop();
+        }
+    }
+    recv(timeout_deadline())
+}
+
 /// The echo's loop: answers every sample until the one flagged last; the ns it spun in its
 /// early wake over the measured round trips.
 fn echo(
@@ -300,7 +329,7 @@ fn echo(
     loop {
         let got = match early.poll(end)? {
             Some(s) => Some(s),
-            None => end.recv_sample(timeout_deadline())?,
+            None => poll_then_wait(opts.poll_us * 1000, |d| end.recv_sample(d))?,
         };
         let Some(s) = got else {
             return Err(LinkError::Receive {
@@ -528,6 +557,7 @@ pub fn run(opts: &BenchOptions) -> Result<LinkBenchReport> {
         count: opts.count,
         warmup: opts.warmup,
         period_us: opts.period_us,
+        poll_us: opts.poll_us,
         message_bytes: MessageBytes {
             sample: SAMPLE_BYTES,
             command: COMMAND_BYTES,

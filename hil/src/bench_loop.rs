@@ -223,6 +223,7 @@ pub fn run(o: &LoopOptions) -> Result<LoopReport> {
         period_us: 1000,
         realtime: o.realtime,
         wake_lead_us: o.wake_lead_us,
+        poll_us: 0,
     };
     for i in 0..o.slices {
         let b = iceoryx2_round_trips(&bare_opts)?;

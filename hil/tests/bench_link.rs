@@ -88,6 +88,51 @@ fn bench_link_reports_three_transports() {
     }
 }
 
+/// `--poll-us`: every receive polls before it waits; the report says so, each transport still
+/// makes every round trip and the in-loop allocation counts stay what they are waiting (the
+/// sockets none; no latency bound).
+#[test]
+fn bench_link_polls_before_waiting_when_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let json_path = dir.path().join("link.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args([
+            "bench",
+            "link",
+            "--count",
+            "200",
+            "--poll-us",
+            "50",
+            "--json",
+        ])
+        .arg(&json_path)
+        .current_dir(root())
+        .output()
+        .expect("spawn hil");
+    assert!(out.status.success(), "{}", describe(&out));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
+    assert_eq!(r["poll_us"], 50, "{r}");
+    for name in TRANSPORTS {
+        assert_eq!(
+            r["transports"][name]["round_trip_us"]["count"], 200,
+            "{name}: {r}"
+        );
+    }
+    for name in ["unix_datagram", "udp_loopback"] {
+        assert_eq!(
+            r["transports"][name]["allocations_in_loop"], 0,
+            "{name}: {r}"
+        );
+    }
+    let bad = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args(["bench", "link", "--poll-us", "200000"])
+        .current_dir(root())
+        .output()
+        .expect("spawn hil");
+    assert_eq!(bad.status.code(), Some(2), "{}", describe(&bad));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--poll-us: expected at most"));
+}
+
 /// `hil bench loop`: the bare and the harness loop, alternating, and the ratio; the report's
 /// structure and counts only (no latency bound: this is a shared VM). Both loops wake the
 /// same way: early by default (the harness's `--wake-lead-us`), event-driven with 0.

@@ -26,6 +26,10 @@ pub enum BenchCommand {
         /// spin (as `hil run --wake-lead-us`); 0: event-driven.
         #[arg(long, default_value_t = 0, value_name = "US")]
         wake_lead_us: u64,
+        /// Each receive polls the link for up to US us before it waits (both ends already
+        /// awake: shared memory then needs no system call); 0: event-driven.
+        #[arg(long, default_value_t = 0, value_name = "US")]
+        poll_us: u64,
         /// Do not ask for SCHED_FIFO, CPU pinning, mlockall or cpu_dma_latency.
         #[arg(long)]
         no_rt: bool,
@@ -64,15 +68,16 @@ pub enum BenchCommand {
 }
 
 pub fn run(what: BenchCommand) -> Result<bool> {
-    let (count, warmup, period_us, wake_lead_us, no_rt, json) = match what {
+    let (count, warmup, period_us, wake_lead_us, poll_us, no_rt, json) = match what {
         BenchCommand::Link {
             count,
             warmup,
             period_us,
             wake_lead_us,
+            poll_us,
             no_rt,
             json,
-        } => (count, warmup, period_us, wake_lead_us, no_rt, json),
+        } => (count, warmup, period_us, wake_lead_us, poll_us, no_rt, json),
         BenchCommand::Loop {
             scenario,
             controller,
@@ -100,6 +105,9 @@ pub fn run(what: BenchCommand) -> Result<bool> {
     if count == 0 {
         bail!("--count must be at least 1");
     }
+    if poll_us > 100_000 {
+        bail!("--poll-us: expected at most 100000 us (0.1 s), got {poll_us}");
+    }
     if wake_lead_us > 0 && (period_us == 0 || wake_lead_us * 4 > period_us) {
         bail!(
             "--wake-lead-us: expected at most a quarter of --period-us ({} us), got {wake_lead_us}",
@@ -112,6 +120,7 @@ pub fn run(what: BenchCommand) -> Result<bool> {
         period_us,
         realtime: !no_rt,
         wake_lead_us,
+        poll_us,
     };
     let report = crate::bench_link::run(&opts)?;
     super::write_json(&json, &report)?;
