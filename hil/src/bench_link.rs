@@ -74,8 +74,8 @@ pub struct BenchOptions {
     /// Round trips before the measured ones, per transport (not recorded).
     pub warmup: u64,
     /// 0: back to back; P > 0: the initiator sleeps until the next multiple of P us of the
-    /// monotonic clock (shifted by `runtime::GRID_OFFSET_NS` modulo P, off the kernel tick's
-    /// grid as the harness's periods) before each sample.
+    /// monotonic clock shifted by `runtime::grid_offset_ns(P)` (off the kernel tick's grid,
+    /// as the harness's periods) before each sample.
     pub period_us: u64,
     /// Ask for SCHED_FIFO, pinning, mlockall and cpu_dma_latency.
     pub realtime: bool,
@@ -159,6 +159,8 @@ pub struct LinkBenchReport {
     pub period_us: u64,
     /// How long each receive polled before it waited, us (0: it waited at once).
     pub poll_us: u64,
+    /// With a period: both ends' early wake, us (0: event-driven).
+    pub wake_lead_us: u64,
     pub message_bytes: MessageBytes,
     pub rt: BenchRt,
     pub transports: Transports,
@@ -247,8 +249,8 @@ fn initiate(
             measured_from = monotonic_ns();
             out.spun_ns = 0;
         }
-        // Off the kernel tick's grid, as the harness's periods (`runtime::GRID_OFFSET_NS`).
-        let offset_ns = runtime::GRID_OFFSET_NS.checked_rem(period_ns).unwrap_or(0);
+        // Off the kernel tick's grid, as the harness's periods.
+        let offset_ns = runtime::grid_offset_ns(period_ns) % period_ns.max(1);
         if let Some(periods) = monotonic_ns()
             .saturating_sub(offset_ns)
             .checked_div(period_ns)
@@ -558,6 +560,7 @@ pub fn run(opts: &BenchOptions) -> Result<LinkBenchReport> {
         warmup: opts.warmup,
         period_us: opts.period_us,
         poll_us: opts.poll_us,
+        wake_lead_us: opts.wake_lead_us,
         message_bytes: MessageBytes {
             sample: SAMPLE_BYTES,
             command: COMMAND_BYTES,

@@ -175,12 +175,19 @@ fn ratio(a: Option<f64>, b: Option<f64>) -> Option<f64> {
     a.zip(b).map(|(a, b)| a / b).filter(|r| r.is_finite())
 }
 
-/// The mean of one end's wake over the harness slices: `None` unless every slice reported it.
+/// One end's wake over the harness slices: the mean spin share, the stalled and overslept
+/// periods added (`null` where a slice did not count them); no lateness histogram (the
+/// slices' summaries cannot be merged: each slice's is in its own report). `None` unless
+/// every slice reported the end's wake.
 fn mean_wake(wakes: &[Option<WakeMode>]) -> Option<WakeMode> {
     let all: Vec<&WakeMode> = wakes.iter().map(Option::as_ref).collect::<Option<_>>()?;
     let first = all.first()?;
+    let sum = |f: fn(&WakeMode) -> Option<u64>| all.iter().map(|w| f(w)).sum::<Option<u64>>();
     Some(WakeMode {
         spin_cpu_pct: all.iter().map(|w| w.spin_cpu_pct).sum::<f64>() / all.len() as f64,
+        stalled_periods: sum(|w| w.stalled_periods),
+        overslept_periods: sum(|w| w.overslept_periods),
+        lateness_outside_stalls_us: None,
         ..(*first).clone()
     })
 }

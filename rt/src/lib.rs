@@ -103,17 +103,19 @@ pub fn sleep_then_spin_until_ns(deadline_ns: u64, lead_ns: u64) -> u64 {
 pub struct SpinWake {
     /// The ns spun (the wake mode's CPU cost).
     pub spun_ns: u64,
-    /// The longest gap between two clock reads of the spin, ns: a few tens of ns while the
-    /// thread runs; longer is a time it did not run (an interrupt, a preemption, the
-    /// hypervisor's), which a lateness at most as long is explained by. 0 without a spin.
-    pub max_gap_ns: u64,
-    /// The sleep ended after the deadline: the timer's wake-up was later than the lead.
-    /// (Not when the deadline had already passed before the sleep: the loop was behind.)
+    /// The gap between the spin's last two clock reads, the one across the deadline, ns: a
+    /// few tens of ns while the thread runs; longer is a time it did not run (an interrupt, a
+    /// preemption, the hypervisor's) that spans the deadline, which a lateness at most as
+    /// long is explained by. 0 without a spin.
+    pub final_gap_ns: u64,
+    /// The sleep toward `deadline - lead` ended after the deadline: the timer woke the thread
+    /// later than the lead. (Not when the loop came within the lead of the deadline or past
+    /// it without sleeping: then the loop itself was late.)
     pub overslept: bool,
 }
 
-/// [`sleep_then_spin_until_ns`], saying what happened: the spin, the longest gap in it, and
-/// whether the sleep overslept the lead. No allocation, no system call while spinning.
+/// [`sleep_then_spin_until_ns`], saying what happened: the spin, its gap across the deadline,
+/// and whether the sleep overslept the lead. No allocation, no system call while spinning.
 pub fn sleep_then_spin(deadline_ns: u64, lead_ns: u64) -> SpinWake {
     if lead_ns == 0 {
         sleep_until_ns(deadline_ns);
@@ -122,17 +124,17 @@ pub fn sleep_then_spin(deadline_ns: u64, lead_ns: u64) -> SpinWake {
     let before = monotonic_ns();
     sleep_until_ns(deadline_ns.saturating_sub(lead_ns));
     let spin_from = monotonic_ns();
-    let (mut now, mut max_gap_ns) = (spin_from, 0);
+    let (mut now, mut final_gap_ns) = (spin_from, 0);
     while now < deadline_ns {
         std::hint::spin_loop();
         let t = monotonic_ns();
-        max_gap_ns = max_gap_ns.max(t.saturating_sub(now));
+        final_gap_ns = t.saturating_sub(now);
         now = t;
     }
     SpinWake {
         spun_ns: now - spin_from,
-        max_gap_ns,
-        overslept: before < deadline_ns && spin_from >= deadline_ns,
+        final_gap_ns,
+        overslept: before.saturating_add(lead_ns) < deadline_ns && spin_from >= deadline_ns,
     }
 }
 
@@ -489,15 +491,15 @@ mod tests {
     use std::os::unix::net::UnixDatagram;
 
     /// What holds however the machine keeps time: the wake returns at or after its
-    /// deadline, the longest gap is within the spin, and a deadline already past is the
-    /// loop being behind (no spin, not an oversleep).
+    /// deadline, the final gap is within the spin, and a deadline already past is the loop
+    /// being behind (no spin, not an oversleep).
     #[test]
     fn an_early_wake_says_what_it_spun_and_its_longest_gap() {
         for lead_ns in [0, 200_000] {
             let deadline = monotonic_ns() + 1_000_000;
             let w = sleep_then_spin(deadline, lead_ns);
             assert!(monotonic_ns() >= deadline);
-            assert!(w.max_gap_ns <= w.spun_ns, "{w:?}");
+            assert!(w.final_gap_ns <= w.spun_ns, "{w:?}");
             if lead_ns == 0 {
                 assert_eq!(w, SpinWake::default());
             }

@@ -367,7 +367,7 @@ fn run_cycle_master(
     super::mark_ready(cfg, "controller")?;
     let period_ns = plan.plant.period_ns;
     let n = plan.sample_count();
-    let t0 = super::first_period_ns(monotonic_ns());
+    let t0 = super::first_period_ns(monotonic_ns(), period_ns);
     let mut seq = SeqTracker::default();
     let mut master = CycleMaster::new(
         period_ns,

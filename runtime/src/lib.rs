@@ -14,16 +14,28 @@ pub mod monitor;
 pub mod orchestrate;
 pub mod plant;
 
-/// Where the periods start, ns past a whole millisecond of `CLOCK_MONOTONIC`: half a
-/// millisecond, off the grid of the kernel's periodic tick (whole milliseconds here), which
-/// on a period's start made every fourth early wake up to 25 us late (measured: 1,245 of
-/// 5,001 periods at HZ 250, in the spin's gaps).
-pub const GRID_OFFSET_NS: u64 = 500_000;
+/// Where the periods of `period_ns` start, ns past a whole millisecond of `CLOCK_MONOTONIC`:
+/// off the grid of the kernel's periodic tick (whole milliseconds here, HZ 250), which on a
+/// period's start made every fourth early wake up to 25 us late (measured: 1,245 of 5,001
+/// periods of 1 ms, in the spin's gap across the start).
+///
+/// The starts `o + k P` fall, modulo 1 ms, on the multiples of `g = gcd(P, 1 ms)` shifted by
+/// `o`; `o = g / 2` keeps every one of them at least `g / 2` from a whole millisecond: 0.5 ms
+/// for P = 1 or 2 ms, 0.25 ms for P = 0.5 or 1.5 ms. (A period sharing no factor with 1 ms
+/// drifts through the grid whatever the offset.)
+pub fn grid_offset_ns(period_ns: u64) -> u64 {
+    let (mut a, mut b) = (period_ns, 1_000_000u64);
+    while b != 0 {
+        (a, b) = (b, a % b);
+    }
+    a / 2
+}
 
-/// The start of a real-time run's first period when it is planned at `now_ns`: 20 ms ahead
-/// (every process settled), [`GRID_OFFSET_NS`] past a whole millisecond.
-pub fn first_period_ns(now_ns: u64) -> u64 {
-    (now_ns / 1_000_000 + 20) * 1_000_000 + GRID_OFFSET_NS
+/// The start of a real-time run's first period of `period_ns` when it is planned at
+/// `now_ns`: 20 ms ahead (every process settled), [`grid_offset_ns`] past a whole
+/// millisecond.
+pub fn first_period_ns(now_ns: u64, period_ns: u64) -> u64 {
+    (now_ns / 1_000_000 + 20) * 1_000_000 + grid_offset_ns(period_ns)
 }
 
 pub use run_folder::steal;

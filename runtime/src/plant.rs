@@ -154,7 +154,7 @@ fn run_loop<L: PlantEnd>(
     super::mark_ready(cfg, "plant")?;
     let mut cycle = PlantCycle::new(cycle_config(cfg, plan.plant.period_ns));
     // Start a little ahead, so every process is settled, off the kernel tick's grid.
-    let t0 = super::first_period_ns(monotonic_ns());
+    let t0 = super::first_period_ns(monotonic_ns(), plan.plant.period_ns);
     // The orchestrator times the process faults (and the soak's progress) from t0.
     cfg.folder()
         .plant_start()

@@ -380,6 +380,14 @@ pub struct AxisTruth {
 // which cannot see into `AxisSample` (it is defined in the `axis` crate, without iceoryx2).
 unsafe impl ZeroCopySend for AxisTruth {}
 
+/// What the hand-written `ZeroCopySend` impls rely on, checked by the compiler: plain `Copy`
+/// data that borrows nothing (a `String` or a reference in these records fails to build).
+const _: () = {
+    const fn plain<T: Copy + 'static>() {}
+    plain::<AxisTruth>();
+    plain::<AxisTelemetry>();
+};
+
 impl AxisTruth {
     /// The truth of one axis: `None` is an absent axis.
     pub fn of(sample: Option<AxisSample>) -> Self {
@@ -499,22 +507,22 @@ impl TruthMsg {
     pub const FLAG_ABORT: u32 = 1 << 4;
     /// `sched_wait_total_ns` was measured (`/proc/self/task/TID/schedstat`).
     pub const FLAG_SCHED_WAIT: u32 = 1 << 5;
-    /// Early wake: the plant's spin before the period was interrupted for at least as long as
-    /// its wake-up lateness (the thread did not run: an interrupt, a preemption, the
-    /// hypervisor's), so the lateness is the machine's (`rt::SpinWake::max_gap_ns`).
+    /// Early wake: the plant's spin was interrupted across the period's start for at least as
+    /// long as its wake-up lateness (the thread did not run: an interrupt, a preemption, the
+    /// hypervisor's), so the lateness is the machine's (`rt::SpinWake::final_gap_ns`).
     pub const FLAG_WAKE_STALLED: u32 = 1 << 6;
     /// Early wake: the plant's timer woke it after the period's start, later than the lead.
     pub const FLAG_WAKE_OVERSLEPT: u32 = 1 << 7;
 
     /// The wake flags of a period whose early wake did `w` and woke `lateness_ns` late: a
     /// stall counts when the period was late by 1 us or more (a clock read of the spin takes
-    /// tens of ns) and the spin's longest gap was at least that lateness.
+    /// tens of ns) and the spin's gap across the start was at least that lateness.
     pub fn wake_flags(w: &rt::SpinWake, lateness_ns: u64) -> u32 {
         let mut flags = 0;
         if w.overslept {
             flags |= Self::FLAG_WAKE_OVERSLEPT;
         }
-        if lateness_ns >= 1_000 && w.max_gap_ns >= lateness_ns {
+        if lateness_ns >= 1_000 && w.final_gap_ns >= lateness_ns {
             flags |= Self::FLAG_WAKE_STALLED;
         }
         flags
@@ -592,9 +600,9 @@ mod tests {
     /// oversleep is flagged whatever the lateness.
     #[test]
     fn a_wake_is_flagged_stalled_only_when_a_gap_of_the_spin_covers_its_lateness() {
-        let w = |max_gap_ns, overslept| rt::SpinWake {
+        let w = |final_gap_ns, overslept| rt::SpinWake {
             spun_ns: 60_000,
-            max_gap_ns,
+            final_gap_ns,
             overslept,
         };
         assert_eq!(
@@ -615,13 +623,15 @@ mod tests {
     }
 
     #[test]
-    fn layouts_are_fixed_size_and_padding_free() {
+    fn layouts_are_fixed_size_and_the_link_messages_padding_free() {
         // 8 + 8 + 8 + 8 + 4 + 4 bytes per axis.
         assert_eq!(std::mem::size_of::<AxisFeedback>(), 40);
         assert_eq!(std::mem::size_of::<SampleMsg>(), 24 + 3 * 40 + 8 + MAC_LEN);
         assert_eq!(std::mem::size_of::<CommandMsg>(), 56 + 3 * 8 + 8 + MAC_LEN);
         // The plant's sample and the law's terms carried whole: 5 + 2 words and a status
-        // word (padded), then the presence; the reference, u, 11 terms and the presence.
+        // word (padded), then the presence (padded: 8 bytes of padding in all, never read as
+        // a value; no CRC or MAC covers the truth record); the reference, u, 11 terms and the
+        // presence (no padding).
         assert_eq!(std::mem::size_of::<AxisTruth>(), 64 + 8);
         assert_eq!(std::mem::size_of::<AxisTelemetry>(), 16 * 8);
     }

@@ -13,7 +13,6 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Mutex;
 
 use rt::monotonic_ns;
 use transport::datagram_link;
@@ -23,17 +22,9 @@ use transport::wire::{CommandMsg, SampleMsg, TelemetryMsg, TruthMsg};
 
 static N: AtomicU64 = AtomicU64::new(0);
 
-thread_local! {
-    /// This thread's allocations: the test harness's own thread allocates when it reports
-    /// another test's end, which a process-wide count would see inside a measured call.
-    static MINE: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
-}
-
-/// Counts one allocation, process-wide and on the calling thread.
+/// Counts one allocation, process-wide (a link's helper thread, if it had one, counts too).
 fn counted() {
     N.fetch_add(1, Ordering::Relaxed);
-    // A thread being torn down has no TLS left: counted process-wide only.
-    let _ = MINE.try_with(|m| m.set(m.get() + 1));
 }
 
 struct Counting;
@@ -59,20 +50,22 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
-/// The counter is process-wide: the tests take turns.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-/// The allocations `f` made on this thread (every link end here does its work on the calling
-/// thread; iceoryx2 starts no thread of its own).
-fn count(f: impl FnOnce()) -> u64 {
-    let before = MINE.with(|m| m.get());
-    f();
-    MINE.with(|m| m.get()) - before
+/// The counter is process-wide, so this binary has one test, which runs the cases in turn:
+/// with two, the test harness's own thread allocated while it reported the first one's end,
+/// inside a measured call of the second (`[0, 0, 0, 0, 5]` once in 4 runs).
+#[test]
+fn the_links_allocate_per_message_what_their_docs_say() {
+    receiving_allocates_nothing_and_each_publish_allocates_once_in_iceoryx2();
+    the_in_process_and_datagram_links_allocate_nothing_per_message();
 }
 
-#[test]
+/// The allocations made in the process while `f` ran.
+fn count(f: impl FnOnce()) -> u64 {
+    let before = N.load(Ordering::Relaxed);
+    f();
+    N.load(Ordering::Relaxed) - before
+}
 fn receiving_allocates_nothing_and_each_publish_allocates_once_in_iceoryx2() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = IpcConfig::new(format!("alloc-{}", std::process::id()), false);
     let pn = IpcNode::open("alloc-plant", cfg.clone()).unwrap();
     let cn = IpcNode::open("alloc-controller", cfg.clone()).unwrap();
@@ -199,9 +192,7 @@ fn per_message_allocations(mut p: impl PlantEnd, mut c: impl ControllerEnd) -> [
     totals
 }
 
-#[test]
 fn the_in_process_and_datagram_links_allocate_nothing_per_message() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (p, c) = transport::link::inproc::pair(4).unwrap();
     assert_eq!(per_message_allocations(p, c), [0; 5], "in-process");
     let (p, c) = datagram_link::unix_pair().unwrap();

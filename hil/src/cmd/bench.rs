@@ -108,7 +108,7 @@ pub fn run(what: BenchCommand) -> Result<bool> {
     if poll_us > 100_000 {
         bail!("--poll-us: expected at most 100000 us (0.1 s), got {poll_us}");
     }
-    if wake_lead_us > 0 && (period_us == 0 || wake_lead_us * 4 > period_us) {
+    if wake_lead_us > 0 && (period_us == 0 || wake_lead_us.saturating_mul(4) > period_us) {
         bail!(
             "--wake-lead-us: expected at most a quarter of --period-us ({} us), got {wake_lead_us}",
             period_us / 4
@@ -132,7 +132,7 @@ pub fn run(what: BenchCommand) -> Result<bool> {
 
 fn run_loop(opts: crate::bench_loop::LoopOptions, json: PathBuf) -> Result<bool> {
     scenarios::load(&opts.scenario)?;
-    if opts.wake_lead_us * 4 > 1000 {
+    if opts.wake_lead_us.saturating_mul(4) > 1000 {
         bail!(
             "--wake-lead-us: expected at most a quarter of the 1000 us period (250 us), got {}",
             opts.wake_lead_us

@@ -33,12 +33,47 @@ pub const DEFAULT_WAKE_LEAD_US: u64 = 60;
 pub const DEFAULT_PLANT_CPU: usize = 1;
 pub const DEFAULT_CONTROLLER_CPU: usize = 0;
 
-/// A CPU number given on the command line is one this machine has online.
-pub fn check_cpu(flag: &str, cpu: usize) -> Result<()> {
-    let n = std::thread::available_parallelism().map_or(1, usize::from);
-    if cpu >= n {
+/// `--plant-cpu` and `--controller-cpu`, checked, or their defaults: a CPU given must be one
+/// this process may run on (its affinity mask; the defaults are not checked, a refused pin is
+/// only noted, as before), only where the run pins its processes (`pins`: real time, not
+/// lockstep), and a busy-polling controller never shares the plant's CPU (at the same
+/// SCHED_FIFO priority it would starve the plant).
+pub fn placement(
+    plant: Option<usize>,
+    controller: Option<usize>,
+    pins: bool,
+    busy_poll: bool,
+) -> Result<(usize, usize)> {
+    for (flag, cpu) in [("--plant-cpu", plant), ("--controller-cpu", controller)] {
+        let Some(cpu) = cpu else { continue };
+        if !pins {
+            anyhow::bail!("{flag}: a run with --no-rt or --lockstep pins no process to a CPU");
+        }
+        check_cpu(flag, cpu)?;
+    }
+    let plant = plant.unwrap_or(DEFAULT_PLANT_CPU);
+    let controller = controller.unwrap_or(DEFAULT_CONTROLLER_CPU);
+    if pins && busy_poll && plant == controller {
         anyhow::bail!(
-            "{flag}: expected a CPU number below {n} (the CPUs this process may use), got {cpu}"
+            "--busy-poll with the plant and the controller on CPU {plant}: the spinning \
+             controller would starve the plant; give them two CPUs or drop --busy-poll"
+        );
+    }
+    Ok((plant, controller))
+}
+
+/// A CPU number given on the command line is one this process may run on.
+fn check_cpu(flag: &str, cpu: usize) -> Result<()> {
+    let allowed = nix::sched::sched_getaffinity(nix::unistd::Pid::from_raw(0))
+        .context("cannot read this process's CPU affinity")?;
+    if !allowed.is_set(cpu).unwrap_or(false) {
+        let cpus: Vec<String> = (0..nix::sched::CpuSet::count())
+            .filter(|&c| allowed.is_set(c).unwrap_or(false))
+            .map(|c| c.to_string())
+            .collect();
+        anyhow::bail!(
+            "{flag}: expected a CPU this process may run on ({}), got {cpu}",
+            cpus.join(", ")
         );
     }
     Ok(())
@@ -272,15 +307,40 @@ mod tests {
     }
 
     #[test]
-    fn a_cpu_the_machine_does_not_have_is_refused_naming_the_flag() {
-        assert!(super::check_cpu("--plant-cpu", 0).is_ok());
-        let e = super::check_cpu("--controller-cpu", 100_000)
+    fn a_cpu_the_process_may_not_use_is_refused_naming_the_flag() {
+        let first = (0..nix::sched::CpuSet::count())
+            .find(|&c| {
+                nix::sched::sched_getaffinity(nix::unistd::Pid::from_raw(0))
+                    .unwrap()
+                    .is_set(c)
+                    .unwrap()
+            })
+            .unwrap();
+        assert_eq!(
+            super::placement(Some(first), None, true, false).unwrap(),
+            (first, super::DEFAULT_CONTROLLER_CPU)
+        );
+        let e = super::placement(None, Some(100_000), true, false)
             .unwrap_err()
             .to_string();
         assert!(
-            e.starts_with("--controller-cpu: expected a CPU number below"),
+            e.starts_with("--controller-cpu: expected a CPU this process may run on ("),
             "{e}"
         );
         assert!(e.ends_with("got 100000"), "{e}");
+        // Not pinning: a CPU given is an error; the defaults are never checked.
+        assert!(super::placement(Some(first), None, false, false).is_err());
+        assert_eq!(
+            super::placement(None, None, false, true).unwrap(),
+            (super::DEFAULT_PLANT_CPU, super::DEFAULT_CONTROLLER_CPU)
+        );
+        // A busy-polling controller never shares the plant's CPU.
+        let e = super::placement(Some(first), Some(first), true, true)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("--busy-poll with the plant and the controller on CPU"),
+            "{e}"
+        );
     }
 }

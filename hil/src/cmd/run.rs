@@ -50,13 +50,13 @@ pub struct Args {
     /// SCHED_FIFO priority of the plant and the controller.
     #[arg(long, default_value_t = 80, value_name = "1-99")]
     pub priority: u8,
-    /// The CPU the plant emulator is pinned to (real time).
-    #[arg(long, default_value_t = super::DEFAULT_PLANT_CPU, value_name = "N")]
-    pub plant_cpu: usize,
-    /// The CPU the controller is pinned to (real time); the same as --plant-cpu puts both
-    /// ends on one CPU.
-    #[arg(long, default_value_t = super::DEFAULT_CONTROLLER_CPU, value_name = "N")]
-    pub controller_cpu: usize,
+    /// The CPU the plant emulator is pinned to (real time) [default: 1].
+    #[arg(long, value_name = "N")]
+    pub plant_cpu: Option<usize>,
+    /// The CPU the controller is pinned to (real time) [default: 0]; the same as
+    /// --plant-cpu puts both ends on one CPU.
+    #[arg(long, value_name = "N")]
+    pub controller_cpu: Option<usize>,
     /// Do not run the machine-noise canary.
     #[arg(long)]
     pub no_noise_canary: bool,
@@ -148,9 +148,10 @@ struct Outputs {
 fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
     super::doctor::check_user(a.no_plant, a.allow_root)?;
     scenarios::limits::check_priority(a.priority).map_err(anyhow::Error::msg)?;
-    super::check_cpu("--plant-cpu", a.plant_cpu)?;
-    super::check_cpu("--controller-cpu", a.controller_cpu)?;
     let lp = a.lp.validate()?;
+    let pins = lp.realtime && !a.lockstep;
+    let (plant_cpu, controller_cpu) =
+        super::placement(a.plant_cpu, a.controller_cpu, pins, a.busy_poll)?;
     if let Some(u) = a.max_demand {
         scenarios::limits::check_max_demand(u).map_err(anyhow::Error::msg)?;
     }
@@ -162,7 +163,7 @@ fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
         Some(lp.safe_after_misses),
     )?;
     let period_us = loaded.scenario.period_ns / 1_000;
-    if a.wake_lead_us * 4 > period_us {
+    if a.wake_lead_us.saturating_mul(4) > period_us {
         bail!(
             "--wake-lead-us: expected at most a quarter of the period ({} us for {}), got {}",
             period_us / 4,
@@ -188,8 +189,8 @@ fn validate(a: Args) -> Result<(RunOptions, Outputs)> {
         wake_lead_us: a.wake_lead_us,
         realtime: lp.realtime,
         priority: a.priority,
-        plant_cpu: a.plant_cpu,
-        controller_cpu: a.controller_cpu,
+        plant_cpu,
+        controller_cpu,
         noise_canary: !a.no_noise_canary,
         with_bridge: !a.no_bridge,
         hlog: a.hlog,
