@@ -263,3 +263,28 @@ pub fn drive_emulator_config(
         soak: false,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    /// No period start of a period that shares a factor with 1 ms falls on a whole
+    /// millisecond (the kernel tick's grid); each stays at least half that factor away.
+    #[test]
+    fn no_period_starts_on_the_tick_grid() {
+        for (period_ns, offset_ns) in [
+            (1_000_000, 500_000),
+            (2_000_000, 500_000),
+            (500_000, 250_000),
+            (1_500_000, 250_000),
+            (250_000, 125_000),
+            (300_000, 50_000),
+        ] {
+            assert_eq!(super::grid_offset_ns(period_ns), offset_ns, "{period_ns}");
+            let t0 = super::first_period_ns(123_456_789_012, period_ns);
+            for k in 0..10_000u64 {
+                let r = (t0 + k * period_ns) % 1_000_000;
+                let from_tick = r.min(1_000_000 - r);
+                assert!(from_tick >= offset_ns, "{period_ns}: k = {k} at {r} ns past a ms");
+            }
+        }
+    }
+}
