@@ -283,7 +283,10 @@ mod tests {
             for k in 0..10_000u64 {
                 let r = (t0 + k * period_ns) % 1_000_000;
                 let from_tick = r.min(1_000_000 - r);
-                assert!(from_tick >= offset_ns, "{period_ns}: k = {k} at {r} ns past a ms");
+                assert!(
+                    from_tick >= offset_ns,
+                    "{period_ns}: k = {k} at {r} ns past a ms"
+                );
             }
         }
     }
