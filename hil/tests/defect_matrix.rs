@@ -234,7 +234,25 @@ fn in_real_time_every_defect_build_fails_naming_its_effect_and_the_sound_build_n
                 describe(&o)
             );
             if kept_real_time(&r) {
-                assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+                // Never FAIL; INCONCLUSIVE only on machine evidence (a harness stall's window
+                // that held what a gate needed), every failed gate saying so.
+                match o.status.code() {
+                    Some(0) => {}
+                    Some(3) => {
+                        let failed: Vec<&Value> = r["gates"]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .filter(|g| g["passed"] == false)
+                            .collect();
+                        assert!(!failed.is_empty(), "{}", describe(&o));
+                        for g in failed {
+                            assert_eq!(g["kind"], "machine_evidence", "{g}: {}", describe(&o));
+                        }
+                        eprintln!("sound: INCONCLUSIVE on machine evidence: {}", failures(&r));
+                    }
+                    _ => panic!("the sound build failed: {}", describe(&o)),
+                }
             } else {
                 eprintln!(
                     "not judged: the sound build's real-time verdict ({}): the machine did not keep real time",

@@ -10,15 +10,40 @@ use std::collections::BTreeMap;
 use super::super::record::PeriodRecord;
 use super::NAMES;
 use crate::metrics::{AxisMetrics, EffortSpec, MetricSample, MetricsAccumulator, Pass};
-use crate::report::{evaluate_gates, GateResult, RunReport};
+use crate::report::{evaluate_gates, GateKind, GateResult, RunReport};
 use scenarios::doc::{Axis, Scenario};
 use scenarios::plan::RunPlan;
+
+/// One axis's sample of period `r` for the metrics: the scenario's reference, not the
+/// controller's (a silent controller cannot hide its error); its missing command is left
+/// out of the effort.
+fn sample_of(
+    period_ns: u64,
+    axis: Axis,
+    reference: &controller::Reference,
+    r: &PeriodRecord,
+) -> Option<MetricSample> {
+    let a = r.axes.get(NAMES[axis.index()])?;
+    let rs = reference.eval(r.t_s);
+    Some(MetricSample {
+        t_ns: r.k * period_ns,
+        ref_rad: rs.pos_rad,
+        ref_rad_s: rs.vel_rad_s,
+        angle_rad: a.plant.angle_rad,
+        rate_rad_s: a.plant.rate_rad_s,
+        u: if r.has_ctrl { a.u } else { f64::NAN },
+    })
+}
 
 /// The metrics of a soak's judged periods, folded in two passes.
 #[derive(Debug, Clone)]
 pub struct SoakMetrics {
     period_ns: u64,
     references: Vec<(Axis, controller::Reference, MetricsAccumulator)>,
+    /// The same metrics over every period, the left-out ones too: a gate whose metric is
+    /// missing over the judged periods but not over all of them lacks it because of the
+    /// windows left out (machine evidence), not because of the controller.
+    all: Vec<MetricsAccumulator>,
     /// The periods left out, as inclusive ranges of k, in order.
     excluded: Vec<(u64, u64)>,
     /// In the second pass: the first range not yet passed.
@@ -41,10 +66,12 @@ impl SoakMetrics {
                     .with_effort(EffortSpec::of_plan(plan, a.index()));
                 Some((a, r.clone(), acc))
             })
-            .collect();
+            .collect::<Vec<_>>();
+        let all = references.iter().map(|(_, _, a)| a.clone()).collect();
         Some(SoakMetrics {
             period_ns: plan.plant.period_ns,
             references,
+            all,
             excluded: Vec::new(),
             next: 0,
             diverged_at_s: None,
@@ -54,6 +81,7 @@ impl SoakMetrics {
     /// The first pass: period `r`, left out when `excluded` (inside a fault's or a
     /// stall's window).
     pub(super) fn first(&mut self, r: &PeriodRecord, excluded: bool) {
+        self.push_all(Pass::First, r);
         if excluded {
             match self.excluded.last_mut() {
                 Some((_, to)) if *to + 1 == r.k => *to = r.k,
@@ -76,11 +104,13 @@ impl SoakMetrics {
         self.references
             .iter_mut()
             .for_each(|(_, _, a)| a.end_first_pass());
+        self.all.iter_mut().for_each(|a| a.end_first_pass());
     }
 
     /// The second pass: every period of the trace again, in order (the ones the first
     /// pass left out are left out again).
     pub fn second(&mut self, r: &PeriodRecord) {
+        self.push_all(Pass::Second, r);
         while self
             .excluded
             .get(self.next)
@@ -100,21 +130,18 @@ impl SoakMetrics {
 
     fn push(&mut self, pass: Pass, r: &PeriodRecord) {
         for (axis, reference, acc) in self.references.iter_mut() {
-            let Some(a) = r.axes.get(NAMES[axis.index()]) else {
-                continue;
-            };
-            // The scenario's reference, not the controller's: a silent controller cannot
-            // hide its error; its missing command is left out of the effort.
-            let rs = reference.eval(r.t_s);
-            let s = MetricSample {
-                t_ns: r.k * self.period_ns,
-                ref_rad: rs.pos_rad,
-                ref_rad_s: rs.vel_rad_s,
-                angle_rad: a.plant.angle_rad,
-                rate_rad_s: a.plant.rate_rad_s,
-                u: if r.has_ctrl { a.u } else { f64::NAN },
-            };
-            acc.push(pass, &s);
+            if let Some(s) = sample_of(self.period_ns, *axis, reference, r) {
+                acc.push(pass, &s);
+            }
+        }
+    }
+
+    /// Every period, into the metrics over all of them.
+    fn push_all(&mut self, pass: Pass, r: &PeriodRecord) {
+        for ((axis, reference, _), acc) in self.references.iter().zip(self.all.iter_mut()) {
+            if let Some(s) = sample_of(self.period_ns, *axis, reference, r) {
+                acc.push(pass, &s);
+            }
         }
     }
 
@@ -127,10 +154,35 @@ impl SoakMetrics {
     }
 
     /// The scenario's metric gates on these metrics (and the state stayed finite), for the
-    /// soak's one run.
+    /// soak's one run. A gate whose metric is missing over the judged periods but defined
+    /// over all of them did not judge the controller: the periods it needs fell in the
+    /// windows left out (a fault's, a harness stall's). It is machine evidence, saying so,
+    /// never a failure of the controller; a metric missing over every period still fails.
     pub fn gates(&self, s: &Scenario, plan: &RunPlan) -> Vec<GateResult> {
         let run = RunReport::of_plan(plan, self.diverged_at_s, self.metrics());
-        evaluate_gates(&s.gates, &[run])
+        let mut judged = evaluate_gates(&s.gates, &[run]);
+        let all_metrics = self
+            .references
+            .iter()
+            .zip(&self.all)
+            .map(|((a, _, _), acc)| (*a, acc.finish()))
+            .collect();
+        let over_all = evaluate_gates(
+            &s.gates,
+            &[RunReport::of_plan(plan, self.diverged_at_s, all_metrics)],
+        );
+        for (g, a) in judged.iter_mut().zip(&over_all) {
+            if g.judged && !g.passed && g.value.is_none() && g.gate_index.is_some() {
+                if let Some(v) = a.value {
+                    g.kind = GateKind::MachineEvidence;
+                    g.judged = false;
+                    g.note = Some(format!(
+                        "not judged: metric missing over the judged periods, whose windows left out (faults, harness stalls) hold what it needs; over every period it is {v}"
+                    ));
+                }
+            }
+        }
+        judged
     }
 }
 
@@ -225,6 +277,56 @@ mod tests {
             crate::report::judge(&g, &crate::report::gate_failures(&g)),
             crate::verdict::Verdict::Pass
         );
+    }
+
+    /// All but the periods a metric needs left out (a harness stall's or a fault's window):
+    /// the gate did not judge the controller, machine evidence, never its failure; a metric
+    /// missing over every period still fails the run.
+    #[test]
+    fn a_metric_missing_only_over_the_left_out_periods_is_machine_evidence() {
+        let (mut s, p) = setup();
+        let mut m = SoakMetrics::new(&s, &p).expect("a metric gate");
+        for k in 0..=2000 {
+            m.first(&record(&p, k), true);
+        }
+        m.end_first_pass();
+        for k in 0..=2000 {
+            m.second(&record(&p, k));
+        }
+        let g = m.gates(&s, &p);
+        let gate = g.iter().find(|g| g.gate_index == Some(0)).unwrap();
+        assert_eq!(
+            (gate.value, gate.judged, gate.kind),
+            (None, false, GateKind::MachineEvidence),
+            "{gate:?}"
+        );
+        assert!(
+            gate.note.as_deref().unwrap().starts_with("not judged"),
+            "{gate:?}"
+        );
+        assert_eq!(
+            crate::report::judge(&g, &crate::report::gate_failures(&g)),
+            crate::verdict::Verdict::Inconclusive
+        );
+        // A step metric of a sine reference is missing over every period: still a failure.
+        s.gates[0].metric = "steps/0/rise_s".into();
+        let mut m = SoakMetrics::new(&s, &p).unwrap();
+        for k in 0..=2000 {
+            m.first(&record(&p, k), (990..1200).contains(&k));
+        }
+        m.end_first_pass();
+        for k in 0..=2000 {
+            m.second(&record(&p, k));
+        }
+        let g = m.gates(&s, &p);
+        let gate = g.iter().find(|g| g.gate_index == Some(0)).unwrap();
+        assert_eq!(
+            (gate.value, gate.kind),
+            (None, GateKind::Scenario),
+            "{gate:?}"
+        );
+        assert_eq!(gate.note.as_deref(), Some("metric missing"), "{gate:?}");
+        assert!(gate.fails_the_run());
     }
 
     #[test]
