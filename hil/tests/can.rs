@@ -634,6 +634,18 @@ fn commands_forged_on_the_fd_bus_without_the_key_are_refused_counted_and_fail_th
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("hil run");
+    // The guest has one CPU, and the run's plant and controller hold it at SCHED_FIFO 80: a
+    // forger at the normal policy got RT throttling's 5 % of it under emulation and answered
+    // 3 SYNCs in CI. An attacker above the loop's priority (set after the spawn, so the run's
+    // processes do not inherit it); where it is refused, the forger runs as it is.
+    let (granted, _dma) = rt::apply(&rt::RtRequest {
+        priority: Some(90),
+        ..rt::RtRequest::default()
+    });
+    eprintln!(
+        "forger: SCHED_FIFO 90 granted: {}",
+        granted.priority.granted
+    );
     // Answer SYNCs for 2.5 s of the run with full-scale commands, MAC bytes random.
     let mut tx = TxCounters::default();
     let mut sent = 0u64;
