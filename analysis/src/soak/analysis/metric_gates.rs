@@ -244,17 +244,23 @@ mod tests {
         }
     }
 
-    fn judged(exclude: bool) -> Vec<GateResult> {
-        let (s, p) = setup();
-        let mut m = SoakMetrics::new(&s, &p).expect("a metric gate");
+    /// The gates of `s` over the 2 s soak of [`record`]'s periods, both passes, the periods
+    /// `left_out` says left out.
+    fn gates_of(s: &Scenario, p: &RunPlan, left_out: impl Fn(u64) -> bool) -> Vec<GateResult> {
+        let mut m = SoakMetrics::new(s, p).expect("a metric gate");
         for k in 0..=2000 {
-            m.first(&record(&p, k), exclude && (990..1200).contains(&k));
+            m.first(&record(p, k), left_out(k));
         }
         m.end_first_pass();
         for k in 0..=2000 {
-            m.second(&record(&p, k));
+            m.second(&record(p, k));
         }
-        m.gates(&s, &p)
+        m.gates(s, p)
+    }
+
+    fn judged(exclude: bool) -> Vec<GateResult> {
+        let (s, p) = setup();
+        gates_of(&s, &p, |k| exclude && (990..1200).contains(&k))
     }
 
     #[test]
@@ -285,15 +291,7 @@ mod tests {
     #[test]
     fn a_metric_missing_only_over_the_left_out_periods_is_machine_evidence() {
         let (mut s, p) = setup();
-        let mut m = SoakMetrics::new(&s, &p).expect("a metric gate");
-        for k in 0..=2000 {
-            m.first(&record(&p, k), true);
-        }
-        m.end_first_pass();
-        for k in 0..=2000 {
-            m.second(&record(&p, k));
-        }
-        let g = m.gates(&s, &p);
+        let g = gates_of(&s, &p, |_| true);
         let gate = g.iter().find(|g| g.gate_index == Some(0)).unwrap();
         assert_eq!(
             (gate.value, gate.judged, gate.kind),
@@ -310,15 +308,7 @@ mod tests {
         );
         // A step metric of a sine reference is missing over every period: still a failure.
         s.gates[0].metric = "steps/0/rise_s".into();
-        let mut m = SoakMetrics::new(&s, &p).unwrap();
-        for k in 0..=2000 {
-            m.first(&record(&p, k), (990..1200).contains(&k));
-        }
-        m.end_first_pass();
-        for k in 0..=2000 {
-            m.second(&record(&p, k));
-        }
-        let g = m.gates(&s, &p);
+        let g = gates_of(&s, &p, |k| (990..1200).contains(&k));
         let gate = g.iter().find(|g| g.gate_index == Some(0)).unwrap();
         assert_eq!(
             (gate.value, gate.kind),
