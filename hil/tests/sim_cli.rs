@@ -639,3 +639,84 @@ fn doctor_reports_what_the_machine_grants_and_what_to_change() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("iceoryx2_dir"), "{text}");
 }
+
+/// `--integrator fast` on the physical plant: the same trace as the scenario's
+/// `"integrator": "fast"`, a different one from RK4 (the fast path ran), the same verdict,
+/// and every step and sine metric of the proposed run close to RK4's.
+#[test]
+fn the_fast_integrator_is_selectable_and_keeps_the_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(root().join("scenarios/three-axis-scan.json")).unwrap();
+    let mut doc: Value = serde_json::from_str(&text).unwrap();
+    doc.as_object_mut().unwrap().remove("$schema");
+    for ax in doc["axes"].as_object_mut().unwrap().values_mut() {
+        ax["plant"]["dynamics"]["physical"]["integrator"] = "fast".into();
+    }
+    let in_file = dir.path().join("fast.json");
+    std::fs::write(&in_file, doc.to_string()).unwrap();
+    let sim = |file: &str, extra: &[&str], name: &str| {
+        let (t, j) = (
+            dir.path().join(format!("{name}.csv")),
+            dir.path().join(name),
+        );
+        let mut args = vec!["sim", file, "--controller", "proposed", "-q"];
+        args.extend_from_slice(extra);
+        args.extend([
+            "--trace",
+            t.to_str().unwrap(),
+            "--json",
+            j.to_str().unwrap(),
+        ]);
+        let o = hil(&args);
+        assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+        (std::fs::read(&t).unwrap(), read_json(&j))
+    };
+    let scan = "scenarios/three-axis-scan.json";
+    let (rk4, rk4_report) = sim(scan, &[], "rk4");
+    let (fast, fast_report) = sim(scan, &["--integrator", "fast"], "fast");
+    let (field, _) = sim(in_file.to_str().unwrap(), &[], "field");
+    assert!(
+        fast == field,
+        "--integrator fast and the scenario's field differ"
+    );
+    assert!(fast != rk4, "the fast integrator gave RK4's trace");
+    let axes = |r: &Value| r["runs"][0]["axes"].clone();
+    let (a, b) = (axes(&rk4_report), axes(&fast_report));
+    let close = |key: &str, x: &Value, y: &Value, rel: f64| {
+        let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+        assert!(
+            (x - y).abs() <= rel * x.abs().max(1e-3),
+            "{key}: rk4 {x} fast {y}"
+        );
+    };
+    close(
+        "A pos_mae_deg",
+        &a["A"]["pos_mae_deg"],
+        &b["A"]["pos_mae_deg"],
+        0.01,
+    );
+    close(
+        "R pos_rms_deg",
+        &a["R"]["pos_rms_deg"],
+        &b["R"]["pos_rms_deg"],
+        0.01,
+    );
+    // The azimuth's RMS is the law's chatter at the encoder's step: RK4 itself gives
+    // 0.0055-0.0064 deg at sub-steps of 10, 5 and 2.5 us.
+    close(
+        "A pos_rms_deg",
+        &a["A"]["pos_rms_deg"],
+        &b["A"]["pos_rms_deg"],
+        0.25,
+    );
+    for (i, s) in a["P"]["steps"].as_array().unwrap().iter().enumerate() {
+        let f = &b["P"]["steps"][i];
+        close("P rise_s", &s["rise_s"], &f["rise_s"], 0.02);
+        close(
+            "P overshoot_pct",
+            &s["overshoot_pct"],
+            &f["overshoot_pct"],
+            0.01,
+        );
+    }
+}

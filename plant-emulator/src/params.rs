@@ -196,6 +196,29 @@ pub struct BaseMotion {
     pub accel_amplitude_m_s2: f64,
 }
 
+/// How the physical plant is integrated over a period.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PhysicalIntegrator {
+    /// RK4 sub-steps of `rk4_step_ns` over `(theta, omega, i)` (the reference of the
+    /// equivalence tests, bit for bit).
+    #[default]
+    Rk4,
+    /// Sub-steps of at most 100 us (`FAST_STEP_NS`), or of `rk4_step_ns` if coarser. A current
+    /// loop's `i` is solved in closed form over each sub-step (`i_ref` is held over the
+    /// period: `i(t0 + s) = i_ref + (i(t0) - i_ref) exp(-2 pi f_bw s)`), and `theta`, `omega`
+    /// take RK4 with that current at the stage times, so the loop's stiffness no longer sets
+    /// the step; a voltage drive (pole `R/L`, 1525 1/s) takes RK4 over all three states. The
+    /// stick and hard-stop checks run at each (coarser) sub-step's end. Its difference from
+    /// `rk4` is bounded in the plant's tests (3e-4 rad, 5e-4 rad/s, 0.05 A over 4 s of an
+    /// open-loop command) and stated in docs/performance.md; about 4x faster per period.
+    Fast,
+}
+
+/// The longest sub-step of [`PhysicalIntegrator::Fast`], ns (the spec's h = 100 us, which
+/// it gives as converged for the reference plant, section 4).
+pub const FAST_STEP_NS: u64 = 100_000;
+
 /// The physical ("experiment-like") plant of spec section 10.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -211,6 +234,10 @@ pub struct PhysicalPlantParams {
     /// Carrier motion; none when absent.
     #[serde(default)]
     pub base_motion: Option<BaseMotion>,
+    /// How it is integrated over a period (`rk4` by default; `hil sim --integrator fast`
+    /// overrides it).
+    #[serde(default)]
+    pub integrator: PhysicalIntegrator,
 }
 
 /// Which model an axis uses.

@@ -58,6 +58,7 @@ fn physical_params(drive: Drive) -> PhysicalPlantParams {
         imbalance: Imbalance::None,
         disturbances: vec![],
         base_motion: None,
+        integrator: PhysicalIntegrator::Rk4,
     }
 }
 
@@ -753,4 +754,107 @@ fn the_exact_integrator_agrees_with_rk4_under_the_paper_disturbance() {
     eprintln!(
         "exact vs RK4: 10 us {th10:.2e} rad {w10:.2e} rad/s; 1 us {th1:.2e} rad {w1:.2e} rad/s"
     );
+}
+
+/// Three axes like `scenarios/three-axis-scan.json`'s (current loops of 1.5 kHz, a tilted
+/// imbalance under base motion, a sine and a step of Td, stick-slip) and a voltage-driven
+/// pitch axis against its stops, on the given integrators.
+fn fast_test_axes(integrator: PhysicalIntegrator) -> [Option<AxisPlantParams>; 3] {
+    let current = |gain_a_per_u| Drive::Current {
+        gain_a_per_u,
+        bandwidth_hz: 1500.0,
+    };
+    let mut a = physical_params(current(3.75));
+    a.imbalance = Imbalance::TiltedAzimuth {
+        m_lc_kg_m: 0.03,
+        gamma_base_deg: 5.0,
+        theta0_deg: 30.0,
+    };
+    a.base_motion = Some(BaseMotion {
+        rate_amplitude_dps: 2.0,
+        freq_hz: 0.5,
+        accel_amplitude_m_s2: 0.5,
+    });
+    let mut r = physical_params(current(1.764706));
+    r.j0_kg_m2 = 0.12;
+    r.disturbances = vec![
+        TorqueDisturbance::Sine {
+            amplitude_nm: 0.3,
+            freq_hz: 1.0,
+            phase_rad: 0.0,
+        },
+        TorqueDisturbance::Step {
+            start_s: 1.5,
+            torque_nm: 0.2,
+        },
+    ];
+    let mut p = physical_params(Drive::Voltage);
+    p.j0_kg_m2 = 0.05;
+    p.imbalance = Imbalance::Pitch { m_lc_kg_m: 0.02 };
+    let with = |mut q: PhysicalPlantParams, stops: Option<f64>| {
+        q.integrator = integrator;
+        Some(AxisPlantParams {
+            travel_limit_deg: stops,
+            ..physical_axis(q)
+        })
+    };
+    [with(a, None), with(r, None), with(p, Some(45.0))]
+}
+
+/// `PhysicalIntegrator::Fast` (the current loop in closed form, 100 us sub-steps) against
+/// RK4 at 10 us on the same open-loop command (reversals through the stick band, saturation,
+/// the pitch axis into its stop): the largest state difference over 4 s, next to RK4's own
+/// at 10 us against 2.5 us. The bound is docs/performance.md's stated tolerance.
+#[test]
+fn the_fast_physical_integrator_stays_within_its_stated_tolerance_of_rk4() {
+    let u = |k: u64| {
+        let t = k as f64 * 1e-3;
+        let a = 2.0 * (2.0 * PI * 0.5 * t).sin() + 0.5 * (2.0 * PI * 7.0 * t).sin();
+        [
+            a,
+            0.4 * (2.0 * PI * 1.0 * t).sin(),
+            6.0 * (2.0 * PI * 0.7 * t).sin(),
+        ]
+    };
+    let go = |integrator, step_ns| {
+        run(
+            &config(step_ns, 0.0, fast_test_axes(integrator)),
+            3,
+            4000,
+            u,
+        )
+    };
+    let fine = go(PhysicalIntegrator::Rk4, 2_500);
+    let rk4 = go(PhysicalIntegrator::Rk4, 10_000);
+    let fast = go(PhysicalIntegrator::Fast, 10_000);
+    let diff = |a: &[PlantSample], b: &[PlantSample], ax: Axis| {
+        a.iter().zip(b).fold([0.0f64; 3], |m, (x, y)| {
+            let (x, y) = (axis(x, ax), axis(y, ax));
+            [
+                m[0].max((x.angle_rad - y.angle_rad).abs()),
+                m[1].max((x.rate_rad_s - y.rate_rad_s).abs()),
+                m[2].max((x.current_a - y.current_a).abs()),
+            ]
+        })
+    };
+    let mut moved = 0.0f64;
+    for ax in [Axis::A, Axis::R, Axis::P] {
+        let own = diff(&fine, &rk4, ax);
+        let d = diff(&rk4, &fast, ax);
+        eprintln!("{ax:?}: fast - rk4 {d:?}; rk4 10 us - 2.5 us {own:?} (rad, rad/s, A)");
+        // docs/performance.md's tolerance: 3e-4 rad, 5e-4 rad/s, 0.05 A (of 5 A).
+        assert!(
+            d[0] <= 3e-4 && d[1] <= 5e-4 && d[2] <= 0.05,
+            "{ax:?}: fast - rk4 {d:?}"
+        );
+        moved = moved.max(d[0]);
+    }
+    // The current loops' current in closed form: as close to RK4's as RK4's to itself.
+    for ax in [Axis::A, Axis::R] {
+        assert!(diff(&rk4, &fast, ax)[2] <= 1e-9, "{ax:?}");
+    }
+    // The fast path ran (not RK4's sub-steps again), over a command that moved the axes.
+    assert!(moved > 0.0, "fast and rk4 agree bit for bit");
+    let end = |ax| axis(&rk4[4000], ax).angle_rad.abs();
+    assert!(end(Axis::A) > 1.0 && end(Axis::R) > 0.1, "the axes moved");
 }

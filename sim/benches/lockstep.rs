@@ -41,6 +41,15 @@ fn lockstep(c: &mut Criterion) {
         "period_1ms/three_axis_physical/proposed",
         &plan_of("scenarios/three-axis-scan.json"),
     );
+    // The same with the fast integrator (`hil sim --integrator fast`): the current loops in
+    // closed form, 100 us sub-steps.
+    let mut fast = plan_of("scenarios/three-axis-scan.json");
+    for a in fast.plant.axes.iter_mut().flatten() {
+        if let plant_emulator::PlantModel::Physical(q) = &mut a.dynamics {
+            q.integrator = plant_emulator::PhysicalIntegrator::Fast;
+        }
+    }
+    bench_period(c, "period_1ms/three_axis_physical_fast/proposed", &fast);
     // The reference plant, one axis (Case 1).
     let mut p = plan_of("scenarios/paper-sine.json");
     bench_period(c, "period_1ms/one_axis_reference/proposed", &p);

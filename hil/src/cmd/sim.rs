@@ -55,11 +55,14 @@ pub struct Args {
     /// axis are the scenario's `gains.build`, else the PID gains of a `pid` run).
     #[arg(long, value_name = "LIB.so")]
     pub controller_lib: Option<PathBuf>,
-    /// Integrate the reference plant with this integrator instead of the scenario's
-    /// (`rk4`: sub-steps, the default; `exact`: the closed-form solution under the
-    /// zero-order hold: within 3e-12 rad of RK4 in the plant's test, about 6x faster per
-    /// period). The physical plant is always RK4.
-    #[arg(long, value_name = "rk4|exact", value_parser = ["rk4", "exact"])]
+    /// Integrate the plant with this integrator instead of the scenario's: `rk4` (sub-steps
+    /// of `rk4_step_ns` on every axis, the default and the reference of the equivalence
+    /// tests); `exact` (the reference plant's axes in closed form under the zero-order hold,
+    /// within 3e-12 rad of RK4 in the plant's test, about 6x faster per period; physical axes
+    /// as the scenario says); `fast` (the physical plant's axes with the current loop in
+    /// closed form and sub-steps of 100 us, within the tolerance docs/performance.md states;
+    /// reference axes as the scenario says).
+    #[arg(long, value_name = "rk4|exact|fast", value_parser = ["rk4", "exact", "fast"])]
     pub integrator: Option<String>,
     /// A controller build's steps are judged against this deadline after each sample, us
     /// (the one `hil run --deadline-us` gives the real-time loop).
@@ -98,6 +101,21 @@ pub fn run(args: Args) -> Result<Verdict> {
     finish(job, outcome)
 }
 
+/// `--integrator`: `rk4` on every axis; `exact` on the reference plant's axes; `fast` on the
+/// physical plant's.
+fn set_integrator(plant: &mut plant_emulator::PlantConfig, integrator: &str) {
+    use plant_emulator::{Integrator, PhysicalIntegrator, PlantModel};
+    for a in plant.axes.iter_mut().flatten() {
+        match (&mut a.dynamics, integrator) {
+            (PlantModel::Reference(r), "rk4") => r.integrator = Integrator::Rk4,
+            (PlantModel::Reference(r), "exact") => r.integrator = Integrator::Exact,
+            (PlantModel::Physical(p), "rk4") => p.integrator = PhysicalIntegrator::Rk4,
+            (PlantModel::Physical(p), "fast") => p.integrator = PhysicalIntegrator::Fast,
+            _ => {}
+        }
+    }
+}
+
 fn validate(args: Args) -> Result<Job> {
     let file = &args.scenario;
     let loaded = scenarios::load(file)?;
@@ -108,16 +126,8 @@ fn validate(args: Args) -> Result<Job> {
     };
     let mut plans = plan(s, &filter).with_context(|| format!("{}", file.display()))?;
     if let Some(i) = args.integrator.as_deref() {
-        let integrator = match i {
-            "exact" => plant_emulator::Integrator::Exact,
-            _ => plant_emulator::Integrator::Rk4,
-        };
         for p in &mut plans {
-            for a in p.plant.axes.iter_mut().flatten() {
-                if let plant_emulator::PlantModel::Reference(r) = &mut a.dynamics {
-                    r.integrator = integrator;
-                }
-            }
+            set_integrator(&mut p.plant, i);
         }
     }
     super::check_run_values(

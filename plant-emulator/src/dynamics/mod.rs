@@ -393,6 +393,19 @@ impl AxisSim {
         })
     }
 
+    /// The sub-steps of this axis per period when the run asks for `substeps`: those, or for
+    /// a [`crate::PhysicalIntegrator::Fast`] axis at most as many as sub-steps of
+    /// [`crate::FAST_STEP_NS`] cover the period.
+    fn substeps_for(&self, substeps: u32) -> u32 {
+        match &self.model {
+            Model::Physical(m) if m.fast => {
+                let fast = (self.period_s / (crate::FAST_STEP_NS as f64 * 1e-9)).ceil();
+                substeps.min(fast.max(1.0) as u32)
+            }
+            _ => substeps,
+        }
+    }
+
     /// (Re)builds the grid `h = Ts / N` if N changed.
     fn ensure_grid(&mut self, substeps: u32) {
         if self.grid.substeps == substeps {
@@ -458,6 +471,8 @@ impl AxisSim {
 /// A physical axis over one period: its model, state, held inputs and limits.
 struct Lane<'a> {
     m: &'a mut PhysicalModel,
+    /// The half step at the period's start, `2 k N`.
+    n0: u64,
     st: &'a mut State,
     status: &'a mut u32,
     p: PeriodInputs,
@@ -470,9 +485,10 @@ struct Lane<'a> {
 /// this is the same arithmetic as one axis after the other, but the processor overlaps the
 /// axes' dependency chains (each stage is a serial chain: Tg expansion, friction with its
 /// `exp`, the slope). One axis alone takes whole sub-steps (no call per stage).
+/// The lanes must share their grid (the same `n0` and sub-steps).
 #[inline(always)]
-fn run_lanes<const NL: usize>(mut lanes: [Lane<'_>; NL], n0: u64) {
-    let substeps = lanes[0].g.substeps;
+fn run_lanes<const NL: usize>(mut lanes: [Lane<'_>; NL]) {
+    let (substeps, n0) = (lanes[0].g.substeps, lanes[0].n0);
     for j in 0..u64::from(substeps) {
         let n = n0 + 2 * j;
         if NL == 1 {
@@ -492,7 +508,8 @@ fn run_lanes<const NL: usize>(mut lanes: [Lane<'_>; NL], n0: u64) {
 }
 
 /// Period k for every present axis: holds `u` (per axis) over `[t_k, t_k + Ts)` and takes
-/// `substeps` RK4 steps of `h = Ts / substeps`, the sub-step j starting at `t = (k N + j) h`.
+/// `substeps` RK4 steps of `h = Ts / substeps` (a fast physical axis: its own count,
+/// [`AxisSim::substeps_for`]), the sub-step j starting at `t = (k N + j) h`.
 pub(crate) fn step_axes(
     axes: &mut [Option<AxisSim>; AXIS_COUNT],
     k: u64,
@@ -500,15 +517,15 @@ pub(crate) fn step_axes(
     substeps: u32,
 ) {
     let substeps = substeps.max(1);
-    let n0 = 2 * k * u64::from(substeps);
     let mut lanes: [Option<Lane<'_>>; AXIS_COUNT] = [None, None, None];
     let mut count = 0;
     for (ax, &ui) in axes.iter_mut().zip(u.iter()) {
         let Some(a) = ax.as_mut() else {
             continue;
         };
-        a.ensure_grid(substeps);
+        a.ensure_grid(a.substeps_for(substeps));
         let g = a.grid;
+        let n0 = 2 * k * u64::from(g.substeps);
         match &mut a.model {
             Model::Reference(m) => {
                 a.status = m.step(&mut a.state, n0, ui, &g, a.travel_limit_rad);
@@ -517,6 +534,7 @@ pub(crate) fn step_axes(
                 let p = m.begin_period(&a.state, n0, ui, &g);
                 lanes[count] = Some(Lane {
                     m,
+                    n0,
                     st: &mut a.state,
                     status: &mut a.status,
                     p,
@@ -527,13 +545,22 @@ pub(crate) fn step_axes(
             }
         }
     }
+    let first = lanes[0].as_ref().map_or(0, |l| l.g.substeps);
+    let shared = lanes.iter().flatten().all(|l| l.g.substeps == first);
+    if !shared {
+        // Axes on different grids (fast and RK4 mixed): one after the other.
+        for l in lanes.into_iter().flatten() {
+            run_lanes([l]);
+        }
+        return;
+    }
     let mut it = lanes.into_iter().flatten();
     let mut next = || it.next().expect("lane");
     match count {
         0 => {}
-        1 => run_lanes([next()], n0),
-        2 => run_lanes([next(), next()], n0),
-        _ => run_lanes([next(), next(), next()], n0),
+        1 => run_lanes([next()]),
+        2 => run_lanes([next(), next()]),
+        _ => run_lanes([next(), next(), next()]),
     }
 }
 
@@ -621,6 +648,7 @@ mod tests {
             imbalance: Imbalance::None,
             disturbances: vec![],
             base_motion: None,
+            integrator: PhysicalIntegrator::Rk4,
         };
         let m = PhysicalModel::new(Axis::A, &p, 0.0).unwrap();
         // Just outside the band the slip friction is ~Ts; far away it is Tc + bv w.

@@ -3,8 +3,8 @@
 //! [`stages`].
 
 use crate::params::{
-    BaseMotion, Drive, FrictionParams, Imbalance, MotorParams, PhysicalPlantParams,
-    TorqueDisturbance,
+    BaseMotion, Drive, FrictionParams, Imbalance, MotorParams, PhysicalIntegrator,
+    PhysicalPlantParams, TorqueDisturbance,
 };
 use crate::{status, Axis, PlantError};
 use std::f64::consts::{FRAC_PI_2, PI};
@@ -76,6 +76,9 @@ pub(in crate::dynamics) struct PhysExo {
 pub(in crate::dynamics) const DRIVE_INDUCTIVE: u8 = 0;
 pub(in crate::dynamics) const DRIVE_RESISTIVE: u8 = 1;
 pub(in crate::dynamics) const DRIVE_CURRENT: u8 = 2;
+/// The current loop solved in closed form over each sub-step ([`PhysicalIntegrator::Fast`]):
+/// the stages read `i` at their times from [`PeriodInputs::i_exact`], its slope is 0.
+pub(in crate::dynamics) const DRIVE_CURRENT_EXACT: u8 = 3;
 
 /// The Td sine variants of [`PhysicalModel::substep`]: none, one (carried in
 /// [`PeriodInputs::sine`]), several (the model's oscillators).
@@ -122,6 +125,8 @@ pub(in crate::dynamics) struct PeriodInputs {
     pub(in crate::dynamics) x0: [f64; 3],
     /// The input of the next stage.
     pub(in crate::dynamics) x: [f64; 3],
+    /// `i(t0 + h/2)`, `i(t0 + h)` of the current sub-step ([`DRIVE_CURRENT_EXACT`]).
+    pub(in crate::dynamics) i_exact: [f64; 2],
     /// The slopes k1..k3 of the current sub-step.
     pub(in crate::dynamics) k: [[f64; 3]; 3],
     /// The inputs at `t`, `t + h/2`, `t + h` of the current sub-step.
@@ -170,6 +175,11 @@ pub(in crate::dynamics) struct PhysicalModel {
     pub(in crate::dynamics) base: Option<Base>,
     /// The friction is in its stick state.
     pub(in crate::dynamics) stuck: bool,
+    /// [`PhysicalIntegrator::Fast`]: a current loop in closed form, sub-steps of at most
+    /// [`crate::params::FAST_STEP_NS`].
+    pub(in crate::dynamics) fast: bool,
+    /// `exp(-2 pi f_bw h/2)`, `exp(-2 pi f_bw h)` of the grid (a current loop; else 0).
+    pub(in crate::dynamics) current_decay: [f64; 2],
 }
 
 impl PhysicalModel {
@@ -363,12 +373,20 @@ impl PhysicalModel {
             td_sines,
             base,
             stuck: false,
+            fast: p.integrator == PhysicalIntegrator::Fast,
+            current_decay: [0.0; 2],
         };
         model.seed(0.0);
         Ok(model)
     }
 
     pub(in crate::dynamics) fn set_half_step(&mut self, half_h_s: f64) {
+        if let DriveModel::Current { pole_per_s, .. } = self.drive {
+            self.current_decay = [
+                libm::exp(-pole_per_s * half_h_s),
+                libm::exp(-pole_per_s * 2.0 * half_h_s),
+            ];
+        }
         for d in &mut self.td_sines {
             d.osc.set_half_step(half_h_s);
         }

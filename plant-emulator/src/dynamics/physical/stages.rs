@@ -122,7 +122,10 @@ impl PhysicalModel {
                 ((p.v - self.ke_v_s_per_rad * w_rel) / self.r_ohm).clamp(-lim, lim),
                 0.0,
             ),
-            _ => (i_state_a.clamp(-lim, lim), p.drive_k * (p.v - i_state_a)),
+            DRIVE_CURRENT => (i_state_a.clamp(-lim, lim), p.drive_k * (p.v - i_state_a)),
+            // The stages carry i(t) of the closed form (within the limit: between i_ref and
+            // the clamped i(t0)).
+            _ => (i_state_a, 0.0),
         }
     }
 
@@ -278,6 +281,7 @@ impl PhysicalModel {
             stuck: self.stuck,
             x0: [0.0; 3],
             x: [0.0; 3],
+            i_exact: [0.0; 2],
             k: [[0.0; 3]; 3],
             e: [PhysExo::default(); 3],
             stages: self.pick_stages(),
@@ -301,6 +305,13 @@ impl PhysicalModel {
                     PhysicalModel::stage::<2, TG, BASE, SINES, DRIVE_RESISTIVE>,
                     PhysicalModel::stage::<3, TG, BASE, SINES, DRIVE_RESISTIVE>,
                     PhysicalModel::substep::<TG, BASE, SINES, DRIVE_RESISTIVE>,
+                ],
+                DriveModel::Current { .. } if m.fast => [
+                    PhysicalModel::stage::<0, TG, BASE, SINES, DRIVE_CURRENT_EXACT>,
+                    PhysicalModel::stage::<1, TG, BASE, SINES, DRIVE_CURRENT_EXACT>,
+                    PhysicalModel::stage::<2, TG, BASE, SINES, DRIVE_CURRENT_EXACT>,
+                    PhysicalModel::stage::<3, TG, BASE, SINES, DRIVE_CURRENT_EXACT>,
+                    PhysicalModel::substep::<TG, BASE, SINES, DRIVE_CURRENT_EXACT>,
                 ],
                 DriveModel::Current { .. } => [
                     PhysicalModel::stage::<0, TG, BASE, SINES, DRIVE_CURRENT>,
@@ -360,21 +371,35 @@ impl PhysicalModel {
                 p.x0 = x0;
                 p.th0 = x0[0];
                 p.th0p = x0[0] + self.tg_phase_rad;
+                if D == DRIVE_CURRENT_EXACT {
+                    // i(t0 + s) = i_ref + (i0 - i_ref) exp(-2 pi f_bw s), i_ref held.
+                    let [dh, df] = self.current_decay;
+                    p.i_exact = [p.v + (x0[2] - p.v) * dh, p.v + (x0[2] - p.v) * df];
+                }
                 let k1 = self.deriv::<true, TG, BASE, D>(x0, &p.e[0], p);
                 p.k[0] = k1;
                 p.x = [x0[0] + hh * k1[0], x0[1] + hh * k1[1], x0[2] + hh * k1[2]];
+                if D == DRIVE_CURRENT_EXACT {
+                    p.x[2] = p.i_exact[0];
+                }
             }
             1 => {
                 let x0 = p.x0;
                 let k2 = self.deriv::<false, TG, BASE, D>(p.x, &p.e[1], p);
                 p.k[1] = k2;
                 p.x = [x0[0] + hh * k2[0], x0[1] + hh * k2[1], x0[2] + hh * k2[2]];
+                if D == DRIVE_CURRENT_EXACT {
+                    p.x[2] = p.i_exact[0];
+                }
             }
             2 => {
                 let x0 = p.x0;
                 let k3 = self.deriv::<false, TG, BASE, D>(p.x, &p.e[1], p);
                 p.k[2] = k3;
                 p.x = [x0[0] + h * k3[0], x0[1] + h * k3[1], x0[2] + h * k3[2]];
+                if D == DRIVE_CURRENT_EXACT {
+                    p.x[2] = p.i_exact[1];
+                }
             }
             _ => {
                 let k4 = self.deriv::<false, TG, BASE, D>(p.x, &p.e[2], p);
@@ -426,7 +451,11 @@ impl PhysicalModel {
 
         st.theta_rad = x0[0] + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]);
         st.omega_rad_s = x0[1] + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]);
-        st.current_a = (x0[2] + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])).clamp(-lim, lim);
+        st.current_a = if D == DRIVE_CURRENT_EXACT {
+            p.i_exact[1]
+        } else {
+            (x0[2] + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])).clamp(-lim, lim)
+        };
         p.at_stop = hard_stop(st, limit_rad);
 
         // Stick check at the end of the sub-step. sin_cos(theta + phase) is carried from the
