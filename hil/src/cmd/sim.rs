@@ -58,7 +58,7 @@ pub struct Args {
     /// Integrate the plant with this integrator instead of the scenario's: `rk4` (sub-steps
     /// of `rk4_step_ns` on every axis, the default and the reference of the equivalence
     /// tests); `exact` (the reference plant's axes in closed form under the zero-order hold,
-    /// within 3e-12 rad of RK4 in the plant's test, about 6x faster per period; physical axes
+    /// within 1e-11 rad of RK4 in the plant's test, about 6x faster per period; physical axes
     /// as the scenario says); `fast` (the physical plant's axes with the current loop in
     /// closed form and sub-steps of 100 us, within the tolerance docs/performance.md states;
     /// reference axes as the scenario says).

@@ -23,6 +23,74 @@ pub(in crate::dynamics) struct ReferenceModel {
     pub(in crate::dynamics) rng: Stream,
     /// Integrated in closed form (else RK4).
     pub(in crate::dynamics) exact: bool,
+    /// What the closed form carries from one period to the next.
+    pub(in crate::dynamics) carry: ExactCarry,
+}
+
+/// The three sinusoids of the paper disturbance, `(w rad/s, uses the cosine)`:
+/// `sin(0.01 pi t)`, `cos(2 t)`, `sin(50 pi t)`.
+const PAPER_SINUSOIDS: [(f64, bool); 3] = [(0.01 * PI, false), (2.0, true), (50.0 * PI, false)];
+
+/// Periods between two exact `sin_cos` of the sinusoids in [`ExactCarry`]; between them the
+/// rotation by one period carries them (an error of a few ulp per period).
+const EXACT_RESEED_PERIODS: u32 = 1000;
+
+/// `sin_cos(w t)` of each of [`PAPER_SINUSOIDS`] at one time.
+type SinusoidsAt = [(f64, f64); 3];
+
+/// The closed form's constants and the sinusoids at the end of the last period, so that a
+/// period costs no `exp` and (but for one period in [`EXACT_RESEED_PERIODS`]) no `sin_cos`.
+#[derive(Debug, Clone, Copy, Default)]
+pub(in crate::dynamics) struct ExactCarry {
+    /// `(A, T)` of `decay` (a fault's modifiers change A).
+    key: (f64, f64),
+    /// `(E, f1, f2)` of [`decay_integrals`] at `key`.
+    decay: (f64, f64, f64),
+    /// `t1` of the last period, s, and `sin_cos(w t1)` of each sinusoid there.
+    t_s: Option<f64>,
+    sin_cos: SinusoidsAt,
+    /// `sin_cos(w T)`: the rotation by one period, for `rot_period_s`.
+    rot: SinusoidsAt,
+    rot_period_s: f64,
+    /// Periods since the last exact `sin_cos`.
+    since_seed: u32,
+}
+
+impl ExactCarry {
+    /// `(E, f1, f2)` over `tau` at `a`, computed when either changed.
+    fn decay(&mut self, a: f64, tau: f64) -> (f64, f64, f64) {
+        if self.key != (a, tau) {
+            self.key = (a, tau);
+            self.decay = decay_integrals(a, tau);
+        }
+        self.decay
+    }
+
+    /// `sin_cos(w t)` of each sinusoid at `t0` and at `t1 = t0 + tau`: `t0`'s carried from
+    /// the last period's end, `t1`'s by the rotation `sin(x + wT) = s cos wT + c sin wT`,
+    /// `cos(x + wT) = c cos wT - s sin wT`, exact every [`EXACT_RESEED_PERIODS`].
+    fn sinusoids(&mut self, t0: f64, t1: f64, tau: f64) -> (SinusoidsAt, SinusoidsAt) {
+        let exact = |t: f64| PAPER_SINUSOIDS.map(|(w, _)| libm::sincos(w * t));
+        let start = match self.t_s {
+            Some(t) if t == t0 && self.since_seed < EXACT_RESEED_PERIODS => self.sin_cos,
+            _ => {
+                self.since_seed = 0;
+                exact(t0)
+            }
+        };
+        if self.rot_period_s != tau {
+            self.rot_period_s = tau;
+            self.rot = PAPER_SINUSOIDS.map(|(w, _)| libm::sincos(w * tau));
+        }
+        let mut end = start;
+        for ((e, &(s, c)), &(rs, rc)) in end.iter_mut().zip(&start).zip(&self.rot) {
+            *e = (s * rc + c * rs, c * rc - s * rs);
+        }
+        self.since_seed += 1;
+        self.t_s = Some(t1);
+        self.sin_cos = end;
+        (start, end)
+    }
 }
 
 impl ReferenceModel {
@@ -71,6 +139,7 @@ impl ReferenceModel {
             disturbance,
             rng: Stream::new(seed, axis, Purpose::ReferenceDisturbance),
             exact: p.integrator == Integrator::Exact,
+            carry: ExactCarry::default(),
         })
     }
 
@@ -98,7 +167,8 @@ impl ReferenceModel {
         let b_phi = self.b_rad_s2_per_u * self.sat.apply(u);
         if self.exact {
             let (t0, t1) = (g.time_s(n0), g.time_s(n0 + 2 * u64::from(g.substeps)));
-            self.step_exact(st, t0, t1, b_phi, r_k, g.tol_s);
+            let tau = g.h_s * f64::from(g.substeps);
+            self.step_exact(st, (t0, t1, tau), b_phi, r_k, g.tol_s);
             let at_stop = hard_stop(st, limit_rad);
             return Self::status_bits(at_stop, u, self.sat.phi_max);
         }
@@ -172,18 +242,19 @@ impl ReferenceModel {
     /// `P(t) = e^{i w t} / (A + i w)` (`omega` gains `P(t1) - E P(t0)`, `theta`
     /// `int_t0^t1 P - P(t0) f1`), and `delta_add = 1 + r_k` from its onset on as a constant
     /// over the rest of the period.
-    fn step_exact(&self, st: &mut State, t0: f64, t1: f64, c: f64, r_k: f64, tol_s: f64) {
+    /// `tau` is the grid's period (the same every period; `t1 - t0` differs by rounding).
+    fn step_exact(&mut self, st: &mut State, times: (f64, f64, f64), c: f64, r_k: f64, tol_s: f64) {
         let a = self.a_per_s;
-        let tau = t1 - t0;
-        let (e, f1, f2) = decay_integrals(a, tau);
+        let (t0, t1, tau) = times;
+        let (e, f1, f2) = self.carry.decay(a, tau);
         let (w0, th0) = (st.omega_rad_s, st.theta_rad);
         let mut w1 = e * w0 + c * f1;
         let mut th1 = th0 + w0 * f1 + c * f2;
         if let Some(d) = &self.disturbance {
             let k = d.scale;
-            // sin(0.01 pi t), cos(2 t), sin(50 pi t): (w, uses the cosine).
-            for (w, cosine) in [(0.01 * PI, false), (2.0, true), (50.0 * PI, false)] {
-                let (dw, dth) = sinusoid_response(a, w, cosine, t0, t1, e, f1);
+            let (at0, at1) = self.carry.sinusoids(t0, t1, tau);
+            for (i, &(w, cosine)) in PAPER_SINUSOIDS.iter().enumerate() {
+                let (dw, dth) = sinusoid_response(a, w, cosine, at0[i], at1[i], e, f1);
                 w1 += k * dw;
                 th1 += k * dth;
             }
@@ -227,26 +298,26 @@ fn decay_integrals(a: f64, tau: f64) -> (f64, f64, f64) {
 /// [`decay_integrals`]): with `D = a^2 + w^2`, the particular solution and its integral are
 ///   sin: `P = (a sin - w cos)/D`, `Q = -(w sin + a cos)/(w D)`;
 ///   cos: `P = (a cos + w sin)/D`, `Q = -(w cos - a sin)/(w D)`;
-/// and the contribution `(P(t1) - e P(t0), Q(t1) - Q(t0) - P(t0) f1)`.
+/// and the contribution `(P(t1) - e P(t0), Q(t1) - Q(t0) - P(t0) f1)`; `at0`, `at1` are
+/// `sin_cos(w t0)`, `sin_cos(w t1)`.
 fn sinusoid_response(
     a: f64,
     w: f64,
     cosine: bool,
-    t0: f64,
-    t1: f64,
+    at0: (f64, f64),
+    at1: (f64, f64),
     e: f64,
     f1: f64,
 ) -> (f64, f64) {
     let d = a * a + w * w;
-    let pq = |t: f64| {
-        let (s, c) = libm::sincos(w * t);
+    let pq = |(s, c): (f64, f64)| {
         if cosine {
             ((a * c + w * s) / d, -(w * c - a * s) / (w * d))
         } else {
             ((a * s - w * c) / d, -(w * s + a * c) / (w * d))
         }
     };
-    let (p0, q0) = pq(t0);
-    let (p1, q1) = pq(t1);
+    let (p0, q0) = pq(at0);
+    let (p1, q1) = pq(at1);
     (p1 - e * p0, q1 - q0 - p0 * f1)
 }
