@@ -89,23 +89,48 @@ trait FieldSink {
     }
 }
 
-/// CRC-32 (ISO-HDLC, the Ethernet one) of a message's fields.
-struct FieldCrc(crc::Digest<'static, u32>);
+/// CRC-32 (ISO-HDLC, the Ethernet one) of a message's fields: the fields are staged in a
+/// buffer on the stack and fed to the slice-by-16 table in runs of [`FieldCrc::STAGE`] bytes
+/// (the CRC of the concatenation is the same however it is cut; one call per 8-byte field
+/// through the byte-wise table cost 42 % of a lockstep period in `hil sim`).
+struct FieldCrc {
+    digest: crc::Digest<'static, u32, crc::Table<16>>,
+    stage: [u8; FieldCrc::STAGE],
+    len: usize,
+}
 
-static CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+static CRC32: crc::Crc<u32, crc::Table<16>> =
+    crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
 
 impl FieldCrc {
+    /// Bytes staged before they are fed to the table (a sample's fields are 148).
+    const STAGE: usize = 160;
+
     fn new() -> Self {
-        Self(CRC32.digest())
+        Self {
+            digest: CRC32.digest(),
+            stage: [0; Self::STAGE],
+            len: 0,
+        }
     }
-    fn finish(self) -> u32 {
-        self.0.finalize()
+    fn finish(mut self) -> u32 {
+        self.digest.update(&self.stage[..self.len]);
+        self.digest.finalize()
     }
 }
 
 impl FieldSink for FieldCrc {
     fn bytes(&mut self, b: &[u8]) {
-        self.0.update(b);
+        if self.len + b.len() > Self::STAGE {
+            self.digest.update(&self.stage[..self.len]);
+            self.len = 0;
+        }
+        if b.len() > Self::STAGE {
+            self.digest.update(b);
+            return;
+        }
+        self.stage[self.len..self.len + b.len()].copy_from_slice(b);
+        self.len += b.len();
     }
 }
 
@@ -595,6 +620,50 @@ impl TelemetryMsg {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The staged CRC is the CRC-32/ISO-HDLC of the fields' bytes in order, however they are
+    /// cut: against the byte-wise table over the whole concatenation, and the check value.
+    #[test]
+    fn the_staged_field_crc_is_the_crc_32_of_the_concatenated_fields() {
+        struct Collect(Vec<u8>);
+        impl FieldSink for Collect {
+            fn bytes(&mut self, b: &[u8]) {
+                self.0.extend_from_slice(b);
+            }
+        }
+        let plain = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+        let mut m = SampleMsg {
+            seq: 7,
+            plant_time_ns: 7_000_000,
+            flags: SampleMsg::FLAG_LAST,
+            ..SampleMsg::default()
+        };
+        m.axes[1].angle_rad = -0.25;
+        m.axes[2].encoder_counts = -12345;
+        let mut all = Collect(Vec::new());
+        m.fields(&mut all);
+        assert_eq!(m.field_crc(), plain.checksum(&all.0));
+        let mut c = CommandMsg {
+            seq: 9,
+            ..CommandMsg::default()
+        };
+        c.axes[0].u = 3.5;
+        let mut all = Collect(Vec::new());
+        c.fields(&mut all);
+        assert_eq!(c.field_crc(), plain.checksum(&all.0));
+        // Runs longer than the stage, and across its end.
+        let long: Vec<u8> = (0..1000u32).map(|i| (i * 31 % 251) as u8).collect();
+        for cut in [1, 8, 159, 160, 161, 400] {
+            let mut f = FieldCrc::new();
+            for chunk in long.chunks(cut) {
+                f.bytes(chunk);
+            }
+            assert_eq!(f.finish(), plain.checksum(&long), "chunks of {cut}");
+        }
+        let mut f = FieldCrc::new();
+        f.bytes(b"123456789");
+        assert_eq!(f.finish(), 0xCBF4_3926);
+    }
 
     /// A wake is the machine's only when the spin's gap covers a lateness of 1 us or more; an
     /// oversleep is flagged whatever the lateness.

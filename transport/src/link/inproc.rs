@@ -29,6 +29,9 @@ struct Ring<T> {
     slots: Box<[T]>,
     head: usize,
     len: usize,
+    /// Receivers waiting on the condition variable: a send wakes one only if there is one
+    /// (a lockstep caller on one thread never waits, and pays no `futex` call per message).
+    waiters: u32,
 }
 
 impl<T: Copy + Default> Ring<T> {
@@ -37,6 +40,7 @@ impl<T: Copy + Default> Ring<T> {
             slots: vec![T::default(); capacity].into_boxed_slice(),
             head: 0,
             len: 0,
+            waiters: 0,
         }
     }
 
@@ -98,8 +102,11 @@ impl<T: Copy + Default> Queue<T> {
                 ),
             });
         }
+        let waiting = ring.waiters > 0;
         drop(ring);
-        self.ready.notify_one();
+        if waiting {
+            self.ready.notify_one();
+        }
         Ok(())
     }
 
@@ -117,11 +124,14 @@ impl<T: Copy + Default> Queue<T> {
             // std's condvar waits on CLOCK_MONOTONIC, the clock of `deadline_ns`; a spurious
             // or early wake-up only goes round the loop again.
             let wait = Duration::from_nanos(deadline_ns - now_ns);
+            // Counted under the lock the sender takes to push, so no wake-up is lost.
+            ring.waiters += 1;
             ring = self
                 .ready
                 .wait_timeout(ring, wait)
                 .unwrap_or_else(PoisonError::into_inner)
                 .0;
+            ring.waiters -= 1;
         }
     }
 }
