@@ -174,6 +174,9 @@ pub struct Report {
     pub simulated_s: f64,
     /// Wall-clock seconds spent in the runs.
     pub wall_s: f64,
+    /// How each axis's plant was integrated: `rk4`, `exact` (reference plant) or `fast`
+    /// (physical plant), after `--integrator`.
+    pub integrators: std::collections::BTreeMap<String, String>,
     pub runs: Vec<RunReport>,
     pub gates: Vec<GateResult>,
     /// The controller build the runs ran (`--controller-lib`): its path and SHA-256;

@@ -81,7 +81,8 @@ pub struct BenchOptions {
     pub realtime: bool,
     /// With a period: both ends wake this long before their message is due and spin, as the
     /// harness's `--wake-lead-us` (the initiator on the clock to the period's start,
-    /// [`rt::sleep_then_spin_until_ns`]; the echo polling for the sample,
+    /// [`rt::sleep_then_spin_until_ns`], then polling for the reply for up to as long, as
+    /// the harness's plant does for the command; the echo polling for the sample,
     /// [`EarlyWake`]). 0: event-driven, as before.
     pub wake_lead_us: u64,
     /// Each receive first polls the link (a receive that does not wait) for up to this long
@@ -267,8 +268,15 @@ fn initiate(
         };
         sample.sent_ns = monotonic_ns();
         end.send_sample(&sample)?;
-        let poll_ns = opts.poll_us * 1000;
-        let Some(cmd) = poll_then_wait(poll_ns, |d| end.recv_command(d))? else {
+        // The reply polled for as the harness's plant polls for its command (the lead).
+        let reply_lead_ns = if period_ns > 0 { lead_ns } else { 0 };
+        let poll_ns = (opts.poll_us * 1000).max(reply_lead_ns);
+        let polled_from = monotonic_ns();
+        let got = poll_then_wait(poll_ns, |d| end.recv_command(d))?;
+        if reply_lead_ns > 0 {
+            out.spun_ns += (monotonic_ns() - polled_from).min(poll_ns);
+        }
+        let Some(cmd) = got else {
             return Err(LinkError::Receive {
                 transport,
                 detail: format!("no reply to sample {i} within {} s", TIMEOUT.as_secs()),

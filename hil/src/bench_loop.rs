@@ -202,7 +202,11 @@ fn bare_wake(lead_us: u64, b: &BareTotals) -> LoopWake {
         ..WakeMode::of(lead_us, 0, 0, 0)
     };
     LoopWake {
-        plant: Some(end(b.initiator_spun_ns)),
+        plant: Some(WakeMode {
+            // The initiator polls for the reply for up to the lead, as the plant does.
+            command_poll: Some(lead_us > 0),
+            ..end(b.initiator_spun_ns)
+        }),
         controller: Some(end(b.echo_spun_ns)),
     }
 }

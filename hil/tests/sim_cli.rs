@@ -641,8 +641,9 @@ fn doctor_reports_what_the_machine_grants_and_what_to_change() {
 }
 
 /// `--integrator fast` on the physical plant: the same trace as the scenario's
-/// `"integrator": "fast"`, a different one from RK4 (the fast path ran), the same verdict,
-/// and every step and sine metric of the proposed run close to RK4's.
+/// `"integrator": "fast"`, a different one from RK4 (the fast path ran), both passing every
+/// gate (exit 0), the report naming the integrator of each axis, and the proposed run's
+/// metrics close to RK4's.
 #[test]
 fn the_fast_integrator_is_selectable_and_keeps_the_metrics() {
     let dir = tempfile::tempdir().unwrap();
@@ -680,6 +681,10 @@ fn the_fast_integrator_is_selectable_and_keeps_the_metrics() {
         "--integrator fast and the scenario's field differ"
     );
     assert!(fast != rk4, "the fast integrator gave RK4's trace");
+    for ax in ["A", "R", "P"] {
+        assert_eq!(rk4_report["integrators"][ax], "rk4", "{rk4_report}");
+        assert_eq!(fast_report["integrators"][ax], "fast", "{fast_report}");
+    }
     let axes = |r: &Value| r["runs"][0]["axes"].clone();
     let (a, b) = (axes(&rk4_report), axes(&fast_report));
     let close = |key: &str, x: &Value, y: &Value, rel: f64| {

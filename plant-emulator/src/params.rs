@@ -208,10 +208,13 @@ pub enum PhysicalIntegrator {
     /// loop's `i` is solved in closed form over each sub-step (`i_ref` is held over the
     /// period: `i(t0 + s) = i_ref + (i(t0) - i_ref) exp(-2 pi f_bw s)`), and `theta`, `omega`
     /// take RK4 with that current at the stage times, so the loop's stiffness no longer sets
-    /// the step; a voltage drive (pole `R/L`, 1525 1/s) takes RK4 over all three states. The
+    /// the step; a voltage drive takes RK4 over all three states, on sub-steps short enough
+    /// that `h R / L <= 1/2` too (the A motor's `R/L` is 1527 1/s: 100 us gives 0.15). The
     /// stick and hard-stop checks run at each (coarser) sub-step's end. Its difference from
     /// `rk4` is bounded in the plant's tests (3e-4 rad, 5e-4 rad/s, 0.05 A over 4 s of an
-    /// open-loop command) and stated in docs/performance.md; about 4x faster per period.
+    /// open-loop command) and stated in docs/performance.md; about 6x faster per period. A
+    /// torque pulse is seen at the stage times only: one shorter than half a sub-step can
+    /// fall between them.
     Fast,
 }
 

@@ -853,8 +853,68 @@ fn the_fast_physical_integrator_stays_within_its_stated_tolerance_of_rk4() {
     for ax in [Axis::A, Axis::R] {
         assert!(diff(&rk4, &fast, ax)[2] <= 1e-9, "{ax:?}");
     }
-    // The fast path ran (not RK4's sub-steps again), over a command that moved the axes.
+    // The fast path ran (not RK4's sub-steps again), over a command that moved the axes,
+    // stuck the roll axis and put the pitch axis at its stop.
     assert!(moved > 0.0, "fast and rk4 agree bit for bit");
+    let seen = |ax, bit| fast.iter().any(|s| axis(s, ax).status & bit != 0);
+    assert!(seen(Axis::R, status::STUCK), "the roll axis never stuck");
+    assert!(
+        seen(Axis::P, status::AT_STOP),
+        "the pitch axis never reached its stop"
+    );
     let end = |ax| axis(&rk4[4000], ax).angle_rad.abs();
     assert!(end(Axis::A) > 1.0 && end(Axis::R) > 0.1, "the axes moved");
+}
+
+/// One fast axis among RK4 ones: each axis is integrated on its own grid, the RK4 axes bit for
+/// bit as in an all-RK4 plant and the fast one as in an all-fast plant (the axes are
+/// independent, so running them one after the other changes nothing).
+#[test]
+fn a_fast_axis_beside_rk4_axes_changes_none_of_them() {
+    let u = |k: u64| {
+        let t = k as f64 * 1e-3;
+        [
+            2.0 * (3.0 * t).sin(),
+            0.4 * (5.0 * t).cos(),
+            6.0 * (2.0 * t).sin(),
+        ]
+    };
+    let go = |axes| run(&config(10_000, 0.0, axes), 5, 1500, u);
+    let rk4 = go(fast_test_axes(PhysicalIntegrator::Rk4));
+    let fast = go(fast_test_axes(PhysicalIntegrator::Fast));
+    let mut mixed_axes = fast_test_axes(PhysicalIntegrator::Rk4);
+    mixed_axes[0] = fast_test_axes(PhysicalIntegrator::Fast)[0].clone();
+    let mixed = go(mixed_axes);
+    for (k, m) in mixed.iter().enumerate() {
+        assert_eq!(axis(m, Axis::A), axis(&fast[k], Axis::A), "A at {k}");
+        assert_eq!(axis(m, Axis::R), axis(&rk4[k], Axis::R), "R at {k}");
+        assert_eq!(axis(m, Axis::P), axis(&rk4[k], Axis::P), "P at {k}");
+    }
+    assert_ne!(axis(&fast[1500], Axis::A), axis(&rk4[1500], Axis::A));
+}
+
+/// A voltage drive under the fast integrator keeps RK4 stable on its current (`h R / L <=
+/// 1/2`): with L = 0.1 mH (R/L = 54,500 1/s) that asks for more sub-steps than the run's
+/// 100, so the axis is RK4's bit for bit; with the datasheet's 3.57 mH it takes 100 us.
+#[test]
+fn the_fast_integrator_keeps_a_stiff_voltage_drive_on_the_run_s_sub_steps() {
+    let with = |inductance_h, integrator| {
+        let mut p = physical_params(Drive::Voltage);
+        p.motor.inductance_h = inductance_h;
+        p.integrator = integrator;
+        [Some(physical_axis(p)), None, None]
+    };
+    let u = |k: u64| [8.0 * (k as f64 * 4e-3).sin(), 0.0, 0.0];
+    let go = |axes| run(&config(10_000, 0.0, axes), 1, 800, u);
+    let stiff_rk4 = go(with(1e-4, PhysicalIntegrator::Rk4));
+    let stiff_fast = go(with(1e-4, PhysicalIntegrator::Fast));
+    assert_eq!(stiff_rk4, stiff_fast);
+    let end = axis(&stiff_fast[800], Axis::A);
+    assert!(
+        end.current_a.is_finite() && end.angle_rad.abs() > 1e-3,
+        "{end:?}"
+    );
+    let rk4 = go(with(3.57e-3, PhysicalIntegrator::Rk4));
+    let fast = go(with(3.57e-3, PhysicalIntegrator::Fast));
+    assert_ne!(rk4, fast, "the datasheet motor takes the fast sub-steps");
 }

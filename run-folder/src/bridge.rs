@@ -58,8 +58,16 @@ pub struct WakeMode {
     pub mode: String,
     /// How long before each period it woke, us (0 when it slept).
     pub lead_us: u64,
-    /// The spin's share of one CPU over the periods recorded, %.
+    /// The spin's share of one CPU over the periods recorded, % (the plant's: before each
+    /// period and, with `command_poll`, for the command).
     pub spin_cpu_pct: f64,
+    /// The plant only (`null` otherwise, and in folders written before it): after its sample
+    /// it polled the link for the command for up to `lead_us` before it waited on the event;
+    /// `false` with the lead 0, or with the plant and the controller on one CPU (the spinning
+    /// plant would hold the CPU the controller answers on).
+    // Default: absent for the controller's wake and older folders.
+    #[serde(default)]
+    pub command_poll: Option<bool>,
     /// The plant's early wake only (`null` otherwise, and in folders written before them):
     /// periods whose spin the machine stalled for at least their lateness, periods whose
     /// timer woke later than the lead, and the wake-up lateness of the other periods, us.
@@ -90,6 +98,7 @@ impl WakeMode {
             } else {
                 0.0
             },
+            command_poll: None,
             stalled_periods: None,
             overslept_periods: None,
             lateness_outside_stalls_us: None,

@@ -678,12 +678,15 @@ fn timing_of(
 /// machine made late (`TruthMsg::FLAG_WAKE_*`) and the lateness of the others.
 fn plant_wake(cfg: &RunConfig, a: &Assembler, f: &analysis::timing::TimingSummary) -> WakeMode {
     let t = a.last_truth.unwrap_or_default();
-    let w = WakeMode::of(
-        cfg.wake_lead_us,
-        t.wake_spin_total_ns,
-        t.seq + 1,
-        a.period_ns,
-    );
+    let w = WakeMode {
+        command_poll: Some(super::plant::command_poll(cfg)),
+        ..WakeMode::of(
+            cfg.wake_lead_us,
+            t.wake_spin_total_ns,
+            t.seq + 1,
+            a.period_ns,
+        )
+    };
     match cfg.wake_lead_us {
         0 => w,
         _ => WakeMode {

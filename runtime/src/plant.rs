@@ -41,6 +41,21 @@ pub use run_folder::PlantTiming;
 pub use cycle::PlantCounters;
 
 /// Runs the plant process to the end of the run, or until `stop` is set.
+/// Whether the plant polls for its command after the sample (up to the early wake's lead):
+/// with the lead on, and only where the controller can answer meanwhile, on another CPU.
+/// Both pinned to one CPU, or a machine with one, the spinning plant (at the controller's
+/// priority) would hold the CPU the controller needs: then it waits on the event at once.
+pub fn command_poll(cfg: &RunConfig) -> bool {
+    // The machine's online CPUs (not this process's affinity: the plant is pinned to one).
+    let online = nix::unistd::sysconf(nix::unistd::SysconfVar::_NPROCESSORS_ONLN);
+    let one_cpu = !matches!(online, Ok(Some(n)) if n >= 2);
+    let same_cpu = matches!(
+        (cfg.rt_plant.cpu, cfg.rt_controller.cpu),
+        (Some(p), Some(c)) if p == c
+    );
+    cfg.wake_lead_us > 0 && !one_cpu && !same_cpu
+}
+
 pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
     let (_, plan) = cfg.plan()?;
     let mut plant = PlantNode::of_plan(&plan).context("plant")?;
@@ -128,6 +143,8 @@ struct PlantIo<'a, L: PlantEnd> {
     wake_spin_ns: u64,
     /// The loop thread's run-queue wait (`rt::sched`), when the kernel has schedstats.
     sched: Option<rt::sched::SchedStat>,
+    /// Poll for the command after the sample ([`command_poll`]).
+    command_poll: bool,
 }
 
 /// One period as the loop starts it.
@@ -232,6 +249,7 @@ impl<'a, L: PlantEnd> PlantIo<'a, L> {
             periods: 0,
             wake_spin_ns: 0,
             sched: rt::sched::SchedStat::open_current_thread().ok(),
+            command_poll: command_poll(cfg),
         }
     }
 
@@ -317,18 +335,47 @@ impl<'a, L: PlantEnd> PlantIo<'a, L> {
         Ok(())
     }
 
-    /// Waits for the period's command until `deadline_ns` (or until one is accepted); a
-    /// period whose sample or command a lockstep loss fault dropped ends at once, a miss.
+    /// Waits for the period's command until `deadline_ns` (or until one is accepted), first
+    /// polling for it in real time with the early wake ([`Self::spin_for_command`]); a period
+    /// whose sample or command a lockstep loss fault dropped ends at once, a miss.
     fn receive_command(&mut self, cycle: &mut PlantCycle, deadline_ns: u64) -> Result<()> {
-        while let Some(cmd) = self.allocs.link(|| self.link.recv_command(deadline_ns))? {
-            if cycle.command(&cmd, monotonic_ns()) == CommandVerdict::Accepted {
-                break;
+        let spin = cycle.sleeps() && self.command_poll;
+        let accepted = spin && self.spin_for_command(cycle, deadline_ns)?;
+        if !accepted {
+            while let Some(cmd) = self.allocs.link(|| self.link.recv_command(deadline_ns))? {
+                if cycle.command(&cmd, monotonic_ns()) == CommandVerdict::Accepted {
+                    break;
+                }
             }
         }
         if self.link.period_lost() {
             cycle.lost_on_link();
         }
         Ok(())
+    }
+
+    /// Polls the link for the command (a receive that does not wait: shared memory, no system
+    /// call) for up to the early wake's lead after the sample went out, and not past the
+    /// deadline: the command of a round trip within the lead is taken without the cold
+    /// wake-up on its event. The time is the early wake's CPU cost (`wake_spin_ns`). True
+    /// when a command was accepted.
+    fn spin_for_command(&mut self, cycle: &mut PlantCycle, deadline_ns: u64) -> Result<bool> {
+        let from = monotonic_ns();
+        let until = from
+            .saturating_add(self.cfg.wake_lead_us * 1_000)
+            .min(deadline_ns);
+        let accepted = loop {
+            let got = self.allocs.link(|| self.link.recv_command(0))?;
+            let now = monotonic_ns();
+            match got {
+                Some(cmd) if cycle.command(&cmd, now) == CommandVerdict::Accepted => break true,
+                Some(_) => {}
+                None if now >= until => break false,
+                None => std::hint::spin_loop(),
+            }
+        };
+        self.wake_spin_ns += monotonic_ns() - from;
+        Ok(accepted)
     }
 
     /// Sends the period's sample; a refusal is the policy's: fatal in lockstep, counted (and

@@ -58,10 +58,11 @@ pub struct Args {
     /// Integrate the plant with this integrator instead of the scenario's: `rk4` (sub-steps
     /// of `rk4_step_ns` on every axis, the default and the reference of the equivalence
     /// tests); `exact` (the reference plant's axes in closed form under the zero-order hold,
-    /// within 1e-11 rad of RK4 in the plant's test, about 6x faster per period; physical axes
-    /// as the scenario says); `fast` (the physical plant's axes with the current loop in
-    /// closed form and sub-steps of 100 us, within the tolerance docs/performance.md states;
-    /// reference axes as the scenario says).
+    /// within 1e-11 rad of RK4 in the plant's test (bounded there at 1e-9), about 7x faster
+    /// per period; physical axes as the scenario says); `fast` (the physical plant's axes with
+    /// the current loop in closed form and sub-steps of 100 us, within the tolerance
+    /// docs/performance.md states, about 6x faster; reference axes as the scenario says).
+    /// The report's `integrators` says which ran on each axis.
     #[arg(long, value_name = "rk4|exact|fast", value_parser = ["rk4", "exact", "fast"])]
     pub integrator: Option<String>,
     /// A controller build's steps are judged against this deadline after each sample, us
@@ -102,18 +103,38 @@ pub fn run(args: Args) -> Result<Verdict> {
 }
 
 /// `--integrator`: `rk4` on every axis; `exact` on the reference plant's axes; `fast` on the
-/// physical plant's.
-fn set_integrator(plant: &mut plant_emulator::PlantConfig, integrator: &str) {
+/// physical plant's. Returns how many axes it applied to.
+fn set_integrator(plant: &mut plant_emulator::PlantConfig, integrator: &str) -> usize {
     use plant_emulator::{Integrator, PhysicalIntegrator, PlantModel};
+    let mut applied = 0;
     for a in plant.axes.iter_mut().flatten() {
+        applied += 1;
         match (&mut a.dynamics, integrator) {
             (PlantModel::Reference(r), "rk4") => r.integrator = Integrator::Rk4,
             (PlantModel::Reference(r), "exact") => r.integrator = Integrator::Exact,
             (PlantModel::Physical(p), "rk4") => p.integrator = PhysicalIntegrator::Rk4,
             (PlantModel::Physical(p), "fast") => p.integrator = PhysicalIntegrator::Fast,
-            _ => {}
+            _ => applied -= 1,
         }
     }
+    applied
+}
+
+/// The report's `integrators`: each present axis's, by name.
+fn integrators_of(p: &RunPlan) -> std::collections::BTreeMap<String, String> {
+    use plant_emulator::{Integrator, PhysicalIntegrator, PlantModel};
+    Axis::ALL
+        .iter()
+        .zip(&p.plant.axes)
+        .filter_map(|(ax, a)| {
+            let name = match &a.as_ref()?.dynamics {
+                PlantModel::Reference(r) if r.integrator == Integrator::Exact => "exact",
+                PlantModel::Physical(q) if q.integrator == PhysicalIntegrator::Fast => "fast",
+                _ => "rk4",
+            };
+            Some((ax.name().to_string(), name.to_string()))
+        })
+        .collect()
 }
 
 fn validate(args: Args) -> Result<Job> {
@@ -126,8 +147,16 @@ fn validate(args: Args) -> Result<Job> {
     };
     let mut plans = plan(s, &filter).with_context(|| format!("{}", file.display()))?;
     if let Some(i) = args.integrator.as_deref() {
+        let mut applied = 0;
         for p in &mut plans {
-            set_integrator(&mut p.plant, i);
+            applied += set_integrator(&mut p.plant, i);
+        }
+        if applied == 0 {
+            eprintln!(
+                "hil sim: --integrator {i} applies to no axis of {} (exact: the reference \
+                 plant's; fast: the physical plant's): every axis keeps its integrator",
+                file.display()
+            );
         }
     }
     super::check_run_values(
@@ -270,6 +299,7 @@ fn finish(job: Job, o: Outcome) -> Result<Verdict> {
     let Job {
         args,
         loaded,
+        plans,
         tracer,
         build,
         ..
@@ -308,6 +338,7 @@ fn finish(job: Job, o: Outcome) -> Result<Verdict> {
         },
         simulated_s: o.simulated_s,
         wall_s: o.wall_s,
+        integrators: plans.first().map(integrators_of).unwrap_or_default(),
         runs: o.runs,
         gates,
         controller_build: build.map(|b| b.id),

@@ -297,7 +297,7 @@ impl PaperDisturbance {
 mod physical;
 mod reference;
 
-use physical::{PeriodInputs, PhysicalModel};
+use physical::{DriveModel, PeriodInputs, PhysicalModel};
 use reference::ReferenceModel;
 
 // ---------------------------------------------------------------------------------------------
@@ -395,12 +395,18 @@ impl AxisSim {
 
     /// The sub-steps of this axis per period when the run asks for `substeps`: those, or for
     /// a [`crate::PhysicalIntegrator::Fast`] axis at most as many as sub-steps of
-    /// [`crate::FAST_STEP_NS`] cover the period.
+    /// [`crate::FAST_STEP_NS`] cover the period, and for an inductive voltage drive (whose
+    /// current RK4 still integrates) enough that `h R / L <= 1/2` (RK4 is stable to 2.8).
     fn substeps_for(&self, substeps: u32) -> u32 {
         match &self.model {
             Model::Physical(m) if m.fast => {
-                let fast = (self.period_s / (crate::FAST_STEP_NS as f64 * 1e-9)).ceil();
-                substeps.min(fast.max(1.0) as u32)
+                let period_ns = (self.period_s * 1e9).round() as u64;
+                let mut fast = period_ns.div_ceil(crate::FAST_STEP_NS);
+                if let DriveModel::VoltageInductive { inv_l_per_h } = m.drive {
+                    let stable = (2.0 * self.period_s * m.r_ohm * inv_l_per_h).ceil();
+                    fast = fast.max(stable.min(f64::from(u32::MAX)) as u64);
+                }
+                substeps.min(u32::try_from(fast.max(1)).unwrap_or(u32::MAX))
             }
             _ => substeps,
         }
