@@ -23,7 +23,8 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 0, value_name = "P")]
         period_us: u64,
         /// With --period-us: both ends wake this many us before their message is due and
-        /// spin (as `hil run --wake-lead-us`); 0: event-driven.
+        /// spin, and the initiator polls for the reply for as long (as `hil run
+        /// --wake-lead-us`: the plant polls for its command); 0: event-driven.
         #[arg(long, default_value_t = 0, value_name = "US")]
         wake_lead_us: u64,
         /// Each receive polls the link for up to US us before it waits (both ends already
@@ -54,8 +55,8 @@ pub enum BenchCommand {
         /// Each slice's length, s.
         #[arg(long, default_value_t = 2.0, value_name = "S")]
         slice_s: f64,
-        /// Both loops' early wake, us, as `hil run --wake-lead-us` (its default); 0: both
-        /// event-driven.
+        /// Both loops' early wake and reply poll, us, as `hil run --wake-lead-us` (its
+        /// default); 0: both event-driven.
         #[arg(long, value_name = "US", default_value_t = super::DEFAULT_WAKE_LEAD_US)]
         wake_lead_us: u64,
         /// Do not ask for SCHED_FIFO, CPU pinning, mlockall or cpu_dma_latency.
