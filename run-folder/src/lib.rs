@@ -419,7 +419,9 @@ pub struct RunConfig {
     /// The controller spins on the subscriber instead of sleeping on the event.
     pub busy_poll: bool,
     /// The plant wakes this long before each period and spins to its start
-    /// (`rt::sleep_then_spin_until_ns`); 0: it sleeps to the start. Absent in a `run.json`
+    /// (`rt::sleep_then_spin_until_ns`), then polls for the command for up to as long (on
+    /// two CPUs); the controller polls from as long before each sample; 0: it sleeps to the
+    /// start. Absent in a `run.json`
     /// written before it: 0.
     #[serde(default)]
     pub wake_lead_us: u64,

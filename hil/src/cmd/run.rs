@@ -42,9 +42,12 @@ pub struct Args {
     /// The controller spins on its subscriber instead of sleeping on the event.
     #[arg(long)]
     pub busy_poll: bool,
-    /// The plant wakes this many us before each period and spins to its start, so the
-    /// timer's and the scheduler's wake-up lateness is paid before the period (its CPU cost is
-    /// reported: `timing.plant_wake_spin`); 0: it sleeps to the start.
+    /// The plant wakes this many us before each period and spins to its start, and the
+    /// controller as long before each sample is due and polls for it, so the timer's and the
+    /// scheduler's wake-up lateness is paid before the period; after its sample the plant
+    /// polls for the command for up to as long (on two CPUs). The CPU cost is reported in
+    /// `timing.plant_wake` and `timing.controller_wake`; 0: both wait on events (the
+    /// event-driven fallback).
     #[arg(long, value_name = "US", default_value_t = super::DEFAULT_WAKE_LEAD_US)]
     pub wake_lead_us: u64,
     /// SCHED_FIFO priority of the plant and the controller.
