@@ -89,6 +89,9 @@ pub struct BenchOptions {
     /// before it waits: the reader already awake when its message comes, where shared memory
     /// needs no system call and a socket still makes one per poll. 0: it waits at once.
     pub poll_us: u64,
+    /// Every message sealed (its CRC-32) before it is sent and checked when it comes, and over
+    /// iceoryx2 signed with a fresh run key and verified, as the harness's link does.
+    pub authenticated: bool,
 }
 
 impl Default for BenchOptions {
@@ -100,6 +103,7 @@ impl Default for BenchOptions {
             realtime: true,
             wake_lead_us: 0,
             poll_us: 0,
+            authenticated: false,
         }
     }
 }
@@ -267,6 +271,9 @@ fn initiate(
             0
         };
         sample.sent_ns = monotonic_ns();
+        if opts.authenticated {
+            sample.seal();
+        }
         end.send_sample(&sample)?;
         // The reply polled for as the harness's plant polls for its command (the lead).
         let reply_lead_ns = if period_ns > 0 { lead_ns } else { 0 };
@@ -283,6 +290,12 @@ fn initiate(
             });
         };
         let rx = monotonic_ns();
+        if opts.authenticated && !cmd.is_intact() {
+            return Err(LinkError::Receive {
+                transport,
+                detail: format!("the reply to sample {i} failed its CRC"),
+            });
+        }
         if cmd.seq != i {
             return Err(LinkError::Receive {
                 transport,
@@ -348,12 +361,21 @@ fn echo(
             });
         };
         cmd.received_ns = monotonic_ns();
+        if opts.authenticated && !s.is_intact() {
+            return Err(LinkError::Receive {
+                transport,
+                detail: format!("sample {} failed its CRC", s.seq),
+            });
+        }
         early.seen(&s);
         if s.seq + 1 == opts.warmup {
             spun_before_measuring = early.spun_ns;
         }
         cmd.seq = s.seq;
         cmd.sent_ns = monotonic_ns();
+        if opts.authenticated {
+            cmd.seal();
+        }
         end.send_command(&cmd)?;
         if s.flags & SampleMsg::FLAG_LAST != 0 {
             return Ok(early.spun_ns - spun_before_measuring);
@@ -486,7 +508,11 @@ fn bench_iceoryx2(opts: &BenchOptions) -> Result<TransportRun> {
         std::process::id(),
         monotonic_ns() % 1_000_000_000
     );
-    let cfg = IpcConfig::new(run_id, false);
+    let mut cfg = IpcConfig::new(run_id, false);
+    if opts.authenticated {
+        let key = transport::wire::LinkKey::random().map_err(|e| anyhow::anyhow!(e))?;
+        cfg = cfg.with_key(Some(key));
+    }
     let cfg_echo = cfg.clone();
     bench_transport(
         TRANSPORTS[0],

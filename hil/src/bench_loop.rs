@@ -85,11 +85,16 @@ pub struct LoopReport {
     pub harness_wake: LoopWake,
     /// The bare 1 kHz ping-pong over iceoryx2, its slices added.
     pub bare: Side,
+    /// The same ping-pong with the harness link's settings: each message sealed (CRC-32),
+    /// signed with a run key (HMAC-SHA-256) and both checked on receipt; its slices added.
+    pub bare_mac: Side,
     /// The harness loop (`hil run` of the scenario), its slices added.
     pub harness: Side,
     /// The bare link back to back (no idle between the messages).
     pub back_to_back: Side,
     pub ratio: LoopRatio,
+    /// harness / `bare_mac`: what the harness adds beyond its link's per-message checks.
+    pub ratio_mac: LoopRatio,
     /// Each harness slice's exit code (0 pass, 1 fail, 3 inconclusive: the loop ran; the
     /// verdict is the scenario's, not this bench's).
     pub harness_exit_codes: Vec<i32>,
@@ -227,6 +232,7 @@ pub fn run(o: &LoopOptions) -> Result<LoopReport> {
     std::fs::create_dir_all(&o.out)
         .with_context(|| format!("cannot create {}", o.out.display()))?;
     let (mut bare, mut harness) = (LatencyHistogram::new(), LatencyHistogram::new());
+    let mut bare_mac = LatencyHistogram::new();
     let (mut codes, mut wakes, mut totals) = (Vec::new(), Vec::new(), BareTotals::default());
     let bare_opts = BenchOptions {
         count: (o.slice_s * 1000.0).round().max(1.0) as u64,
@@ -235,6 +241,7 @@ pub fn run(o: &LoopOptions) -> Result<LoopReport> {
         realtime: o.realtime,
         wake_lead_us: o.wake_lead_us,
         poll_us: 0,
+        authenticated: false,
     };
     for i in 0..o.slices {
         let b = iceoryx2_round_trips(&bare_opts)?;
@@ -242,6 +249,11 @@ pub fn run(o: &LoopOptions) -> Result<LoopReport> {
         totals.measured_ns += b.measured_ns;
         totals.initiator_spun_ns += b.initiator_spun_ns;
         totals.echo_spun_ns += b.echo_spun_ns;
+        let m = iceoryx2_round_trips(&BenchOptions {
+            authenticated: true,
+            ..bare_opts
+        })?;
+        bare_mac.add(&m.round_trip);
         codes.push(harness_slice(o, i, &mut harness, &mut wakes)?);
     }
     let b2b = iceoryx2_round_trips(&BenchOptions {
@@ -259,7 +271,7 @@ pub fn run(o: &LoopOptions) -> Result<LoopReport> {
                 .collect::<Vec<_>>(),
         ),
     };
-    let (bs, hs) = (bare.summary(), harness.summary());
+    let (bs, hs, ms) = (bare.summary(), harness.summary(), bare_mac.summary());
     Ok(LoopReport {
         scenario: o.scenario.display().to_string(),
         controller: o.controller.clone(),
@@ -276,7 +288,12 @@ pub fn run(o: &LoopOptions) -> Result<LoopReport> {
             p50: ratio(hs.p50, bs.p50),
             p99: ratio(hs.p99, bs.p99),
         },
+        ratio_mac: LoopRatio {
+            p50: ratio(hs.p50, ms.p50),
+            p99: ratio(hs.p99, ms.p99),
+        },
         bare: Side { round_trip_us: bs },
+        bare_mac: Side { round_trip_us: ms },
         harness: Side { round_trip_us: hs },
         back_to_back: Side {
             round_trip_us: b2b.summary(),
@@ -294,6 +311,7 @@ pub fn print_report(out: &mut dyn std::io::Write, r: &LoopReport) -> std::io::Re
     )?;
     for (name, s) in [
         ("bare 1 kHz", &r.bare),
+        ("bare 1 kHz, CRC+MAC", &r.bare_mac),
         ("harness 1 kHz", &r.harness),
         ("bare back to back", &r.back_to_back),
     ] {
@@ -325,8 +343,10 @@ pub fn print_report(out: &mut dyn std::io::Write, r: &LoopReport) -> std::io::Re
     let f = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
     writeln!(
         out,
-        "harness / bare: p50 {}x, p99 {}x",
+        "harness / bare: p50 {}x, p99 {}x; harness / bare with CRC+MAC: p50 {}x, p99 {}x",
         f(r.ratio.p50),
-        f(r.ratio.p99)
+        f(r.ratio.p99),
+        f(r.ratio_mac.p50),
+        f(r.ratio_mac.p99)
     )
 }

@@ -165,10 +165,11 @@ fn bench_loop_reports_the_bare_and_the_harness_loop_and_their_ratio() {
         // Two bare slices of 500 round trips; the harness's two runs of 501 periods each (a
         // period whose command the machine made miss has no round trip: fewer, never more).
         assert_eq!(r["bare"]["round_trip_us"]["count"], 1000, "{r}");
+        assert_eq!(r["bare_mac"]["round_trip_us"]["count"], 1000, "{r}");
         let harness = r["harness"]["round_trip_us"]["count"].as_u64().unwrap();
         assert!((1..=1002).contains(&harness), "{r}");
         assert_eq!(r["back_to_back"]["round_trip_us"]["count"], 20000, "{r}");
-        for side in ["bare", "harness", "back_to_back"] {
+        for side in ["bare", "bare_mac", "harness", "back_to_back"] {
             let s = &r[side]["round_trip_us"];
             assert!(num(&s["p50"], side) > 0.0 && num(&s["p99"], side) >= num(&s["p50"], side));
         }
@@ -176,6 +177,10 @@ fn bench_loop_reports_the_bare_and_the_harness_loop_and_their_ratio() {
         let want = num(&r["harness"]["round_trip_us"]["p50"], "h")
             / num(&r["bare"]["round_trip_us"]["p50"], "b");
         assert!((p50 - want).abs() < 1e-9, "{p50} vs {want}");
+        let p99 = num(&r["ratio_mac"]["p99"], "ratio_mac.p99");
+        let want = num(&r["harness"]["round_trip_us"]["p99"], "h")
+            / num(&r["bare_mac"]["round_trip_us"]["p99"], "m");
+        assert!((p99 - want).abs() < 1e-9, "{p99} vs {want}");
         assert_eq!(r["harness_exit_codes"].as_array().unwrap().len(), 2);
         // Each end of each loop says how it woke and what its spin cost.
         let lead_us = if lead.is_some() { 0 } else { 60 };

@@ -122,6 +122,7 @@ pub fn run(what: BenchCommand) -> Result<bool> {
         realtime: !no_rt,
         wake_lead_us,
         poll_us,
+        authenticated: false,
     };
     let report = crate::bench_link::run(&opts)?;
     super::write_json(&json, &report)?;
