@@ -63,8 +63,8 @@ pub struct WakeMode {
     pub spin_cpu_pct: f64,
     /// The plant only (`null` otherwise, and in folders written before it): after its sample
     /// it polled the link for the command for up to `lead_us` before it waited on the event;
-    /// `false` with the lead 0, or with the plant and the controller on one CPU (the spinning
-    /// plant would hold the CPU the controller answers on).
+    /// `false` with the lead 0, over CAN, or with the plant and the controller on one CPU (the
+    /// spinning plant would hold the CPU the controller answers on).
     // Default: absent for the controller's wake and older folders.
     #[serde(default)]
     pub command_poll: Option<bool>,

@@ -42,9 +42,11 @@ pub use cycle::PlantCounters;
 
 /// Runs the plant process to the end of the run, or until `stop` is set.
 /// Whether the plant polls for its command after the sample (up to the early wake's lead):
-/// with the lead on, and only where the controller can answer meanwhile, on another CPU.
-/// Both pinned to one CPU, or a machine with one, the spinning plant (at the controller's
-/// priority) would hold the CPU the controller needs: then it waits on the event at once.
+/// with the lead on, over iceoryx2 (a poll reads the shared memory, no system call; over CAN
+/// each poll would be a read, and a real bus's frames take longer than the lead), and only
+/// where the controller can answer meanwhile, on another CPU. Both pinned to one CPU, or a
+/// machine with one, the spinning plant (at the controller's priority) would hold the CPU
+/// the controller needs: then it waits on the event at once.
 pub fn command_poll(cfg: &RunConfig) -> bool {
     // The machine's online CPUs (not this process's affinity: the plant is pinned to one).
     let online = nix::unistd::sysconf(nix::unistd::SysconfVar::_NPROCESSORS_ONLN);
@@ -53,7 +55,7 @@ pub fn command_poll(cfg: &RunConfig) -> bool {
         (cfg.rt_plant.cpu, cfg.rt_controller.cpu),
         (Some(p), Some(c)) if p == c
     );
-    cfg.wake_lead_us > 0 && !one_cpu && !same_cpu
+    cfg.wake_lead_us > 0 && matches!(cfg.link, LinkSpec::Iceoryx2) && !one_cpu && !same_cpu
 }
 
 pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
