@@ -162,3 +162,53 @@ fn a_set_grid_names_its_values_and_a_failing_point_fails_the_sweep() {
     assert_eq!(summary["passed"], 1, "{summary}");
     assert_eq!(summary["pass_rate"], 0.5);
 }
+
+/// `--integrator fast` reaches every point (the lines' metrics differ from RK4's, every point
+/// still passes), is part of the sweep's fingerprint (a merge of both kinds of line is
+/// refused), and leaves the fingerprint of a sweep without it as it was.
+#[test]
+fn the_integrator_flag_reaches_every_point_and_the_fingerprint() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let sweep = |name: &str, extra: &[&str]| {
+        let lines = d.join(format!("{name}.jsonl"));
+        let mut args = vec!["sweep", "scenarios/three-axis-scan.json", "--seeds", "0..1"];
+        args.extend(["--controller", "pid", "-q", "--jsonl", s(&lines)]);
+        let summary = d.join(format!("{name}.json"));
+        args.extend(["--json", s(&summary)]);
+        args.extend_from_slice(extra);
+        let o = hil(&args);
+        assert_eq!(o.status.code(), Some(0), "{}", describe(&o));
+        let text = std::fs::read_to_string(&lines).unwrap();
+        let v: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        (lines, v)
+    };
+    let (rk4_lines, rk4) = sweep("rk4", &[]);
+    let (_, rk4_again) = sweep("rk4-flag-less", &[]);
+    let (fast_lines, fast) = sweep("fast", &["--integrator", "fast"]);
+    assert_eq!(rk4.len(), 2);
+    assert_eq!(rk4[0]["sweep"], rk4_again[0]["sweep"]);
+    assert_ne!(
+        rk4[0]["sweep"], fast[0]["sweep"],
+        "the integrator is not in the fingerprint"
+    );
+    for (r, f) in rk4.iter().zip(&fast) {
+        assert_eq!(f["verdict"], "pass", "{f}");
+        assert_ne!(
+            r["axes"]["A"]["pos_mae_deg"], f["axes"]["A"]["pos_mae_deg"],
+            "{f}"
+        );
+    }
+    let o = hil(&[
+        "sweep",
+        "merge",
+        s(&rk4_lines),
+        s(&fast_lines),
+        "--json",
+        s(&d.join("m.json")),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+}

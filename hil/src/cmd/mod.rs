@@ -273,6 +273,24 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     write_file(path, format!("{text}\n").as_bytes())
 }
 
+/// `--integrator`: `rk4` on every axis; `exact` on the reference plant's axes; `fast` on the
+/// physical plant's. Returns how many axes it applied to.
+pub(crate) fn set_integrator(plant: &mut plant_emulator::PlantConfig, integrator: &str) -> usize {
+    use plant_emulator::{Integrator, PhysicalIntegrator, PlantModel};
+    let mut applied = 0;
+    for a in plant.axes.iter_mut().flatten() {
+        applied += 1;
+        match (&mut a.dynamics, integrator) {
+            (PlantModel::Reference(r), "rk4") => r.integrator = Integrator::Rk4,
+            (PlantModel::Reference(r), "exact") => r.integrator = Integrator::Exact,
+            (PlantModel::Physical(p), "rk4") => p.integrator = PhysicalIntegrator::Rk4,
+            (PlantModel::Physical(p), "fast") => p.integrator = PhysicalIntegrator::Fast,
+            _ => applied -= 1,
+        }
+    }
+    applied
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

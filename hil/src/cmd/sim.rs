@@ -102,24 +102,6 @@ pub fn run(args: Args) -> Result<Verdict> {
     finish(job, outcome)
 }
 
-/// `--integrator`: `rk4` on every axis; `exact` on the reference plant's axes; `fast` on the
-/// physical plant's. Returns how many axes it applied to.
-fn set_integrator(plant: &mut plant_emulator::PlantConfig, integrator: &str) -> usize {
-    use plant_emulator::{Integrator, PhysicalIntegrator, PlantModel};
-    let mut applied = 0;
-    for a in plant.axes.iter_mut().flatten() {
-        applied += 1;
-        match (&mut a.dynamics, integrator) {
-            (PlantModel::Reference(r), "rk4") => r.integrator = Integrator::Rk4,
-            (PlantModel::Reference(r), "exact") => r.integrator = Integrator::Exact,
-            (PlantModel::Physical(p), "rk4") => p.integrator = PhysicalIntegrator::Rk4,
-            (PlantModel::Physical(p), "fast") => p.integrator = PhysicalIntegrator::Fast,
-            _ => applied -= 1,
-        }
-    }
-    applied
-}
-
 /// The report's `integrators`: each present axis's, by name.
 fn integrators_of(p: &RunPlan) -> std::collections::BTreeMap<String, String> {
     use plant_emulator::{Integrator, PhysicalIntegrator, PlantModel};
@@ -149,7 +131,7 @@ fn validate(args: Args) -> Result<Job> {
     if let Some(i) = args.integrator.as_deref() {
         let mut applied = 0;
         for p in &mut plans {
-            applied += set_integrator(&mut p.plant, i);
+            applied += super::set_integrator(&mut p.plant, i);
         }
         if applied == 0 {
             eprintln!(

@@ -49,6 +49,12 @@ pub struct Args {
     /// strings, true/false); several `--set` make a grid; repeatable.
     #[arg(long = "set", value_name = "PATH=VALUES")]
     pub sets: Vec<String>,
+    /// Integrate every point's plant with this integrator instead of the scenario's, as
+    /// `hil sim --integrator` (`exact`: the reference plant's axes; `fast`: the physical
+    /// plant's, within the tolerance docs/performance.md states); part of the sweep's
+    /// fingerprint.
+    #[arg(long, value_name = "rk4|exact|fast", value_parser = ["rk4", "exact", "fast"])]
+    pub integrator: Option<String>,
     /// Only the runs of this law (pid, nftsmc, anftsmc, proposed); repeatable.
     #[arg(long = "controller", value_name = "NAME", value_parser = parse_law)]
     pub controllers: Vec<LawKind>,
@@ -208,7 +214,12 @@ fn points(args: &Args, file: &Path) -> Result<Vec<Point>> {
             )
         };
         let s = scenarios::parse_str(&d.to_string(), file).with_context(what)?;
-        let plans = plan(&s, &filter).with_context(what)?;
+        let mut plans = plan(&s, &filter).with_context(what)?;
+        if let Some(i) = args.integrator.as_deref() {
+            for p in &mut plans {
+                super::set_integrator(&mut p.plant, i);
+            }
+        }
         let s = std::sync::Arc::new(s);
         for p in plans {
             scenarios::limits::check_sim_periods(p.sample_count()).map_err(|e| {
@@ -226,13 +237,17 @@ fn points(args: &Args, file: &Path) -> Result<Vec<Point>> {
 }
 
 /// What identifies a sweep, for the merge of its shards: the SHA-256 of the scenario's text
-/// and of the grid's arguments (seeds, dj, sets, laws), hex.
+/// and of the grid's arguments (seeds, dj, sets, laws, the integrator), hex.
 fn fingerprint(args: &Args, text: &str) -> String {
     use sha2::{Digest, Sha256};
-    let grid = json!({
+    let mut grid = json!({
         "seeds": args.seeds, "dj": args.dj, "set": args.sets,
         "controllers": args.controllers.iter().map(|c| c.name()).collect::<Vec<_>>(),
     });
+    // Only when given: the fingerprint of a sweep without it is the one it always was.
+    if let Some(i) = &args.integrator {
+        grid["integrator"] = json!(i);
+    }
     let mut h = Sha256::new();
     h.update(text.as_bytes());
     h.update(grid.to_string().as_bytes());
