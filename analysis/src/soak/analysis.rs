@@ -44,6 +44,7 @@ pub use envelopes::{PlotData, PLOT_BUCKETS};
 use fault_windows::FaultAcc;
 pub use fault_windows::FaultObservation;
 pub use metric_gates::SoakMetrics;
+use stall::FaultAt;
 pub use stall::{Attribution, CpuEvidence, HarnessStall, RoundTripsOver, LAG_S};
 use stall::{CtrlMark, Evidence, StallAcc};
 
@@ -325,8 +326,11 @@ impl Analyzer {
             .iter()
             .flatten()
             .fold(0.0, |m: f64, e| m.max(e.abs()));
-        let in_stopping_fault = self.in_stopping_fault(t);
-        let stalled = self.stall_step(&r, bad, err_max, in_stopping_fault);
+        let fault = FaultAt {
+            stopping: self.in_stopping_fault(t),
+            latest_start_s: self.latest_fault_start(t),
+        };
+        let stalled = self.stall_step(&r, bad, err_max, fault);
         self.count_round_trip(times);
         let mut ex = self.observe_fault_windows(&r, &err_rad, bad, stalled);
         if stalled {
@@ -396,6 +400,15 @@ impl Analyzer {
                 self.plot("sliding", Some(n), 1 + j, t, a.d_hat[j]);
             }
         }
+    }
+
+    /// The latest start of the faults whose window `[start, end + recovery]` holds `t`.
+    fn latest_fault_start(&self, t: f64) -> Option<f64> {
+        self.faults
+            .iter()
+            .filter(|f| t >= f.entry.start_s && t <= f.entry.end_s() + f.recovery_s)
+            .map(|f| f.entry.start_s)
+            .reduce(f64::max)
     }
 
     /// Whether `t` is inside the window `[start, end + recovery]` of a fault that stops the
@@ -1123,6 +1136,50 @@ mod tests {
         assert_eq!(a.harness_stalls().1, 0, "{:?}", a.harness_stalls());
         let g = a.gates(&s, "x", 0, &[]);
         assert!(gate(&g, "no safe state").unwrap().passed, "{g:#?}");
+    }
+
+    /// Found by CI: an 8.5 ms harness stall at 83.2 s, a gyro dropout scheduled at 85.0 s
+    /// inside the stall's 2 s recovery window, and the stall's recovery gate failed on the
+    /// fault's tracking errors. A fault that begins after the stall keeps its periods.
+    #[test]
+    fn a_fault_that_begins_inside_a_stalls_recovery_window_keeps_its_own_periods() {
+        let (mut s, p) = setup();
+        s.faults = vec![fault_entry(
+            6.0,
+            0.3,
+            faults::Fault::NoiseBurst {
+                axis: scenarios::doc::Axis::A,
+                gyro_noise_dps: 1.0,
+                encoder_noise_counts: 0.0,
+            },
+        )];
+        // The plant 5 ms late at 5 s, the loop off by 10 deg until 5.2 s (the stall's, back
+        // within 0.2 s), then off again from the fault's start to 7.5 s: past the stall's
+        // window (it ends near 7.0 s), inside the fault's.
+        let fault_error = |k: u64, r: &mut PeriodRecord| {
+            if (6000..7500).contains(&k) {
+                for a in r.axes.values_mut() {
+                    a.plant.angle_rad += 10f64.to_radians();
+                    a.plant.measured_angle_rad += 10f64.to_radians();
+                }
+            }
+        };
+        let a = run_in(
+            (s.clone(), p),
+            Vec::new(),
+            5,
+            10f64.to_radians(),
+            5.2,
+            fault_error,
+        );
+        let (stalls, n) = a.harness_stalls();
+        assert_eq!(n, 1, "{stalls:?}");
+        assert!(stalls[0].recovered, "{:?}", stalls[0]);
+        let g = a.gates(&s, "x", 0, &[]);
+        assert!(gate(&g, "harness stall at").unwrap().passed, "{g:#?}");
+        // The fault's own recovery judges its periods: back 1.2 s after its end.
+        let f = &a.faults(&[], 20, 500)[0];
+        assert!(f.recovery_time_s.is_some_and(|r| r > 1.0), "{f:?}");
     }
 
     #[test]

@@ -447,21 +447,32 @@ fn judge_stall(mut st: StallAcc, period_s: f64, period_ns: u64) -> Option<Harnes
     Some(st.s)
 }
 
+/// The scheduled faults' windows at a period: inside one that stops the loop, and the latest
+/// start of those that hold it.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct FaultAt {
+    pub(super) stopping: bool,
+    pub(super) latest_start_s: Option<f64>,
+}
+
 impl Analyzer {
     /// Follows the harness stalls through period `r` (out of bounds: `bad`; the largest
-    /// tracking error over the axes: `err_rad`; inside the window of a fault that stops the
-    /// loop: `in_stopping_fault`); true when `r` is inside the window of a stall that has done
-    /// what a gate judges (from that period on). No stall opens inside the window of a fault
-    /// that stops the loop (hang, crash, burst loss, bus-off): the loop is meant to be down
-    /// there, and that fault's own recovery judges the time. Inside any other fault's window
-    /// a stall opens, and the fault's recovery leaves the stall's periods to the stall.
+    /// tracking error over the axes: `err_rad`; the faults' windows at it: `fault`); true
+    /// when `r` is inside the window of a stall that has done what a gate judges (from that
+    /// period on). No stall opens inside the window of a fault that stops the loop (hang,
+    /// crash, burst loss, bus-off): the loop is meant to be down there, and that fault's own
+    /// recovery judges the time. Inside any other fault's window a stall opens, and the
+    /// fault's recovery leaves the stall's periods to the stall. A fault that begins after
+    /// the stall opened (inside its recovery window) keeps its own periods: they are not the
+    /// stall's to judge, and its recovery gate judges them.
     pub(super) fn stall_step(
         &mut self,
         r: &PeriodRecord,
         bad: bool,
         err_rad: f64,
-        in_stopping_fault: bool,
+        fault: FaultAt,
     ) -> bool {
+        let in_stopping_fault = fault.stopping;
         let t = r.t_s;
         let found = self.evidence_at(t);
         let evidence = !found.is_empty();
@@ -483,6 +494,9 @@ impl Analyzer {
         let (period_s, max_allowed) = (self.period_s, self.max_consecutive_allowed);
         let st = self.stall.as_mut().expect("open");
         st.extend(r, evidence, period_s);
+        if fault.latest_start_s.is_some_and(|f| f > st.s.start_s) {
+            return false;
+        }
         st.count(r, &found, silent_ms, err_rad);
         st.judge_period(r, bad, max_allowed)
     }
