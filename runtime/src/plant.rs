@@ -40,7 +40,6 @@ pub use run_folder::PlantTiming;
 /// Counters of a plant run: the cycle's own.
 pub use cycle::PlantCounters;
 
-/// Runs the plant process to the end of the run, or until `stop` is set.
 /// Whether the plant polls for its command after the sample (up to the early wake's lead):
 /// with the lead on, over iceoryx2 (a poll reads the shared memory, no system call; over CAN
 /// each poll would be a read, and a real bus's frames take longer than the lead), and only
@@ -58,6 +57,7 @@ pub fn command_poll(cfg: &RunConfig) -> bool {
     cfg.wake_lead_us > 0 && matches!(cfg.link, LinkSpec::Iceoryx2) && !one_cpu && !same_cpu
 }
 
+/// Runs the plant process to the end of the run, or until `stop` is set.
 pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<PlantCounters> {
     let (_, plan) = cfg.plan()?;
     let mut plant = PlantNode::of_plan(&plan).context("plant")?;

@@ -279,13 +279,29 @@ pub(crate) fn set_integrator(plant: &mut plant_emulator::PlantConfig, integrator
     use plant_emulator::{Integrator, PhysicalIntegrator, PlantModel};
     let mut applied = 0;
     for a in plant.axes.iter_mut().flatten() {
-        applied += 1;
-        match (&mut a.dynamics, integrator) {
-            (PlantModel::Reference(r), "rk4") => r.integrator = Integrator::Rk4,
-            (PlantModel::Reference(r), "exact") => r.integrator = Integrator::Exact,
-            (PlantModel::Physical(p), "rk4") => p.integrator = PhysicalIntegrator::Rk4,
-            (PlantModel::Physical(p), "fast") => p.integrator = PhysicalIntegrator::Fast,
-            _ => applied -= 1,
+        match &mut a.dynamics {
+            PlantModel::Reference(r) => {
+                let to = match integrator {
+                    "rk4" => Some(Integrator::Rk4),
+                    "exact" => Some(Integrator::Exact),
+                    _ => None,
+                };
+                if let Some(to) = to {
+                    r.integrator = to;
+                    applied += 1;
+                }
+            }
+            PlantModel::Physical(p) => {
+                let to = match integrator {
+                    "rk4" => Some(PhysicalIntegrator::Rk4),
+                    "fast" => Some(PhysicalIntegrator::Fast),
+                    _ => None,
+                };
+                if let Some(to) = to {
+                    p.integrator = to;
+                    applied += 1;
+                }
+            }
         }
     }
     applied
