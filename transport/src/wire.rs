@@ -64,9 +64,11 @@ pub struct SampleMsg {
 pub const MAC_LEN: usize = 16;
 
 /// Where a message's fields go, little-endian, in order: the CRC-32 and the keyed MAC read the
-/// same bytes.
+/// same bytes. The helpers are always inlined into `fields`, so each field is staged with a
+/// move of known size (out of line, the copies were calls to `memmove`).
 trait FieldSink {
     fn bytes(&mut self, b: &[u8]);
+    #[inline(always)]
     fn u64(&mut self, v: u64) -> &mut Self
     where
         Self: Sized,
@@ -74,6 +76,7 @@ trait FieldSink {
         self.bytes(&v.to_le_bytes());
         self
     }
+    #[inline(always)]
     fn u32(&mut self, v: u32) -> &mut Self
     where
         Self: Sized,
@@ -81,6 +84,7 @@ trait FieldSink {
         self.bytes(&v.to_le_bytes());
         self
     }
+    #[inline(always)]
     fn f64(&mut self, v: f64) -> &mut Self
     where
         Self: Sized,
@@ -90,25 +94,25 @@ trait FieldSink {
 }
 
 /// CRC-32 (ISO-HDLC, the Ethernet one) of a message's fields: the fields are staged in a
-/// buffer on the stack and fed to the slice-by-16 table in runs of [`FieldCrc::STAGE`] bytes
-/// (the CRC of the concatenation is the same however it is cut; one call per 8-byte field
-/// through the byte-wise table cost 42 % of a lockstep period in `hil sim`).
+/// buffer on the stack and fed to `crc32fast` in runs of [`FieldCrc::STAGE`] bytes (the CRC of
+/// the concatenation is the same however it is cut). One call per 8-byte field through the
+/// byte-wise table cost 42 % of a lockstep period in `hil sim`; `crc32fast` folds with
+/// carry-less multiplication where the CPU has it (and falls back to slice-by-16 where it
+/// has not: the same value either way), 37 ns a sample against 57 through `crc`'s
+/// slice-by-16 table (measured on this machine kind, 148 bytes).
 struct FieldCrc {
-    digest: crc::Digest<'static, u32, crc::Table<16>>,
+    digest: crc32fast::Hasher,
     stage: [u8; FieldCrc::STAGE],
     len: usize,
 }
 
-static CRC32: crc::Crc<u32, crc::Table<16>> =
-    crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
-
 impl FieldCrc {
-    /// Bytes staged before they are fed to the table (a sample's fields are 148).
+    /// Bytes staged before they are fed to the hasher (a sample's fields are 148).
     const STAGE: usize = 160;
 
     fn new() -> Self {
         Self {
-            digest: CRC32.digest(),
+            digest: crc32fast::Hasher::new(),
             stage: [0; Self::STAGE],
             len: 0,
         }
@@ -120,6 +124,8 @@ impl FieldCrc {
 }
 
 impl FieldSink for FieldCrc {
+    // Inlined into each field's call, where the length is known and the copy is a move.
+    #[inline(always)]
     fn bytes(&mut self, b: &[u8]) {
         if self.len + b.len() > Self::STAGE {
             self.digest.update(&self.stage[..self.len]);
