@@ -67,6 +67,28 @@ fn abs_pow(x: f64, p: f64) -> f64 {
     }
 }
 
+/// `(|x|^(beta-1), |x|^(2-beta))` for `1 < beta < 2`, both `0` at `x = 0`: the two powers of
+/// `|e2|` the sliding-mode laws take (spec sections 5.2 and 5.3), with one `pow`:
+///
+/// ```text
+/// |x|^(beta-1) = pow(|x|, beta-1),   |x|^(2-beta) = |x| / |x|^(beta-1)
+/// ```
+///
+/// The quotient is within one rounding of `pow(|x|, 2-beta)`'s accuracy (`pow`'s error plus
+/// the division's half ulp); at `x = 0`, infinite or NaN both come from `pow` (`0/0` would
+/// be NaN where `0^p = 0`). A `pow` is 33-48 ns of libm on this machine kind, a division a
+/// few: the second `pow` was about 15 % of a one-axis lockstep period with the proposed law.
+#[inline]
+fn e2_powers(x: f64, beta: f64) -> (f64, f64) {
+    let a = x.abs();
+    let bm1 = libm::pow(a, beta - 1.0);
+    if a > 0.0 && a.is_finite() {
+        (bm1, a / bm1)
+    } else {
+        (bm1, libm::pow(a, 2.0 - beta))
+    }
+}
+
 /// `sig(x, p) = |x|^p sgn(x)` (spec notation), with `sig(0, p) = 0`.
 #[inline]
 pub fn sig(x: f64, p: f64) -> f64 {
@@ -284,8 +306,7 @@ fn smc_step(
     // |e1|^(alpha-1) (alpha >= 1), so sig(e1, alpha) = |e1| |e1|^(alpha-1) sgn(e1).
     let e1_pow_am1 = abs_pow(e1_rad, p.alpha - 1.0);
     // |e2|^(beta-1) and |e2|^(2-beta), both with 0^p = 0 since 1 < beta < 2.
-    let e2_pow_bm1 = libm::pow(abs_e2, p.beta - 1.0);
-    let e2_pow_2mb = libm::pow(abs_e2, 2.0 - p.beta);
+    let (e2_pow_bm1, e2_pow_2mb) = e2_powers(abs_e2, p.beta);
 
     let s = p.k0 * e1_rad
         + p.k1 * (abs_e1 * e1_pow_am1 * sgn_e1)
@@ -345,6 +366,36 @@ mod tests {
         assert_eq!(sig(-2.0, 2.0), -4.0);
         assert_eq!(sig(3.0, 1.0), 3.0);
         assert!((sig(-0.5, 1.5) + 0.5_f64.powf(1.5)).abs() < 1e-16);
+    }
+
+    /// The second power by division against `pow`: within 2 ulp from 1e-300 to 1e300 rad/s
+    /// for the betas of (1, 2) (the first is `pow` itself); 0 at 0, inf at inf, NaN at NaN.
+    #[test]
+    fn e2_powers_agree_with_pow_within_two_ulp() {
+        let mut differs = false;
+        for beta in [1.01, 1.2, 1.5, 1.8, 1.99] {
+            for i in 0..=6000 {
+                let x = 10f64.powf(-300.0 + 0.1 * i as f64);
+                let (a, b) = e2_powers(-x, beta);
+                assert_eq!(a, libm::pow(x, beta - 1.0));
+                let want = libm::pow(x, 2.0 - beta);
+                let ulps = ((b - want) / want).abs() / f64::EPSILON;
+                assert!(ulps <= 2.0, "x {x:e} beta {beta}: {ulps} ulp");
+                differs |= b != want;
+            }
+            assert_eq!(e2_powers(0.0, beta), (0.0, 0.0));
+            assert_eq!(e2_powers(-0.0, beta), (0.0, 0.0));
+            assert_eq!(
+                e2_powers(f64::INFINITY, beta),
+                (f64::INFINITY, f64::INFINITY)
+            );
+            let (a, b) = e2_powers(f64::NAN, beta);
+            assert!(a.is_nan() && b.is_nan());
+        }
+        assert!(
+            differs,
+            "the quotient differs from pow somewhere (else the test proves nothing)"
+        );
     }
 
     #[test]
