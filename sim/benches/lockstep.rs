@@ -12,10 +12,14 @@ use scenarios::plan::{plan, RunFilter, RunPlan};
 use sim::node::{ControllerNode, PlantNode};
 
 fn plan_of(file: &str) -> RunPlan {
+    plan_with(file, LawKind::Proposed)
+}
+
+fn plan_with(file: &str, law: LawKind) -> RunPlan {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let s = scenarios::load(&root.join(file)).expect("scenario");
     let filter = RunFilter {
-        controllers: vec![LawKind::Proposed],
+        controllers: vec![law],
         seeds: Some(vec![0]),
     };
     plan(&s.scenario, &filter).expect("plan").remove(0)
@@ -60,6 +64,19 @@ fn lockstep(c: &mut Criterion) {
         }
     }
     bench_period(c, "period_1ms/one_axis_reference_exact/proposed", &p);
+    // The other three laws on the same exact plant: what the law costs beside the plant
+    // (PID has no transcendental; the sliding-mode laws take a `pow`, the proposed one an
+    // `expm1` too).
+    for law in [LawKind::Pid, LawKind::Nftsmc, LawKind::Anftsmc] {
+        let mut p = plan_with("scenarios/paper-sine.json", law);
+        for a in p.plant.axes.iter_mut().flatten() {
+            if let plant_emulator::PlantModel::Reference(r) = &mut a.dynamics {
+                r.integrator = plant_emulator::Integrator::Exact;
+            }
+        }
+        let name = format!("period_1ms/one_axis_reference_exact/{}", law.name());
+        bench_period(c, &name, &p);
+    }
 }
 
 criterion_group!(benches, lockstep);

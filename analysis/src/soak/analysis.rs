@@ -1182,6 +1182,51 @@ mod tests {
         assert!(f.recovery_time_s.is_some_and(|r| r > 1.0), "{f:?}");
     }
 
+    /// The stall still out of bounds when a later fault begins: the window's last periods
+    /// are the fault's, so the stall's recovery was not seen. Its gate does not judge (it
+    /// says why) instead of failing, and the fault's recovery judges the periods.
+    #[test]
+    fn a_stall_still_out_of_bounds_when_a_fault_begins_is_not_judged() {
+        let (mut s, p) = setup();
+        s.faults = vec![fault_entry(
+            6.0,
+            0.3,
+            faults::Fault::NoiseBurst {
+                axis: scenarios::doc::Axis::A,
+                gyro_noise_dps: 1.0,
+                encoder_noise_counts: 0.0,
+            },
+        )];
+        // The plant 5 ms late at 5 s, the loop off by 10 deg from 5.02 s to 6.5 s: still off
+        // when the fault begins at 6.0 s, back inside the fault's window.
+        let a = run_in(
+            (s.clone(), p),
+            Vec::new(),
+            5,
+            10f64.to_radians(),
+            6.5,
+            |_, _| {},
+        );
+        let (stalls, n) = a.harness_stalls();
+        assert_eq!(n, 1, "{stalls:?}");
+        let h = &stalls[0];
+        assert_eq!(h.recovery_left_to_fault_s, Some(6.0), "{h:?}");
+        assert!(!h.recovered && h.recovery_time_s.is_none(), "{h:?}");
+        let g = a.gates(&s, "x", 0, &[]);
+        let sg = gate(&g, "harness stall at").unwrap();
+        assert!(sg.passed && !sg.judged, "{sg:#?}");
+        assert!(
+            sg.note
+                .as_deref()
+                .is_some_and(|n| n.starts_with("not judged: ")),
+            "{sg:#?}"
+        );
+        // The fault's recovery judged its periods: back 0.2 s after its end.
+        let f = &a.faults(&[], 20, 500)[0];
+        assert!(f.recovered, "{f:?}");
+        assert!(f.recovery_time_s.is_some_and(|r| r > 0.1), "{f:?}");
+    }
+
     #[test]
     fn a_host_stall_inside_a_link_fault_is_the_stalls_to_judge_not_the_faults() {
         // A link_delay from 4.9 s to 5.1 s (it stops nothing), and inside it the steal at 5 s

@@ -108,6 +108,13 @@ pub struct HarnessStall {
     /// Time after `end_s` until the loop was last out of bounds, s.
     pub recovery_time_s: Option<f64>,
     pub recovered: bool,
+    /// The start of the scheduled fault that took the window's last periods while the loop
+    /// was still out of bounds, s: the stall's recovery was not seen (those periods are the
+    /// fault's, its recovery gate judges them), so `recovered` is false, `recovery_time_s`
+    /// missing and the stall's gate does not judge. `null` otherwise.
+    // Default: `report.json` files written before the key existed lack it.
+    #[serde(default)]
+    pub recovery_left_to_fault_s: Option<f64>,
 }
 
 /// What showed a miss window (see [`HarnessStall`]).
@@ -239,6 +246,9 @@ pub(super) struct StallAcc {
     touched: bool,
     /// The round trips inside the window, against `timing_gates.max_round_trip_p99_us`.
     round_trips: RoundTripsOver,
+    /// The start of the fault that holds the window's newest periods (they are its to
+    /// judge); `None` while the stall judges them.
+    left_to_fault_s: Option<f64>,
 }
 
 /// Round trips counted against a bound (`timing_gates.max_round_trip_p99_us`): how many, and
@@ -309,6 +319,7 @@ impl HarnessStall {
             max_error_deg: 0.0,
             recovery_time_s: None,
             recovered: false,
+            recovery_left_to_fault_s: None,
         }
     }
 }
@@ -326,6 +337,7 @@ impl StallAcc {
             last_was_bad: false,
             touched: false,
             round_trips: RoundTripsOver::default(),
+            left_to_fault_s: None,
         }
     }
 
@@ -401,7 +413,9 @@ impl StallAcc {
 
 /// A closed (or, at the run's end, the open) stall judged; `None` when it did not touch the
 /// loop. Recovered: the window closed (or the run ended) with the loop within bounds and no
-/// out-of-bounds period later than `recovery_s` after its end.
+/// out-of-bounds period later than `recovery_s` after its end. Not judged
+/// (`recovery_left_to_fault_s`): not recovered by the periods it judged, and its last periods
+/// were a later fault's, so whether it would have recovered was not seen.
 fn judge_stall(mut st: StallAcc, period_s: f64, period_ns: u64) -> Option<HarnessStall> {
     if !st.touched {
         return None;
@@ -415,6 +429,10 @@ fn judge_stall(mut st: StallAcc, period_s: f64, period_ns: u64) -> Option<Harnes
             .last_bad_s
             .zip(st.s.end_s)
             .is_none_or(|(b, e)| b + period_s < e + st.s.recovery_s);
+    if let (false, Some(f)) = (st.s.recovered, st.left_to_fault_s) {
+        st.s.recovery_left_to_fault_s = Some(f);
+        st.s.recovery_time_s = None;
+    }
     let mut ev = Vec::new();
     if st.s.attribution == Attribution::Controller {
         ev.push(format!(
@@ -494,9 +512,11 @@ impl Analyzer {
         let (period_s, max_allowed) = (self.period_s, self.max_consecutive_allowed);
         let st = self.stall.as_mut().expect("open");
         st.extend(r, evidence, period_s);
-        if fault.latest_start_s.is_some_and(|f| f > st.s.start_s) {
+        if let Some(f) = fault.latest_start_s.filter(|&f| f > st.s.start_s) {
+            st.left_to_fault_s = Some(f);
             return false;
         }
+        st.left_to_fault_s = None;
         st.count(r, &found, silent_ms, err_rad);
         st.judge_period(r, bad, max_allowed)
     }
