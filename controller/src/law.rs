@@ -75,14 +75,15 @@ fn abs_pow(x: f64, p: f64) -> f64 {
 /// ```
 ///
 /// The quotient is within one rounding of `pow(|x|, 2-beta)`'s accuracy (`pow`'s error plus
-/// the division's half ulp); at `x = 0`, infinite or NaN both come from `pow` (`0/0` would
-/// be NaN where `0^p = 0`). A `pow` is 33-48 ns of libm on this machine kind, a division a
+/// the division's half ulp) wherever `|x|^(beta-1)` is a normal number; at `x = 0`, infinite,
+/// NaN, or a subnormal `|x|^(beta-1)` (whose few significant bits the quotient would carry)
+/// both come from `pow` (`0/0` would be NaN where `0^p = 0`). A `pow` is 33-48 ns of libm on this machine kind, a division a
 /// few: the second `pow` was about 15 % of a one-axis lockstep period with the proposed law.
 #[inline]
 fn e2_powers(x: f64, beta: f64) -> (f64, f64) {
     let a = x.abs();
     let bm1 = libm::pow(a, beta - 1.0);
-    if a > 0.0 && a.is_finite() {
+    if bm1 >= f64::MIN_POSITIVE && a.is_finite() {
         (bm1, a / bm1)
     } else {
         (bm1, libm::pow(a, 2.0 - beta))
@@ -368,14 +369,16 @@ mod tests {
         assert!((sig(-0.5, 1.5) + 0.5_f64.powf(1.5)).abs() < 1e-16);
     }
 
-    /// The second power by division against `pow`: within 2 ulp from 1e-300 to 1e300 rad/s
-    /// for the betas of (1, 2) (the first is `pow` itself); 0 at 0, inf at inf, NaN at NaN.
+    /// The second power by division against `pow`: within 2 ulp from the smallest subnormal
+    /// to 1e300 rad/s for the betas of (1, 2) (the first is `pow` itself); 0 at 0, inf at
+    /// inf, NaN at NaN.
     #[test]
     fn e2_powers_agree_with_pow_within_two_ulp() {
         let mut differs = false;
         for beta in [1.01, 1.2, 1.5, 1.8, 1.99] {
-            for i in 0..=6000 {
-                let x = 10f64.powf(-300.0 + 0.1 * i as f64);
+            let subnormals = (0..60).map(|i| f64::from_bits(1u64 << (i % 52)) * (1 + i) as f64);
+            let normals = (0..=6000).map(|i| 10f64.powf(-300.0 + 0.1 * i as f64));
+            for x in subnormals.chain([f64::MIN_POSITIVE]).chain(normals) {
                 let (a, b) = e2_powers(-x, beta);
                 assert_eq!(a, libm::pow(x, beta - 1.0));
                 let want = libm::pow(x, 2.0 - beta);
