@@ -289,21 +289,6 @@ impl GateBuilder {
         self
     }
 
-    /// The gate built last did not judge (what it would judge was not seen): it passes
-    /// with `judged: false`, `note` saying why (after any note it had).
-    pub fn not_judged(&mut self, note: impl Into<String>) -> &mut Self {
-        if let Some(g) = self.out.last_mut() {
-            g.passed = true;
-            g.judged = false;
-            let note = note.into();
-            g.note = Some(match g.note.take() {
-                Some(n) => format!("{note}; {n}"),
-                None => note,
-            });
-        }
-        self
-    }
-
     /// The plant entered its safe state at least once (a scenario that expects it).
     pub fn safe_state_expected(&mut self, entries: u64) -> &mut Self {
         let name = "the plant enters its safe state (expected)";

@@ -75,19 +75,23 @@ fn abs_pow(x: f64, p: f64) -> f64 {
 /// ```
 ///
 /// The quotient is within one rounding of `pow(|x|, 2-beta)`'s accuracy (`pow`'s error plus
-/// the division's half ulp) wherever `|x|^(beta-1)` is a normal number; at `x = 0`, infinite,
-/// NaN, or a subnormal `|x|^(beta-1)` (whose few significant bits the quotient would carry)
-/// both come from `pow` (`0/0` would be NaN where `0^p = 0`). A `pow` is 33-48 ns of libm on this machine kind, a division a
-/// few: the second `pow` was about 15 % of a one-axis lockstep period with the proposed law.
+/// the division's half ulp) wherever both powers are normal numbers; at `x = 0`, infinite,
+/// NaN, or where either power is subnormal (the quotient would carry a subnormal's few
+/// significant bits, or round on the subnormal grid) the second comes from `pow` too (`0/0`
+/// would be NaN where `0^p = 0`). A `pow` is 40-63 ns of libm on this machine kind, a
+/// division a few; one `pow` fewer measured 3-5 % of a one-axis lockstep period with the
+/// proposed law (docs/performance.md).
 #[inline]
 fn e2_powers(x: f64, beta: f64) -> (f64, f64) {
     let a = x.abs();
     let bm1 = libm::pow(a, beta - 1.0);
     if bm1 >= f64::MIN_POSITIVE && a.is_finite() {
-        (bm1, a / bm1)
-    } else {
-        (bm1, libm::pow(a, 2.0 - beta))
+        let q = a / bm1;
+        if q >= f64::MIN_POSITIVE {
+            return (bm1, q);
+        }
     }
+    (bm1, libm::pow(a, 2.0 - beta))
 }
 
 /// `sig(x, p) = |x|^p sgn(x)` (spec notation), with `sig(0, p) = 0`.
@@ -369,11 +373,11 @@ mod tests {
         assert!((sig(-0.5, 1.5) + 0.5_f64.powf(1.5)).abs() < 1e-16);
     }
 
-    /// The second power by division against `pow`: within 2 ulp from the smallest subnormal
-    /// to 1e300 rad/s for the betas of (1, 2) (the first is `pow` itself); 0 at 0, inf at
-    /// inf, NaN at NaN.
+    /// The second power by division against `pow`: within 2 eps relative from the smallest
+    /// subnormal to 1e300 rad/s for the betas of (1, 2) (the first is `pow` itself; a
+    /// subnormal power is `pow`'s own); 0 at 0, inf at inf, NaN at NaN.
     #[test]
-    fn e2_powers_agree_with_pow_within_two_ulp() {
+    fn e2_powers_agree_with_pow_within_two_eps() {
         let mut differs = false;
         for beta in [1.01, 1.2, 1.5, 1.8, 1.99] {
             let subnormals = (0..60).map(|i| f64::from_bits(1u64 << (i % 52)) * (1 + i) as f64);
@@ -382,8 +386,11 @@ mod tests {
                 let (a, b) = e2_powers(-x, beta);
                 assert_eq!(a, libm::pow(x, beta - 1.0));
                 let want = libm::pow(x, 2.0 - beta);
-                let ulps = ((b - want) / want).abs() / f64::EPSILON;
-                assert!(ulps <= 2.0, "x {x:e} beta {beta}: {ulps} ulp");
+                if want < f64::MIN_POSITIVE {
+                    assert_eq!(b, want, "x {x:e} beta {beta}: a subnormal power is pow's");
+                }
+                let eps = ((b - want) / want).abs() / f64::EPSILON;
+                assert!(eps <= 2.0, "x {x:e} beta {beta}: {eps} eps");
                 differs |= b != want;
             }
             assert_eq!(e2_powers(0.0, beta), (0.0, 0.0));

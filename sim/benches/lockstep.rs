@@ -1,6 +1,7 @@
-//! One 1 ms lockstep period of the three-axis plant with the proposed law: measure the
-//! sensors, run the three laws, integrate 100 RK4 sub-steps per axis. The number goes in
-//! docs/performance.md; the target is well under 10 us (lockstep at 100x real time or more).
+//! One 1 ms lockstep period: measure the sensors, run the laws, integrate the plant. The
+//! three-axis physical plant with the proposed law (RK4 and the fast integrator), the one-axis
+//! reference plant (RK4 and the exact integrator), and on the exact one-axis plant each of
+//! the four laws. The numbers go in docs/performance.md.
 
 use std::path::Path;
 
@@ -65,8 +66,9 @@ fn lockstep(c: &mut Criterion) {
     }
     bench_period(c, "period_1ms/one_axis_reference_exact/proposed", &p);
     // The other three laws on the same exact plant: what the law costs beside the plant
-    // (PID has no transcendental; the sliding-mode laws take a `pow`, the proposed one an
-    // `expm1` too).
+    // (PID has no transcendental; the sliding-mode laws take a `pow`, and an `expm1` where
+    // their switching gain is variable, as the paper presets of NFTSMC and the proposed
+    // law have it).
     for law in [LawKind::Pid, LawKind::Nftsmc, LawKind::Anftsmc] {
         let mut p = plan_with("scenarios/paper-sine.json", law);
         for a in p.plant.axes.iter_mut().flatten() {

@@ -1182,11 +1182,12 @@ mod tests {
         assert!(f.recovery_time_s.is_some_and(|r| r > 1.0), "{f:?}");
     }
 
-    /// The stall still out of bounds when a later fault begins: the window's last periods
-    /// are the fault's, so the stall's recovery was not seen. Its gate does not judge (it
-    /// says why) instead of failing, and the fault's recovery judges the periods.
+    /// The stall still out of bounds when a later fault begins: that excursion is the
+    /// stall's, followed through the fault's periods to its end and judged on the stall's
+    /// own deadline (its end + 2 s, about 7.05 s): back at 6.5 s it recovered; still out at
+    /// 8.0 s it did not, though the fault's later deadline (6.3 + 2 s) would have excused it.
     #[test]
-    fn a_stall_still_out_of_bounds_when_a_fault_begins_is_not_judged() {
+    fn a_stall_still_out_of_bounds_when_a_fault_begins_is_judged_on_its_own_deadline() {
         let (mut s, p) = setup();
         s.faults = vec![fault_entry(
             6.0,
@@ -1197,34 +1198,29 @@ mod tests {
                 encoder_noise_counts: 0.0,
             },
         )];
-        // The plant 5 ms late at 5 s, the loop off by 10 deg from 5.02 s to 6.5 s: still off
-        // when the fault begins at 6.0 s, back inside the fault's window.
-        let a = run_in(
-            (s.clone(), p),
-            Vec::new(),
-            5,
-            10f64.to_radians(),
-            6.5,
-            |_, _| {},
-        );
-        let (stalls, n) = a.harness_stalls();
-        assert_eq!(n, 1, "{stalls:?}");
-        let h = &stalls[0];
-        assert_eq!(h.recovery_left_to_fault_s, Some(6.0), "{h:?}");
-        assert!(!h.recovered && h.recovery_time_s.is_none(), "{h:?}");
-        let g = a.gates(&s, "x", 0, &[]);
-        let sg = gate(&g, "harness stall at").unwrap();
-        assert!(sg.passed && !sg.judged, "{sg:#?}");
-        assert!(
-            sg.note
-                .as_deref()
-                .is_some_and(|n| n.starts_with("not judged: ")),
-            "{sg:#?}"
-        );
-        // The fault's recovery judged its periods: back 0.2 s after its end.
-        let f = &a.faults(&[], 20, 500)[0];
-        assert!(f.recovered, "{f:?}");
-        assert!(f.recovery_time_s.is_some_and(|r| r > 0.1), "{f:?}");
+        for (off_until_s, recovered) in [(6.5, true), (8.0, false)] {
+            // The plant 5 ms late at 5 s, the loop off by 10 deg from 5.02 s on.
+            let a = run_in(
+                (s.clone(), p.clone()),
+                Vec::new(),
+                5,
+                10f64.to_radians(),
+                off_until_s,
+                |_, _| {},
+            );
+            let (stalls, n) = a.harness_stalls();
+            assert_eq!(n, 1, "{stalls:?}");
+            let h = &stalls[0];
+            assert_eq!(h.recovered, recovered, "off until {off_until_s} s: {h:?}");
+            // Recovered: last out of bounds at 6.499 s, 1.449 s after its end (5.05 s); not
+            // recovered: out of bounds until its deadline, where the window closes.
+            let t = h.recovery_time_s.expect("measured");
+            let want = if recovered { 1.449 } else { h.recovery_s };
+            assert!((t - want).abs() < 0.01, "{h:?}");
+            let g = a.gates(&s, "x", 0, &[]);
+            let sg = gate(&g, "harness stall at").unwrap();
+            assert_eq!(sg.passed, recovered, "{sg:#?}");
+        }
     }
 
     #[test]

@@ -155,13 +155,6 @@ impl Analyzer {
                     h.evidence, h.start_s, h.recovery_s
                 ));
             }
-            if let Some(f) = h.recovery_left_to_fault_s {
-                g.not_judged(format!(
-                    "not judged: the loop was still out of bounds when the fault at {f} s \
-                     began, and the window's last periods are the fault's (its recovery gate \
-                     judges them)"
-                ));
-            }
         }
         if let Some(m) = s.soak.as_ref().and_then(|sk| sk.max_harness_stalls) {
             b.check(

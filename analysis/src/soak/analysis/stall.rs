@@ -108,13 +108,6 @@ pub struct HarnessStall {
     /// Time after `end_s` until the loop was last out of bounds, s.
     pub recovery_time_s: Option<f64>,
     pub recovered: bool,
-    /// The start of the scheduled fault that took the window's last periods while the loop
-    /// was still out of bounds, s: the stall's recovery was not seen (those periods are the
-    /// fault's, its recovery gate judges them), so `recovered` is false, `recovery_time_s`
-    /// missing and the stall's gate does not judge. `null` otherwise.
-    // Default: `report.json` files written before the key existed lack it.
-    #[serde(default)]
-    pub recovery_left_to_fault_s: Option<f64>,
 }
 
 /// What showed a miss window (see [`HarnessStall`]).
@@ -246,9 +239,6 @@ pub(super) struct StallAcc {
     touched: bool,
     /// The round trips inside the window, against `timing_gates.max_round_trip_p99_us`.
     round_trips: RoundTripsOver,
-    /// The start of the fault that holds the window's newest periods (they are its to
-    /// judge); `None` while the stall judges them.
-    left_to_fault_s: Option<f64>,
 }
 
 /// Round trips counted against a bound (`timing_gates.max_round_trip_p99_us`): how many, and
@@ -319,7 +309,6 @@ impl HarnessStall {
             max_error_deg: 0.0,
             recovery_time_s: None,
             recovered: false,
-            recovery_left_to_fault_s: None,
         }
     }
 }
@@ -337,7 +326,6 @@ impl StallAcc {
             last_was_bad: false,
             touched: false,
             round_trips: RoundTripsOver::default(),
-            left_to_fault_s: None,
         }
     }
 
@@ -389,6 +377,25 @@ impl StallAcc {
         }
     }
 
+    /// A period (at `t`, out of bounds: `bad`) that a fault which began after the stall
+    /// holds: the fault's to count, excuse and judge, except for an excursion out of bounds
+    /// that was going on when the fault began. That one began in the stall and is followed
+    /// to its end: its periods out of bounds after `end_s` count against the stall's
+    /// recovery deadline, and the first period back within bounds ends it (later ones are
+    /// the fault's). So a stall that had not recovered when the fault began is judged on
+    /// its own deadline, neither charged with the fault's excursions nor excused by the
+    /// fault's later deadline.
+    fn follow_excursion(&mut self, t: f64, bad: bool) {
+        if !self.last_was_bad {
+            return;
+        }
+        if !bad {
+            self.last_was_bad = false;
+        } else if self.s.end_s.is_some_and(|e| t >= e) {
+            self.last_bad_s = Some(t);
+        }
+    }
+
     /// Period `r` judged (out of bounds: `bad`): the stall touched the loop once it did what
     /// a gate judges (an error out of bounds, the safe state, a run of misses longer than
     /// `max_allowed`); the last period out of bounds after its end. True when `r` is
@@ -413,9 +420,7 @@ impl StallAcc {
 
 /// A closed (or, at the run's end, the open) stall judged; `None` when it did not touch the
 /// loop. Recovered: the window closed (or the run ended) with the loop within bounds and no
-/// out-of-bounds period later than `recovery_s` after its end. Not judged
-/// (`recovery_left_to_fault_s`): not recovered by the periods it judged, and its last periods
-/// were a later fault's, so whether it would have recovered was not seen.
+/// out-of-bounds period later than `recovery_s` after its end.
 fn judge_stall(mut st: StallAcc, period_s: f64, period_ns: u64) -> Option<HarnessStall> {
     if !st.touched {
         return None;
@@ -429,10 +434,6 @@ fn judge_stall(mut st: StallAcc, period_s: f64, period_ns: u64) -> Option<Harnes
             .last_bad_s
             .zip(st.s.end_s)
             .is_none_or(|(b, e)| b + period_s < e + st.s.recovery_s);
-    if let (false, Some(f)) = (st.s.recovered, st.left_to_fault_s) {
-        st.s.recovery_left_to_fault_s = Some(f);
-        st.s.recovery_time_s = None;
-    }
     let mut ev = Vec::new();
     if st.s.attribution == Attribution::Controller {
         ev.push(format!(
@@ -482,7 +483,8 @@ impl Analyzer {
     /// recovery judges the time. Inside any other fault's window a stall opens, and the
     /// fault's recovery leaves the stall's periods to the stall. A fault that begins after
     /// the stall opened (inside its recovery window) keeps its own periods: they are not the
-    /// stall's to judge, and its recovery gate judges them.
+    /// stall's to judge, and its recovery gate judges them; only an excursion out of bounds
+    /// still going on when it began is followed to its end (`StallAcc::follow_excursion`).
     pub(super) fn stall_step(
         &mut self,
         r: &PeriodRecord,
@@ -512,11 +514,10 @@ impl Analyzer {
         let (period_s, max_allowed) = (self.period_s, self.max_consecutive_allowed);
         let st = self.stall.as_mut().expect("open");
         st.extend(r, evidence, period_s);
-        if let Some(f) = fault.latest_start_s.filter(|&f| f > st.s.start_s) {
-            st.left_to_fault_s = Some(f);
+        if fault.latest_start_s.is_some_and(|f| f > st.s.start_s) {
+            st.follow_excursion(r.t_s, bad);
             return false;
         }
-        st.left_to_fault_s = None;
         st.count(r, &found, silent_ms, err_rad);
         st.judge_period(r, bad, max_allowed)
     }

@@ -210,10 +210,7 @@ fn harness_stalls(r: &SoakReport, blocks: &mut Vec<Block>) {
             h.overruns.to_string(),
             h.safe_state_entered_s
                 .map_or("no".into(), |t| format!("entered {t:.3} s")),
-            match h.recovery_left_to_fault_s {
-                Some(f) => format!("not judged (the fault at {f} s took its last periods)"),
-                None => recovered(h.recovered, h.recovery_time_s),
-            },
+            recovered(h.recovered, h.recovery_time_s),
         ]
     });
     blocks.push(Block::Table {
