@@ -1138,11 +1138,9 @@ mod tests {
         assert!(gate(&g, "no safe state").unwrap().passed, "{g:#?}");
     }
 
-    /// Found by CI: an 8.5 ms harness stall at 83.2 s, a gyro dropout scheduled at 85.0 s
-    /// inside the stall's 2 s recovery window, and the stall's recovery gate failed on the
-    /// fault's tracking errors. A fault that begins after the stall keeps its periods.
-    #[test]
-    fn a_fault_that_begins_inside_a_stalls_recovery_window_keeps_its_own_periods() {
+    /// The setup with one fault that stops nothing and excuses the tracking: a 0.3 s gyro
+    /// noise burst on A from 6.0 s, inside the 2 s recovery window of the stall at 5 s.
+    fn setup_with_a_noise_burst_at_6s() -> (Scenario, RunPlan) {
         let (mut s, p) = setup();
         s.faults = vec![fault_entry(
             6.0,
@@ -1153,6 +1151,15 @@ mod tests {
                 encoder_noise_counts: 0.0,
             },
         )];
+        (s, p)
+    }
+
+    /// Found by CI: an 8.5 ms harness stall at 83.2 s, a gyro dropout scheduled at 85.0 s
+    /// inside the stall's 2 s recovery window, and the stall's recovery gate failed on the
+    /// fault's tracking errors. A fault that begins after the stall keeps its periods.
+    #[test]
+    fn a_fault_that_begins_inside_a_stalls_recovery_window_keeps_its_own_periods() {
+        let (s, p) = setup_with_a_noise_burst_at_6s();
         // The plant 5 ms late at 5 s, the loop off by 10 deg until 5.2 s (the stall's, back
         // within 0.2 s), then off again from the fault's start to 7.5 s: past the stall's
         // window (it ends near 7.0 s), inside the fault's.
@@ -1188,16 +1195,7 @@ mod tests {
     /// 8.0 s it did not, though the fault's later deadline (6.3 + 2 s) would have excused it.
     #[test]
     fn a_stall_still_out_of_bounds_when_a_fault_begins_is_judged_on_its_own_deadline() {
-        let (mut s, p) = setup();
-        s.faults = vec![fault_entry(
-            6.0,
-            0.3,
-            faults::Fault::NoiseBurst {
-                axis: scenarios::doc::Axis::A,
-                gyro_noise_dps: 1.0,
-                encoder_noise_counts: 0.0,
-            },
-        )];
+        let (s, p) = setup_with_a_noise_burst_at_6s();
         for (off_until_s, recovered) in [(6.5, true), (8.0, false)] {
             // The plant 5 ms late at 5 s, the loop off by 10 deg from 5.02 s on.
             let a = run_in(
