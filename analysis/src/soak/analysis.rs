@@ -1221,6 +1221,49 @@ mod tests {
         }
     }
 
+    /// The periods a later fault holds are the fault's in every count: their misses are not
+    /// the window's, and their round trips are not the machine's evidence. 30 ms of steal at
+    /// 5 s opens a machine window to about 7.05 s; the noise burst from 6.0 s holds the
+    /// periods from there; 150 slow round trips and 10 misses at 6.1 s are the fault's.
+    #[test]
+    fn the_counts_of_the_periods_a_later_fault_holds_are_not_the_stalls() {
+        let (mut s, p) = setup_with_a_noise_burst_at_6s();
+        s.timing_gates.max_round_trip_p99_us = Some(100.0);
+        let judge = |k0: u64| {
+            let a = run_in(
+                (s.clone(), p.clone()),
+                steal_at_5s(30.0),
+                0,
+                0.0,
+                0.0,
+                move |k, r: &mut PeriodRecord| {
+                    if (k0..k0 + 150).contains(&k) {
+                        r.command_rx_ns = r.sample_sent_ns + 900_000;
+                    }
+                    r.deadline_misses += k.saturating_sub(k0).min(10);
+                },
+            );
+            let g = a.gates(&s, "x", 0, &[]);
+            let rt = gate(&g, "round trip p99 <= 100 us").unwrap().clone();
+            let (stalls, _) = a.harness_stalls();
+            (
+                a.machine_window_round_trips(),
+                rt,
+                stalls[0].deadline_misses,
+            )
+        };
+        // Inside the window, before the fault: the machine's (as before).
+        let (m, rt, misses) = judge(5_100);
+        assert_eq!(m.over, 150, "{m:?}");
+        assert!(!rt.fails_the_run(), "{rt:?}");
+        assert_eq!(misses, 30 + 10);
+        // Inside the window, in the fault's periods: the fault's, so the gate fails the run.
+        let (m, rt, misses) = judge(6_100);
+        assert_eq!(m.over, 0, "{m:?}");
+        assert!(rt.fails_the_run(), "{rt:?}");
+        assert_eq!(misses, 30, "the stall's own 30 misses only");
+    }
+
     #[test]
     fn a_host_stall_inside_a_link_fault_is_the_stalls_to_judge_not_the_faults() {
         // A link_delay from 4.9 s to 5.1 s (it stops nothing), and inside it the steal at 5 s

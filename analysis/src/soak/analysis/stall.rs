@@ -230,8 +230,15 @@ pub const LAG_S: f64 = 2.0;
 #[derive(Debug, Clone)]
 pub(super) struct StallAcc {
     s: HarnessStall,
+    /// The misses and overruns before the window, plus those of the periods a later fault
+    /// held (the fault's, not the window's).
     misses0: u64,
     overruns0: u64,
+    /// The misses and overruns as of the window's newest period.
+    last_counters: (u64, u64),
+    /// The newest period is a later fault's ([`StallAcc::hold`]): its round trip is not the
+    /// window's either.
+    held_by_fault: bool,
     /// The evidence counted (each is counted once).
     counted: Vec<u64>,
     last_bad_s: Option<f64>,
@@ -321,6 +328,8 @@ impl StallAcc {
             s: HarnessStall::opened(t, recovery_s),
             misses0: last.map_or(0, |l| l.deadline_misses),
             overruns0: last.map_or(0, |l| l.overruns),
+            last_counters: last.map_or((0, 0), |l| (l.deadline_misses, l.overruns)),
+            held_by_fault: false,
             counted: Vec::new(),
             last_bad_s: None,
             last_was_bad: false,
@@ -375,6 +384,18 @@ impl StallAcc {
         if !safe && s.safe_state_entered_s.is_some() && s.safe_state_left_s.is_none() {
             s.safe_state_left_s = Some(t);
         }
+    }
+
+    /// Period `r`, `held` by a fault that began after the stall or not: a held period's
+    /// misses and overruns are the fault's (they move the window's baseline), and so is its
+    /// round trip.
+    fn hold(&mut self, r: &PeriodRecord, held: bool) {
+        if held {
+            self.misses0 += r.deadline_misses.saturating_sub(self.last_counters.0);
+            self.overruns0 += r.overruns.saturating_sub(self.last_counters.1);
+        }
+        self.last_counters = (r.deadline_misses, r.overruns);
+        self.held_by_fault = held;
     }
 
     /// A period (at `t`, out of bounds: `bad`) that a fault which began after the stall
@@ -514,7 +535,9 @@ impl Analyzer {
         let (period_s, max_allowed) = (self.period_s, self.max_consecutive_allowed);
         let st = self.stall.as_mut().expect("open");
         st.extend(r, evidence, period_s);
-        if fault.latest_start_s.is_some_and(|f| f > st.s.start_s) {
+        let held = fault.latest_start_s.is_some_and(|f| f > st.s.start_s);
+        st.hold(r, held);
+        if held {
             st.follow_excursion(r.t_s, bad);
             return false;
         }
@@ -662,11 +685,12 @@ impl Analyzer {
             .collect()
     }
 
-    /// Counts a round trip (over the bound or not) in the open window, if any. One over the
-    /// bound is what the round-trip gate judges: the window is then listed (judged, shown in
-    /// the report) like one that did what any other gate judges.
+    /// Counts a round trip (over the bound or not) in the open window, if any, unless a
+    /// fault that began after the window holds the period (its round trip is the fault's).
+    /// One over the bound is what the round-trip gate judges: the window is then listed
+    /// (judged, shown in the report) like one that did what any other gate judges.
     pub(super) fn stall_round_trip(&mut self, over: bool) {
-        if let Some(st) = self.stall.as_mut() {
+        if let Some(st) = self.stall.as_mut().filter(|st| !st.held_by_fault) {
             st.round_trips.add(over);
             st.touched |= over;
         }
