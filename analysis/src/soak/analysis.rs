@@ -1218,7 +1218,52 @@ mod tests {
             let g = a.gates(&s, "x", 0, &[]);
             let sg = gate(&g, "harness stall at").unwrap();
             assert_eq!(sg.passed, recovered, "{sg:#?}");
+            // The followed excursion is the stall's alone: not charged to the fault.
+            let f = &a.faults(&[], 20, 500)[0];
+            if recovered {
+                assert_eq!(f.recovery_time_s, Some(0.0), "{f:?}");
+            }
         }
+    }
+
+    /// In the periods a later fault holds, the fault's safe state never moves the stall's
+    /// end (and its deadline), and new evidence there rejoins the stall: the machine's
+    /// excursion after it is the stall's, not charged to the fault.
+    #[test]
+    fn a_faults_safe_state_never_moves_a_stalls_end_and_new_evidence_rejoins_it() {
+        let (s, p) = setup_with_a_noise_burst_at_6s();
+        // A safe state from 6.0 s to 6.1 s, inside the noise burst's periods.
+        let a = run_in((s.clone(), p.clone()), Vec::new(), 5, 0.0, 0.0, |k, r| {
+            if (6000..6100).contains(&k) {
+                r.flags |= TruthMsg::FLAG_SAFE_STATE;
+                r.safe_state_entries = 2;
+            }
+            if k >= 6100 {
+                r.safe_state_entries = 2;
+                r.safe_state_exits = 2;
+            }
+        });
+        let (stalls, _) = a.harness_stalls();
+        let end = stalls[0].end_s.expect("ended");
+        assert!((end - 5.05).abs() < 0.002, "{:?}", stalls[0]);
+        // The plant 5 ms late again at 6.5 s (the stall still open), the loop off by 10 deg
+        // from 6.52 s to 6.7 s: the stall's (rejoined), so the fault's recovery is clean.
+        let a = run_in((s, p), Vec::new(), 5, 0.0, 0.0, |k, r| {
+            if k == 6500 {
+                r.wake_ns += 5_000_000;
+            }
+            if (6520..6700).contains(&k) {
+                for ax in r.axes.values_mut() {
+                    ax.plant.angle_rad += 10f64.to_radians();
+                    ax.plant.measured_angle_rad += 10f64.to_radians();
+                }
+            }
+        });
+        let (stalls, n) = a.harness_stalls();
+        assert_eq!(n, 1, "{stalls:?}");
+        assert!(stalls[0].end_s.is_some_and(|e| e > 6.5), "{:?}", stalls[0]);
+        let f = &a.faults(&[], 20, 500)[0];
+        assert_eq!(f.recovery_time_s, Some(0.0), "{f:?}");
     }
 
     /// The periods a later fault holds are the fault's in every count: their misses are not

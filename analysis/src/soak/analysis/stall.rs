@@ -239,6 +239,10 @@ pub(super) struct StallAcc {
     /// The newest period is a later fault's ([`StallAcc::hold`]): its round trip is not the
     /// window's either.
     held_by_fault: bool,
+    /// When the stall last joined the loop: its start, or the newest period in which new
+    /// evidence came while a later fault held the loop. A fault that began after it holds
+    /// its periods.
+    rejoined_s: f64,
     /// The evidence counted (each is counted once).
     counted: Vec<u64>,
     last_bad_s: Option<f64>,
@@ -330,6 +334,7 @@ impl StallAcc {
             overruns0: last.map_or(0, |l| l.overruns),
             last_counters: last.map_or((0, 0), |l| (l.deadline_misses, l.overruns)),
             held_by_fault: false,
+            rejoined_s: t,
             counted: Vec::new(),
             last_bad_s: None,
             last_was_bad: false,
@@ -343,16 +348,25 @@ impl StallAcc {
     /// most [`STALL_LEAD_S`] before its first evidence: a stall stops both processes at
     /// once), never one that was there before or that began in its recovery. Else its end
     /// is the first period with none of these.
-    fn extend(&mut self, r: &PeriodRecord, evidence: bool, period_s: f64) {
+    ///
+    /// In a period a later fault holds (`held_from`: its start) only what began before the
+    /// fault counts: the stall's own safe state while it lasts, a run of misses that began
+    /// earlier; the fault's safe state and misses never move the stall's end (and so its
+    /// deadline).
+    fn extend(&mut self, r: &PeriodRecord, evidence: bool, period_s: f64, held_from: Option<f64>) {
         let t = r.t_s;
         let safe = r.in_safe_state();
         let began_in = |since_s: f64| {
-            since_s >= self.s.start_s - STALL_LEAD_S && self.s.end_s.is_none_or(|e| since_s < e)
+            since_s >= self.s.start_s - STALL_LEAD_S
+                && self.s.end_s.is_none_or(|e| since_s < e)
+                && held_from.is_none_or(|f| since_s < f)
         };
         let misses_since_s = t - r.consecutive_misses as f64 * period_s;
+        let own_safe = self.s.safe_state_entered_s.is_some()
+            && (held_from.is_none() || self.s.safe_state_left_s.is_none());
         // (A silent controller shows as a run of misses: its telemetry is not used here, since
         // a `--controller-cmd` executable sends none.)
-        let caused = (safe && (self.s.safe_state_entered_s.is_some() || began_in(t)))
+        let caused = (safe && (own_safe || began_in(t)))
             || (r.consecutive_misses > 0 && began_in(misses_since_s));
         if evidence || caused {
             self.s.end_s = None;
@@ -393,6 +407,11 @@ impl StallAcc {
         if held {
             self.misses0 += r.deadline_misses.saturating_sub(self.last_counters.0);
             self.overruns0 += r.overruns.saturating_sub(self.last_counters.1);
+            // The stall's own safe state ends in the fault's periods too.
+            let s = &mut self.s;
+            if !r.in_safe_state() && s.safe_state_entered_s.is_some() {
+                s.safe_state_left_s.get_or_insert(r.t_s);
+            }
         }
         self.last_counters = (r.deadline_misses, r.overruns);
         self.held_by_fault = held;
@@ -406,15 +425,17 @@ impl StallAcc {
     /// the fault's). So a stall that had not recovered when the fault began is judged on
     /// its own deadline, neither charged with the fault's excursions nor excused by the
     /// fault's later deadline.
-    fn follow_excursion(&mut self, t: f64, bad: bool) {
+    /// True while the excursion lasts (the period is the stall's).
+    fn follow_excursion(&mut self, t: f64, bad: bool) -> bool {
         if !self.last_was_bad {
-            return;
+            return false;
         }
         if !bad {
             self.last_was_bad = false;
         } else if self.s.end_s.is_some_and(|e| t >= e) {
             self.last_bad_s = Some(t);
         }
+        self.last_was_bad
     }
 
     /// Period `r` judged (out of bounds: `bad`): the stall touched the loop once it did what
@@ -534,12 +555,20 @@ impl Analyzer {
         };
         let (period_s, max_allowed) = (self.period_s, self.max_consecutive_allowed);
         let st = self.stall.as_mut().expect("open");
-        st.extend(r, evidence, period_s);
-        let held = fault.latest_start_s.is_some_and(|f| f > st.s.start_s);
-        st.hold(r, held);
-        if held {
-            st.follow_excursion(r.t_s, bad);
-            return false;
+        // Held by a fault that began after the stall (re)joined the loop; new evidence in a
+        // held period rejoins it, as a stall opening inside a fault's window takes its
+        // periods.
+        let mut held_from = fault.latest_start_s.filter(|&f| f > st.rejoined_s);
+        if held_from.is_some() && found.iter().any(|e| !st.counted.contains(&e.id)) {
+            st.rejoined_s = t;
+            held_from = None;
+        }
+        st.extend(r, evidence, period_s, held_from);
+        st.hold(r, held_from.is_some());
+        if held_from.is_some() {
+            // The followed excursion is the stall's: excused as its other periods are.
+            let following = st.follow_excursion(t, bad);
+            return following && st.touched && st.s.attribution != Attribution::Controller;
         }
         st.count(r, &found, silent_ms, err_rad);
         st.judge_period(r, bad, max_allowed)
