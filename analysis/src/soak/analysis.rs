@@ -34,18 +34,20 @@ use crate::timing::TimingFold;
 use scenarios::doc::{Axis, Scenario};
 use scenarios::plan::RunPlan;
 
+mod cpu_evidence;
 mod envelopes;
 mod fault_windows;
 mod gates;
 mod metric_gates;
 mod stall;
 
+pub use cpu_evidence::CpuEvidence;
 pub use envelopes::{PlotData, PLOT_BUCKETS};
 use fault_windows::FaultAcc;
 pub use fault_windows::FaultObservation;
 pub use metric_gates::SoakMetrics;
 use stall::FaultAt;
-pub use stall::{Attribution, CpuEvidence, HarnessStall, RoundTripsOver, LAG_S};
+pub use stall::{Attribution, HarnessStall, RoundTripsOver, LAG_S};
 use stall::{CtrlMark, Evidence, StallAcc};
 
 const NAMES: [&str; AXES] = plant_emulator::Axis::NAMES;
